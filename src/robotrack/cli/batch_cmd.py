@@ -1,0 +1,17 @@
+"""``robotrack batch`` (not yet available)."""
+
+from __future__ import annotations
+
+import click
+
+from .. import RobotrackError
+
+
+@click.command(
+    "batch",
+    context_settings={"ignore_unknown_options": True},
+    help="(not yet available)",
+)
+@click.argument("args", nargs=-1, type=click.UNPROCESSED)
+def command(args: tuple[str, ...]) -> None:
+    raise RobotrackError("robotrack batch is not yet available in this version")

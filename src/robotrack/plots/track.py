@@ -1,0 +1,5 @@
+"""Figures for the track stage (see robotrack.plots)."""
+
+from __future__ import annotations
+
+__all__: list[str] = []

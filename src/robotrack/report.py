@@ -1,0 +1,174 @@
+"""Report writers: atomic CSV/JSON writes, fixed-column tables, run sidecars, checksums.
+
+Only this module, the readers, the writers of recordings and the CLI touch the disk.
+Every write goes to a temporary file in the destination folder and is renamed into place,
+so an interrupted run never leaves a half-written table.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import os
+import platform
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "checksum",
+    "fixed_columns",
+    "read_json",
+    "write_csv",
+    "write_json",
+    "write_sidecar",
+]
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def fixed_columns(df: pd.DataFrame | None, columns: Sequence[str]) -> pd.DataFrame:
+    """Return ``df`` with exactly the documented ``columns`` first, in order.
+
+    Missing columns are added (empty), extra columns are kept after the fixed ones, and an
+    empty or ``None`` table still has every documented column.
+    """
+    if df is None:
+        df = pd.DataFrame()
+    df = df.copy()
+    for col in columns:
+        if col not in df.columns:
+            df[col] = pd.Series(dtype="float64")
+    extra = [c for c in df.columns if c not in columns]
+    return df[list(columns) + extra]
+
+
+def write_csv(
+    df: pd.DataFrame | None, path: str | os.PathLike, *, columns: Sequence[str] | None = None
+) -> Path:
+    """Write a table as CSV atomically, with its documented ``columns`` even when empty."""
+    if columns is not None:
+        df = fixed_columns(df, columns)
+    elif df is None:
+        df = pd.DataFrame()
+    return atomic_write_text(path, df.to_csv(index=False, lineterminator="\n"))
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | set):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating | float):
+        value = float(obj)
+        return value if np.isfinite(value) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj
+
+
+def write_json(obj: Any, path: str | os.PathLike) -> Path:
+    """Write ``obj`` as indented JSON atomically (numpy types and NaN handled)."""
+    text = json.dumps(_jsonable(obj), indent=2, sort_keys=False, allow_nan=False)
+    return atomic_write_text(path, text + "\n")
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    """Read a JSON file."""
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def checksum(path: str | os.PathLike, *, algorithm: str = "sha256") -> str:
+    """Checksum of a file, or of a folder's files (sorted names and contents).
+
+    Returns
+    -------
+    str
+        ``"sha256:<hex>"``.
+    """
+    path = Path(path)
+    h = hashlib.new(algorithm)
+    files: Iterable[Path]
+    if path.is_dir():
+        files = sorted(p for p in path.rglob("*") if p.is_file())
+    else:
+        files = [path]
+    for file in files:
+        if path.is_dir():
+            h.update(file.relative_to(path).as_posix().encode() + b"\0")
+        with open(file, "rb") as fh:
+            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                h.update(block)
+    return f"{algorithm}:{h.hexdigest()}"
+
+
+def write_sidecar(
+    path: str | os.PathLike,
+    *,
+    command: str,
+    parameters: Mapping[str, Any],
+    inputs: Sequence[str | os.PathLike] = (),
+    results: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write a run sidecar (``run.json``): parameters, version and input checksums.
+
+    Parameters
+    ----------
+    path : path-like
+        Where to write, usually ``OUT/run.json``.
+    command : str
+        The stage that produced the outputs (``"track"``, ``"grains"``, ``"fit"`` ...).
+    parameters : mapping
+        Every parameter that affects the result (calibration, options, config).
+    inputs : sequence of path-like
+        Input files or folders; each is checksummed.
+    results : mapping, optional
+        Headline results worth having beside the parameters.
+    """
+    from . import __version__
+
+    record = {
+        "robotrack_version": __version__,
+        "command": command,
+        "created_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "python": platform.python_version(),
+        "inputs": [{"path": os.fspath(Path(p).resolve()), "checksum": checksum(p)} for p in inputs],
+        "parameters": dict(parameters),
+    }
+    if results is not None:
+        record["results"] = dict(results)
+    return write_json(record, path)
