@@ -33,11 +33,11 @@ class _LazyGroup(click.Group):
     """A group whose commands are imported only when used (fast ``--help``)."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:
-        return list(_COMMANDS)
+        return list(_COMMANDS) + sorted(set(self.commands) - set(_COMMANDS))
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         if name not in _COMMANDS:
-            return None
+            return super().get_command(ctx, name)
         import importlib
 
         module = importlib.import_module(f"{__name__}.{name}_cmd")

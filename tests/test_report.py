@@ -1,0 +1,105 @@
+"""Report writers: atomic writes, fixed columns, checksums, sidecars; CLI error handling."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import robotrack
+from robotrack import report
+from robotrack.cli import main
+
+
+def test_write_csv_keeps_columns_when_empty(tmp_path):
+    path = report.write_csv(None, tmp_path / "t.csv", columns=["a_mm", "b_mm_s"])
+    assert path.read_text().strip() == "a_mm,b_mm_s"
+    assert list(pd.read_csv(path).columns) == ["a_mm", "b_mm_s"]
+
+
+def test_write_csv_orders_fixed_columns_first(tmp_path):
+    df = pd.DataFrame({"extra": [1], "b": [2.0], "a": [3.0]})
+    out = pd.read_csv(report.write_csv(df, tmp_path / "t.csv", columns=["a", "b", "c"]))
+    assert list(out.columns) == ["a", "b", "c", "extra"]
+    assert out.loc[0, "a"] == 3.0
+    assert np.isnan(out.loc[0, "c"])
+
+
+def test_atomic_write_leaves_no_temporary_file(tmp_path):
+    report.atomic_write_text(tmp_path / "x.txt", "hello")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]
+
+
+def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / "x.txt"
+    target.write_text("old")
+
+    def boom(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(report.os, "replace", boom)
+    with pytest.raises(OSError):
+        report.atomic_write_text(target, "new")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]
+
+
+def test_checksum_file_and_folder(tmp_path):
+    a = tmp_path / "a.bin"
+    a.write_bytes(b"abc")
+    assert report.checksum(a) == (
+        "sha256:ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+    )
+    folder = tmp_path / "f"
+    folder.mkdir()
+    (folder / "1.png").write_bytes(b"x")
+    first = report.checksum(folder)
+    (folder / "1.png").write_bytes(b"y")
+    assert report.checksum(folder) != first
+
+
+def test_sidecar_records_version_parameters_checksum(tmp_path):
+    src = tmp_path / "in.bin"
+    src.write_bytes(b"abc")
+    path = report.write_sidecar(
+        tmp_path / "run.json",
+        command="track",
+        parameters={"px_per_mm": np.float64(8.0), "bad": float("nan")},
+        inputs=[src],
+    )
+    record = json.loads(path.read_text())
+    assert record["robotrack_version"] == robotrack.__version__
+    assert record["command"] == "track"
+    assert record["parameters"] == {"px_per_mm": 8.0, "bad": None}
+    assert record["inputs"][0]["checksum"].startswith("sha256:ba7816bf")
+
+
+def test_cli_user_error_is_one_line_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[robot]\nnope = 1\n")
+
+    @robotrack.cli.cli.command("_probe_config", hidden=True)
+    def _probe() -> None:
+        robotrack.load_config(bad)
+
+    try:
+        with pytest.raises(SystemExit) as info:
+            main(["_probe_config"])
+    finally:
+        robotrack.cli.cli.commands.pop("_probe_config", None)
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith("robotrack: error:")
+    assert "robot.nope" in err[0] and str(bad) in err[0]
+
+
+def test_cli_help_lists_all_commands(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    for name in ("info", "synth", "track", "grains", "fit", "batch"):
+        assert name in out
