@@ -27,7 +27,7 @@ SPEED_ABS_TOL_MM_S = 1e-7
 # fit round trip
 PHI_TOL = 0.005
 COVERAGE_SIGMA = 2.0
-COVERAGE_MIN = 0.80  # nominal 95 % for a Gaussian 2-sigma interval
+COVERAGE_MIN = 0.85  # nominal 95 %; the bootstrap gives 88 %, the equal-error profile 82 %
 ROUND_TRIP_SEEDS = 20
 NOISE_REL = 0.02
 TRUE_PHI = {1.0: 0.53, 2.0: 0.54, 3.0: 0.56}
