@@ -218,3 +218,44 @@ def test_run_fit_from_python_with_a_dataframe_and_a_config_dict(tmp_path):
     assert (tmp_path / "o" / "run.json").exists()
     with pytest.raises(RobotrackError, match="lacks column"):
         run_fit(_summary().drop(columns=["B_mT"]), tmp_path / "p", figures=False)
+
+
+def test_config_file_sets_mu_k_and_is_checksummed(tmp_path, capsys):
+    src = tmp_path / "summary.csv"
+    _summary().to_csv(src, index=False)
+    toml = tmp_path / "lab.toml"
+    toml.write_text("[model]\nmu_k = 0.003\n")
+    out = tmp_path / "o"
+    code, _, err = _run(
+        ["fit", str(src), "--out", str(out), "--config", str(toml), "--no-figures"], capsys
+    )
+    assert code == 0, err
+    assert np.allclose(pd.read_csv(out / "fit.csv")["mu_k"], 0.003)
+    assert len(json.loads((out / "run.json").read_text())["inputs"]) == 2
+    toml.write_text("[model]\nmu_k = -1\n")
+    code, _, err = _run(["fit", str(src), "--out", str(out), "--config", str(toml)], capsys)
+    assert code == 2 and "model.mu_k" in err
+
+
+def test_plots_return_labelled_axes_even_for_an_unfitted_bed():
+    import matplotlib.pyplot as plt
+
+    from robotrack.plots import model as plots
+
+    runs = _summary().query("kind == 'backlit'")
+    runs.loc[runs["h_b_cm"] == 3.0, "U_r_mm_s"] = 0.0
+    fit = m.fit_beds(runs, config=CFG)
+    table = m.forces(runs, phi=dict(zip(fit["h_b_cm"], fit["phi"])), config=CFG)
+    for func, ylabel in [
+        (plots.plot_reynolds, "Re"),
+        (plots.plot_forces, "(N)"),
+        (plots.plot_speeds, "(mm/s)"),
+    ]:
+        for h_b in (None, 0.0, 1.0, 3.0):
+            ax = func(table, h_b_cm=h_b)
+            assert "(Hz)" in ax.get_xlabel() and ylabel in ax.get_ylabel()
+            assert len(ax.lines) >= 2
+            plt.close(ax.figure)
+    _, ax = plt.subplots()
+    assert plots.plot_speeds(table, h_b_cm=1.0, ax=ax) is ax
+    plt.close(ax.figure)
