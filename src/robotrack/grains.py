@@ -1,0 +1,834 @@
+"""Grain detection and medium measurement in laser-sheet frames (pure functions).
+
+Pipeline of :func:`segment_grains` for one frame (bright grains on a dark field; ``invert``
+for dark grains on a bright one):
+
+1. **Illumination correction.** A light Gaussian smoothing against noise; the dark floor
+   (fluid glow, sheet fall-off) is a grey-level *opening* with a disc larger than the
+   largest grain, computed on a down-sampled copy (OpenCV) and subtracted (a white
+   top-hat); the result is divided by a smooth *envelope* of the grains' plateau level
+   (a large-scale dilation), so the sheet's fall-off and slow brightness changes cancel.
+2. **Segmentation.** A global Otsu threshold of the normalised image (clipped to a sane
+   range) gives the core mask; a lower threshold gives the grains' full extent.
+3. **Splitting touching grains.** Markers are the local maxima of the core mask's Euclidean
+   distance transform (OpenCV); two maxima are merged when the distance transform does not
+   drop between them (an elongated grain or a noisy edge, not two grains). The extent mask
+   is divided among the markers by a watershed of its distance transform
+   (``skimage.segmentation.watershed``).
+4. **Per grain.** Each grain's own plateau level is measured in its core, and the grain is
+   the part of its region above half that level (so bright and dim grains, and blurred
+   edges, are measured alike: the half-level contour of a blurred edge lies on the edge).
+   Centroid, equivalent radius ``sqrt(area / pi)`` and brightness follow.
+
+The measurement functions count grains by centroid in a box fixed in the image or moving
+with the robot, with the robot's dark silhouette excluded from the medium area, and give the
+number density, the area fraction (Delesse: the area fraction of a planar section estimates
+the volume fraction), and ``phi/phi_o = (n/A) / (n_o/A_o)`` against a settled reference.
+
+Coordinates: pixel (row r, column c) has its centre at ``(x, y) = (c, r) / px_per_mm`` mm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+from scipy import ndimage
+from scipy.optimize import curve_fit
+from scipy.spatial import cKDTree
+
+from .errors import RobotrackError
+
+__all__ = [
+    "DETECTION_COLUMNS",
+    "GRAINS_COLUMNS",
+    "MAP_COLUMNS",
+    "SUMMARY_COLUMNS",
+    "Box",
+    "PhiMap",
+    "Robot",
+    "Segmentation",
+    "box_measure",
+    "default_radii_mm",
+    "find_robot",
+    "fit_recovery",
+    "follow_box",
+    "polarity_score",
+    "reference_density",
+    "robot_from_track",
+    "segment_grains",
+    "summarize",
+]
+
+#: Columns of ``detections.csv`` (one row per grain per frame).
+DETECTION_COLUMNS = ["frame", "x_mm", "y_mm", "r_mm", "brightness"]
+#: Columns of ``grains.csv`` (one row per frame).
+GRAINS_COLUMNS = [
+    "frame",
+    "t_s",
+    "n_grains",
+    "medium_area_mm2",
+    "number_density_mm2",
+    "area_fraction",
+    "phi_over_phi_o",
+    "phi",
+    "plane_mm",
+]
+#: Columns of ``phi_map.csv`` (one row per grid cell).
+MAP_COLUMNS = [
+    "x_mm",
+    "y_mm",
+    "n_grains",
+    "medium_area_mm2",
+    "number_density_mm2",
+    "area_fraction",
+    "phi_over_phi_o",
+    "n_frames",
+]
+#: Columns of ``summary.csv`` (one row).
+SUMMARY_COLUMNS = [
+    "n_frames",
+    "plane_mm",
+    "n_grains_mean",
+    "n_grains_std",
+    "medium_area_mm2_mean",
+    "number_density_mm2_mean",
+    "area_fraction_mean",
+    "area_fraction_std",
+    "phi_over_phi_o_mean",
+    "phi_over_phi_o_std",
+    "phi_mean",
+    "phi_std",
+    "phi_area_over_phi_o_mean",
+    "reference_number_density_mm2",
+    "reference_area_fraction",
+    "reference_phi",
+    "robot_found_fraction",
+    "robot_speed_mm_s",
+    "map_frame",
+    "recovery_distance_mm",
+    "recovery_time_s",
+    "recovery_depth",
+    "recovery_plateau",
+]
+
+
+#: Smallest equivalent radius that can be measured at all, pixels (a disc of 1.8 px radius
+#: covers about 10 pixels; anything smaller is noise, dust or a glint).
+_MIN_RADIUS_PX = 1.8
+
+
+def default_radii_mm(config: dict[str, Any]) -> tuple[float, float]:
+    """Default (min, max) section radius, mm, from the config's grain diameters.
+
+    A planar section of a sphere of radius ``R`` cut at height ``z`` has radius
+    ``sqrt(R**2 - z**2)``, smaller than ``R``; caps thinner than half the smallest sphere's
+    radius are rare, dim and too small to be measured, so the lower cut is half the smallest
+    sphere radius. The upper cut leaves 30 % room above the largest sphere radius (soft
+    grains flatten at contacts; blur widens them).
+    """
+    med = config["medium"]
+    return 0.25 * med["grain_diameter_min_mm"], 0.65 * med["grain_diameter_max_mm"]
+
+
+@dataclass
+class Segmentation:
+    """Grains found in one frame.
+
+    Attributes
+    ----------
+    grains : pandas.DataFrame
+        One row per grain: ``x_px``, ``y_px`` (centroid, pixels), ``r_px`` (equivalent
+        radius, pixels), ``area_px`` (pixels), ``brightness`` (plateau level above the dark
+        floor, in the frame's grey levels), ``level`` (plateau level relative to the local
+        envelope, dimensionless).
+    grain_mask : numpy.ndarray of bool
+        Pixels belonging to accepted grains (the half-level area).
+    dark_mask : numpy.ndarray of bool
+        Pixels below the extent threshold (fluid, robot).
+    normalised : numpy.ndarray of float32
+        The illumination-corrected image (grain plateau ~ 1, fluid ~ 0).
+    """
+
+    grains: pd.DataFrame
+    grain_mask: np.ndarray
+    dark_mask: np.ndarray
+    normalised: np.ndarray
+    threshold: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _ellipse(radius: int) -> np.ndarray:
+    radius = max(1, int(radius))
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> np.ndarray:
+    """Illumination-corrected float32 image: dark floor 0, local grain plateau ~1."""
+    f = np.asarray(frame)
+    if f.ndim != 2:
+        raise RobotrackError(f"expected a 2-D grey frame, got shape {f.shape}")
+    f = f.astype(np.float32)
+    if invert:
+        f = float(f.max()) - f
+    s = cv2.GaussianBlur(f, (0, 0), 0.8)
+    h, w = s.shape
+    k = max(1, int(r_max_px // 3))
+    sw, sh = max(1, w // k), max(1, h // k)
+    small = cv2.resize(s, (sw, sh), interpolation=cv2.INTER_AREA) if k > 1 else s
+    rad = max(1, math.ceil(1.3 * r_max_px / k))
+    ker = _ellipse(rad)
+    floor = cv2.dilate(cv2.erode(small, ker, borderType=cv2.BORDER_REFLECT), ker)
+    floor = cv2.GaussianBlur(floor, (0, 0), max(1.0, rad / 2))
+    top = small - floor
+    env = cv2.dilate(top, _ellipse(max(1, math.ceil(2.5 * r_max_px / k))))
+    env = cv2.GaussianBlur(env, (0, 0), max(1.0, 1.5 * rad))
+    if k > 1:
+        floor = cv2.resize(floor, (w, h), interpolation=cv2.INTER_LINEAR)
+        env = cv2.resize(env, (w, h), interpolation=cv2.INTER_LINEAR)
+    good = env[env > 0]
+    eps = max(float(np.percentile(good, 50)) * 0.2 if good.size else 1.0, 1e-6)
+    out = (s - floor) / np.maximum(env, eps)
+    return out.astype(np.float32, copy=False)
+
+
+def _otsu(values: np.ndarray) -> float:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return 0.5
+    v = np.clip(v, -0.5, 1.5)
+    hist, edges = np.histogram(v, bins=256, range=(-0.5, 1.5))
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(hist).astype(float)
+    w1 = w0[-1] - w0
+    m0 = np.cumsum(hist * centres)
+    mt = m0[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (mt * w0 / w0[-1] - m0) ** 2 / (w0 * w1 / w0[-1])
+    between[~np.isfinite(between)] = 0
+    return float(centres[int(np.argmax(between))])
+
+
+def _merge_peaks(
+    pts: np.ndarray, vals: np.ndarray, dist: np.ndarray, r_max_px: float
+) -> np.ndarray:
+    """Indices of peaks kept after merging peaks of one grain."""
+    n = len(pts)
+    if n < 2:
+        return np.arange(n)
+    tree = cKDTree(pts)
+    pairs = tree.query_pairs(2.2 * r_max_px, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.arange(n)
+    i, j = pairs[:, 0], pairs[:, 1]
+    sep = np.hypot(*(pts[i] - pts[j]).T)
+    dmax = np.maximum(vals[i], vals[j])
+    dmin = np.minimum(vals[i], vals[j])
+    close = sep < 0.9 * dmax
+    cand = ~close & (sep < vals[i] + vals[j] + 2.0)
+    merge = close.copy()
+    if np.any(cand):
+        ci, cj = i[cand], j[cand]
+        ts = np.linspace(0.0, 1.0, 9)[1:-1]
+        px = pts[ci, 0, None] + (pts[cj, 0] - pts[ci, 0])[:, None] * ts
+        py = pts[ci, 1, None] + (pts[cj, 1] - pts[ci, 1])[:, None] * ts
+        along = ndimage.map_coordinates(dist, [py.ravel(), px.ravel()], order=1)
+        saddle = along.reshape(px.shape).min(axis=1)
+        merge[np.flatnonzero(cand)] = saddle >= 0.8 * dmin[cand]
+    # each smaller peak joins its largest mergeable neighbour (never transitively through
+    # a small peak: a noise peak at a neck must not join the two grains it touches)
+    mi, mj = i[merge], j[merge]
+    small_first = (vals[mi] < vals[mj]) | ((vals[mi] == vals[mj]) & (mi > mj))
+    child = np.where(small_first, mi, mj)
+    par = np.where(small_first, mj, mi)
+    parent = np.arange(n)
+    best = np.full(n, -np.inf)
+    for c, p in zip(child, par):
+        if vals[p] > best[c]:
+            best[c] = vals[p]
+            parent[c] = p
+    roots = parent.copy()
+    for _ in range(64):
+        nxt = parent[roots]
+        if np.array_equal(nxt, roots):
+            break
+        roots = nxt
+    return np.unique(roots)
+
+
+def segment_grains(
+    frame: np.ndarray,
+    *,
+    px_per_mm: float,
+    min_radius_mm: float,
+    max_radius_mm: float,
+    invert: bool = False,
+    method: str = "watershed",
+) -> Segmentation:
+    """Detect grains (bright discs on a dark field) in one frame.
+
+    Parameters
+    ----------
+    frame : numpy.ndarray
+        2-D grey frame, any integer or float dtype (grey levels).
+    px_per_mm : float
+        Image scale, pixels per mm.
+    min_radius_mm, max_radius_mm : float
+        Smallest and largest equivalent section radius kept, mm.
+    invert : bool
+        Dark grains on a bright field.
+    method : {"watershed"}
+        Splitting of touching grains: distance-transform maxima with a watershed.
+
+    Returns
+    -------
+    Segmentation
+    """
+    if method not in {"watershed"}:
+        raise RobotrackError(f"unknown detection method {method!r} (known: watershed)")
+    if px_per_mm <= 0:
+        raise RobotrackError(f"px_per_mm must be > 0, got {px_per_mm}")
+    if not 0 < min_radius_mm < max_radius_mm:
+        raise RobotrackError(
+            f"need 0 < min radius < max radius, got {min_radius_mm} and {max_radius_mm} mm"
+        )
+    from skimage.segmentation import watershed
+
+    r_min_px = max(_MIN_RADIUS_PX, min_radius_mm * px_per_mm)
+    r_max_px = max(r_min_px + 1.0, max_radius_mm * px_per_mm)
+    n = _normalise(frame, r_max_px, invert)
+    sample = n[:: max(1, n.shape[0] // 256), :: max(1, n.shape[1] // 256)]
+    thr = float(np.clip(_otsu(sample), 0.2, 0.6))
+    low = 0.5 * thr
+    core = (n > thr).astype(np.uint8)
+    extent = n > low
+    dist = cv2.distanceTransform(core, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    m = max(1, round(0.5 * r_min_px))
+    dil = cv2.dilate(dist, _ellipse(m))
+    peaks = ((dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))).astype(np.uint8)
+    npk, plab, _, cents = cv2.connectedComponentsWithStats(peaks, connectivity=8)
+    empty = Segmentation(
+        grains=pd.DataFrame(columns=["x_px", "y_px", "r_px", "area_px", "brightness", "level"]),
+        grain_mask=np.zeros(n.shape, bool),
+        dark_mask=~extent,
+        normalised=n,
+        threshold=thr,
+    )
+    if npk <= 1:
+        return empty
+    cents = cents[1:]
+    ix = np.clip(np.rint(cents[:, 0]).astype(int), 0, n.shape[1] - 1)
+    iy = np.clip(np.rint(cents[:, 1]).astype(int), 0, n.shape[0] - 1)
+    # a plateau's centroid may fall off the plateau (ring shapes): use its max pixel value
+    vals = ndimage.maximum(dist, plab, np.arange(1, npk))
+    vals = np.asarray(vals, float)
+    keep = _merge_peaks(cents, vals, dist, r_max_px)
+    markers = np.zeros(n.shape, np.int32)
+    markers[iy[keep], ix[keep]] = np.arange(1, len(keep) + 1)
+    # markers must lie in the extent mask
+    markers[~extent] = 0
+    dist_ext = cv2.distanceTransform(extent.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    labels = watershed(-dist_ext, markers, mask=extent)
+    nl = len(keep)
+    lab = labels.ravel()
+    nv = n.ravel()
+    inlab = lab > 0
+    # core of each grain: pixels at least half its inscribed radius inside
+    dmax_l = np.zeros(nl + 1)
+    dmax_l[1:] = vals[keep]
+    dflat = dist.ravel()
+    is_core = inlab & (dflat >= 0.5 * dmax_l[lab])
+    cnt_core = np.bincount(lab[is_core], minlength=nl + 1).astype(float)
+    sum_core = np.bincount(lab[is_core], weights=nv[is_core], minlength=nl + 1)
+    level = np.where(cnt_core > 0, sum_core / np.maximum(cnt_core, 1), 0.0)
+    half = inlab & (nv >= 0.5 * level[lab])
+    area = np.bincount(lab[half], minlength=nl + 1).astype(float)
+    rows, cols = np.divmod(np.flatnonzero(half), n.shape[1])
+    sx = np.bincount(lab[half], weights=cols, minlength=nl + 1)
+    sy = np.bincount(lab[half], weights=rows, minlength=nl + 1)
+    fr = np.asarray(frame, np.float32).ravel()
+    if invert:
+        fr = float(fr.max()) - fr
+    sb = np.bincount(lab[is_core], weights=fr[is_core], minlength=nl + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = sx / area
+        y = sy / area
+        bright = sb / np.maximum(cnt_core, 1)
+    r = np.sqrt(area / np.pi)
+    ok = (area > 0) & (r >= r_min_px) & (r <= r_max_px) & (level > 0)
+    ok[0] = False
+    good_ids = np.flatnonzero(ok)
+    accepted = np.zeros(nl + 1, bool)
+    accepted[good_ids] = True
+    grain_mask = (half & accepted[lab]).reshape(n.shape)
+    grains = pd.DataFrame(
+        {
+            "x_px": x[good_ids],
+            "y_px": y[good_ids],
+            "r_px": r[good_ids],
+            "area_px": area[good_ids],
+            "brightness": bright[good_ids],
+            "level": level[good_ids],
+        }
+    )
+    return Segmentation(
+        grains=grains,
+        grain_mask=grain_mask,
+        dark_mask=~extent,
+        normalised=n,
+        threshold=thr,
+        extra={"labels": labels, "core_area": cnt_core, "dmax": dmax_l, "accepted": accepted},
+    )
+
+
+def polarity_score(seg: Segmentation) -> float:
+    """How disc-like the segmented grains are: median solidity (dimensionless, ~1 for discs).
+
+    Solidity is a grain's area over its convex hull's. Round grains score near 1; with the
+    wrong polarity the "grains" are the interstices between the real ones (concave
+    triangles) or the fluid network with the real grains as holes, which score far lower.
+    """
+    from skimage.measure import regionprops
+
+    if len(seg.grains) == 0:
+        return 0.0
+    labels = seg.extra["labels"]
+    accepted = seg.extra["accepted"]
+    lab = np.where(seg.grain_mask, labels, 0)
+    sol = [p.solidity for p in regionprops(lab) if accepted[p.label] and p.area >= 12]
+    return float(np.median(sol)) if sol else 0.0
+
+
+# --------------------------------------------------------------------------- robot
+
+
+@dataclass
+class Robot:
+    """The robot in one frame: head position (mm), heading and silhouette mask."""
+
+    head_mm: tuple[float, float]
+    heading_rad: float
+    mask: np.ndarray | None = None
+
+    @property
+    def axis(self) -> np.ndarray:
+        return np.array([math.cos(self.heading_rad), math.sin(self.heading_rad)])
+
+
+def find_robot(
+    seg: Segmentation,
+    *,
+    px_per_mm: float,
+    body_half_width_mm: float,
+    min_area_mm2: float,
+    previous: Robot | None = None,
+) -> Robot | None:
+    """Find the robot as the largest dark region thick enough to hold its body.
+
+    The dark mask is opened with a disc of 90 % of the body's half width (pixels of fluid
+    between settled grains do not survive, the robot's body does); the largest remaining
+    region of at least ``min_area_mm2`` is the silhouette. The head is the end of its long
+    axis where it is thicker (magnet and neck); with ``previous`` given, the heading keeps
+    the previous frame's sense.
+
+    Returns
+    -------
+    Robot or None
+        ``None`` when no region is large enough.
+    """
+    dark = seg.dark_mask.astype(np.uint8)
+    rad = max(1, int(0.9 * body_half_width_mm * px_per_mm))
+    k = max(1, rad // 4)
+    h, w = dark.shape
+    small = cv2.resize(dark, (max(1, w // k), max(1, h // k)), interpolation=cv2.INTER_AREA)
+    opened = cv2.morphologyEx(small, cv2.MORPH_OPEN, _ellipse(max(1, rad // k)))
+    nlab, lab, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    if nlab <= 1:
+        return None
+    areas = stats[1:, cv2.CC_STAT_AREA] * (k * k) / px_per_mm**2
+    best = int(np.argmax(areas)) + 1
+    if areas[best - 1] < min_area_mm2:
+        return None
+    comp = (lab == best).astype(np.uint8)
+    if k > 1:
+        comp = cv2.resize(comp, (w, h), interpolation=cv2.INTER_NEAREST)
+        comp = cv2.dilate(comp, _ellipse(max(1, k // 2)))
+    mask = comp.astype(bool) & seg.dark_mask
+    ys, xs = np.nonzero(mask)
+    if len(xs) < 10:
+        return None
+    pts = np.column_stack([xs, ys]).astype(float)
+    c = pts.mean(axis=0)
+    cov = np.cov((pts - c).T)
+    evals, evecs = np.linalg.eigh(cov)
+    axis = evecs[:, int(np.argmax(evals))]
+    proj = (pts - c) @ axis
+    lo, hi = proj.min(), proj.max()
+    span = hi - lo
+    thick = proj @ np.zeros(0) if False else None
+    lat = np.abs((pts - c) @ np.array([-axis[1], axis[0]]))
+    end = 0.15 * span
+    near_hi = proj > hi - end
+    near_lo = proj < lo + end
+    # thickness: pixels per unit length near each end
+    th_hi = near_hi.sum() / max(end, 1)
+    th_lo = near_lo.sum() / max(end, 1)
+    del thick, lat
+    if previous is not None:
+        sense = 1.0 if float(axis @ previous.axis) >= 0 else -1.0
+    else:
+        sense = 1.0 if th_hi >= th_lo else -1.0
+    axis = axis * sense
+    proj = (pts - c) @ axis
+    head_px = c + axis * proj.max()
+    return Robot(
+        head_mm=(float(head_px[0] / px_per_mm), float(head_px[1] / px_per_mm)),
+        heading_rad=float(math.atan2(axis[1], axis[0])),
+        mask=mask,
+    )
+
+
+def robot_from_track(track: pd.DataFrame, frame: int) -> Robot | None:
+    """The robot's head and heading in one frame from a back-lit track (``frames.csv``).
+
+    Uses ``head_x_mm``, ``head_y_mm``, ``tail_x_mm``, ``tail_y_mm`` (heading from tail to
+    head); ``None`` when the frame is missing or was not tracked.
+    """
+    row = track[track["frame"] == frame]
+    if row.empty:
+        return None
+    r = row.iloc[0]
+    vals = [r.get(k) for k in ("head_x_mm", "head_y_mm", "tail_x_mm", "tail_y_mm")]
+    if any(v is None or not np.isfinite(v) for v in vals):
+        return None
+    hx, hy, tx, ty = (float(v) for v in vals)
+    return Robot(head_mm=(hx, hy), heading_rad=math.atan2(hy - ty, hx - tx), mask=None)
+
+
+# --------------------------------------------------------------------------- boxes
+
+
+@dataclass
+class Box:
+    """A rectangle in mm: centre, size along/across, rotation (radians from +x)."""
+
+    cx: float
+    cy: float
+    length: float
+    width: float
+    angle: float = 0.0
+
+    @classmethod
+    def from_corners(cls, x0: float, y0: float, x1: float, y1: float) -> Box:
+        x0, x1 = sorted((x0, x1))
+        y0, y1 = sorted((y0, y1))
+        return cls((x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0, 0.0)
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        dx, dy = np.asarray(x) - self.cx, np.asarray(y) - self.cy
+        u = dx * c + dy * s
+        v = -dx * s + dy * c
+        return (np.abs(u) <= self.length / 2) & (np.abs(v) <= self.width / 2)
+
+    def corners(self) -> np.ndarray:
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        u = np.array([-1, 1, 1, -1]) * self.length / 2
+        v = np.array([-1, -1, 1, 1]) * self.width / 2
+        return np.column_stack([self.cx + u * c - v * s, self.cy + u * s + v * c])
+
+    def pixel_mask(self, shape: tuple[int, int], px_per_mm: float) -> np.ndarray:
+        cs = self.corners() * px_per_mm
+        r0 = max(0, int(math.floor(cs[:, 1].min())))
+        r1 = min(shape[0], int(math.ceil(cs[:, 1].max())) + 1)
+        c0 = max(0, int(math.floor(cs[:, 0].min())))
+        c1 = min(shape[1], int(math.ceil(cs[:, 0].max())) + 1)
+        mask = np.zeros(shape, bool)
+        if r0 >= r1 or c0 >= c1:
+            return mask
+        yy, xx = np.mgrid[r0:r1, c0:c1]
+        mask[r0:r1, c0:c1] = self.contains(xx / px_per_mm, yy / px_per_mm)
+        return mask
+
+
+def follow_box(robot: Robot, behind_mm: float, length_mm: float, width_mm: float) -> Box:
+    """A box centred ``behind_mm`` behind the head on the robot's axis, oriented with it."""
+    ax = robot.axis
+    cx = robot.head_mm[0] - behind_mm * ax[0]
+    cy = robot.head_mm[1] - behind_mm * ax[1]
+    return Box(cx, cy, length_mm, width_mm, robot.heading_rad)
+
+
+def box_measure(
+    seg: Segmentation,
+    box_mask: np.ndarray,
+    box: Box,
+    *,
+    px_per_mm: float,
+    robot_mask: np.ndarray | None = None,
+) -> dict[str, float]:
+    """Count, medium area, number density and area fraction of grains in a box.
+
+    Parameters
+    ----------
+    seg : Segmentation
+        Detections of the frame.
+    box_mask : numpy.ndarray of bool
+        The box's pixels (pixel centres inside).
+    box : Box
+        The box (mm), for counting centroids.
+    px_per_mm : float
+        Image scale, pixels per mm.
+    robot_mask : numpy.ndarray of bool, optional
+        The robot's silhouette, excluded from the medium.
+
+    Returns
+    -------
+    dict
+        ``n_grains``, ``medium_area_mm2``, ``number_density_mm2`` (per mm²) and
+        ``area_fraction`` (dimensionless).
+    """
+    medium = box_mask if robot_mask is None else box_mask & ~robot_mask
+    npx = int(medium.sum())
+    area = npx / px_per_mm**2
+    g = seg.grains
+    x = g["x_px"].to_numpy() / px_per_mm
+    y = g["y_px"].to_numpy() / px_per_mm
+    inside = box.contains(x, y)
+    if robot_mask is not None and len(x):
+        ix = np.clip(np.rint(g["x_px"].to_numpy()).astype(int), 0, box_mask.shape[1] - 1)
+        iy = np.clip(np.rint(g["y_px"].to_numpy()).astype(int), 0, box_mask.shape[0] - 1)
+        inside &= ~robot_mask[iy, ix]
+    count = int(inside.sum())
+    frac = float((seg.grain_mask & medium).sum()) / npx if npx else float("nan")
+    return {
+        "n_grains": count,
+        "medium_area_mm2": area,
+        "number_density_mm2": count / area if area > 0 else float("nan"),
+        "area_fraction": frac,
+    }
+
+
+def reference_density(measures: Sequence[dict[str, float]]) -> tuple[float, float]:
+    """Number density (per mm²) and area fraction of a settled reference, pooled over frames
+    (total count over total area; area fractions weighted by area)."""
+    n = sum(m["n_grains"] for m in measures)
+    a = sum(m["medium_area_mm2"] for m in measures)
+    if a <= 0 or n == 0:
+        raise RobotrackError("the reference has no grains in its region")
+    af = sum(m["area_fraction"] * m["medium_area_mm2"] for m in measures) / a
+    return n / a, af
+
+
+# --------------------------------------------------------------------------- maps
+
+
+class PhiMap:
+    """Accumulates counts and medium area on a grid (mm) in the robot's or image's frame.
+
+    Parameters
+    ----------
+    x_range_mm, y_range_mm : (float, float)
+        Extent of the grid, mm (in the robot's frame: x along the heading from the head,
+        negative behind; y across, to the robot's left in image coordinates).
+    cell_mm : float
+        Cell size, mm.
+    """
+
+    def __init__(
+        self, x_range_mm: tuple[float, float], y_range_mm: tuple[float, float], cell_mm: float
+    ) -> None:
+        self.x_edges = np.arange(x_range_mm[0], x_range_mm[1] + 1e-9, cell_mm)
+        self.y_edges = np.arange(y_range_mm[0], y_range_mm[1] + 1e-9, cell_mm)
+        shape = (len(self.y_edges) - 1, len(self.x_edges) - 1)
+        self.count = np.zeros(shape)
+        self.area_px = np.zeros(shape)
+        self.grain_px = np.zeros(shape)
+        self.frames = np.zeros(shape)
+        self.cell = cell_mm
+
+    def _bin(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        iu = np.floor((u - self.x_edges[0]) / self.cell).astype(np.int64)
+        iv = np.floor((v - self.y_edges[0]) / self.cell).astype(np.int64)
+        nx, ny = self.count.shape[1], self.count.shape[0]
+        ok = (iu >= 0) & (iu < nx) & (iv >= 0) & (iv < ny)
+        return np.where(ok, iv * nx + iu, -1)
+
+    def add(
+        self,
+        seg: Segmentation,
+        *,
+        px_per_mm: float,
+        origin_mm: tuple[float, float] = (0.0, 0.0),
+        angle: float = 0.0,
+        robot_mask: np.ndarray | None = None,
+    ) -> None:
+        """Add one frame (origin and angle: the robot's head and heading, or 0)."""
+        c, s = math.cos(angle), math.sin(angle)
+        h, w = seg.grain_mask.shape
+        step = 2
+        yy, xx = np.mgrid[0:h:step, 0:w:step]
+        med = np.ones(xx.shape, bool) if robot_mask is None else ~robot_mask[::step, ::step]
+        dx = xx / px_per_mm - origin_mm[0]
+        dy = yy / px_per_mm - origin_mm[1]
+        idx = self._bin(dx * c + dy * s, -dx * s + dy * c)
+        ok = (idx >= 0) & med
+        size = self.count.size
+        area = np.bincount(idx[ok], minlength=size).astype(float) * step * step
+        gpx = np.bincount(idx[ok & seg.grain_mask[::step, ::step]], minlength=size).astype(float)
+        g = seg.grains
+        gx = g["x_px"].to_numpy() / px_per_mm - origin_mm[0]
+        gy = g["y_px"].to_numpy() / px_per_mm - origin_mm[1]
+        gi = self._bin(gx * c + gy * s, -gx * s + gy * c)
+        cnt = np.bincount(gi[gi >= 0], minlength=size).astype(float)
+        self.area_px += (area * step * step / (step * step)).reshape(self.count.shape)
+        self.grain_px += (gpx * step * step).reshape(self.count.shape)
+        self.count += cnt.reshape(self.count.shape)
+        self.frames += (area > 0).reshape(self.count.shape)
+        self._ppm = px_per_mm
+
+    def table(self, reference_density_mm2: float | None) -> pd.DataFrame:
+        """The map as a table with :data:`MAP_COLUMNS` (one row per cell)."""
+        ppm = getattr(self, "_ppm", 1.0)
+        xc = 0.5 * (self.x_edges[:-1] + self.x_edges[1:])
+        yc = 0.5 * (self.y_edges[:-1] + self.y_edges[1:])
+        X, Y = np.meshgrid(xc, yc)
+        area = self.area_px / ppm**2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dens = np.where(area > 0, self.count / area, np.nan)
+            af = np.where(self.area_px > 0, self.grain_px / self.area_px, np.nan)
+        ratio = (
+            dens / reference_density_mm2 if reference_density_mm2 else np.full_like(dens, np.nan)
+        )
+        return pd.DataFrame(
+            {
+                "x_mm": X.ravel(),
+                "y_mm": Y.ravel(),
+                "n_grains": self.count.ravel(),
+                "medium_area_mm2": area.ravel(),
+                "number_density_mm2": dens.ravel(),
+                "area_fraction": af.ravel(),
+                "phi_over_phi_o": ratio.ravel(),
+                "n_frames": self.frames.ravel().astype(int),
+            }
+        )
+
+
+def _recovery_model(s: np.ndarray, plateau: float, depth: float, ell: float) -> np.ndarray:
+    return plateau - depth * np.exp(-s / ell)
+
+
+def fit_recovery(
+    phi_map: pd.DataFrame,
+    *,
+    band_mm: float,
+    value: str = "phi_over_phi_o",
+    min_area_mm2: float = 1.0,
+) -> dict[str, float]:
+    """Fit the burrow's closing behind the robot: ``v(s) = plateau - depth * exp(-s / l)``.
+
+    Parameters
+    ----------
+    phi_map : pandas.DataFrame
+        A map in the robot's frame (:data:`MAP_COLUMNS`), x negative behind the head.
+    band_mm : float
+        Half width of the band about the robot's axis that is averaged, mm.
+    value : str
+        ``"phi_over_phi_o"`` (count based) or ``"area_fraction"``.
+    min_area_mm2 : float
+        Least medium area of a distance bin to use it, mm².
+
+    Returns
+    -------
+    dict
+        ``recovery_distance_mm`` (``l``), ``recovery_depth``, ``recovery_plateau``; NaN when
+        the profile cannot be fitted.
+    """
+    nan = {
+        "recovery_distance_mm": float("nan"),
+        "recovery_depth": float("nan"),
+        "recovery_plateau": float("nan"),
+    }
+    m = phi_map[(phi_map["x_mm"] < 0) & (phi_map["y_mm"].abs() <= band_mm)]
+    if m.empty:
+        return nan
+    if value == "phi_over_phi_o":
+        if m["phi_over_phi_o"].isna().all():
+            return nan
+        ref = (m["number_density_mm2"] / m["phi_over_phi_o"]).dropna()
+        ref = float(ref.iloc[0]) if len(ref) else float("nan")
+        grp = m.groupby("x_mm").agg(n=("n_grains", "sum"), a=("medium_area_mm2", "sum"))
+        grp = grp[grp["a"] >= min_area_mm2]
+        prof = grp["n"] / grp["a"] / ref
+    else:
+        m = m.assign(g=m["area_fraction"] * m["medium_area_mm2"])
+        grp = m.groupby("x_mm").agg(g=("g", "sum"), a=("medium_area_mm2", "sum"))
+        grp = grp[grp["a"] >= min_area_mm2]
+        prof = grp["g"] / grp["a"]
+    prof = prof.dropna()
+    if len(prof) < 4:
+        return nan
+    s = -prof.index.to_numpy(float)
+    v = prof.to_numpy(float)
+    p0 = [float(np.median(v[s >= np.median(s)])), max(1e-3, float(v.max() - v.min())), 5.0]
+    try:
+        popt, _ = curve_fit(
+            _recovery_model,
+            s,
+            v,
+            p0=p0,
+            bounds=([0.0, 0.0, 0.05], [10.0, 10.0, 1e3]),
+            maxfev=5000,
+        )
+    except (RuntimeError, ValueError):
+        return nan
+    return {
+        "recovery_distance_mm": float(popt[2]),
+        "recovery_depth": float(popt[1]),
+        "recovery_plateau": float(popt[0]),
+    }
+
+
+def summarize(
+    series: pd.DataFrame,
+    *,
+    plane_mm: float | None,
+    reference: tuple[float, float] | None,
+    reference_phi: float,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One summary row (:data:`SUMMARY_COLUMNS`) from the per-frame series."""
+
+    def stat(col: str, fn: str) -> float:
+        v = series[col].dropna() if col in series else pd.Series(dtype=float)
+        if v.empty:
+            return float("nan")
+        return float(v.mean()) if fn == "mean" else float(v.std(ddof=1)) if len(v) > 1 else 0.0
+
+    row: dict[str, Any] = {
+        "n_frames": len(series),
+        "plane_mm": plane_mm,
+        "n_grains_mean": stat("n_grains", "mean"),
+        "n_grains_std": stat("n_grains", "std"),
+        "medium_area_mm2_mean": stat("medium_area_mm2", "mean"),
+        "number_density_mm2_mean": stat("number_density_mm2", "mean"),
+        "area_fraction_mean": stat("area_fraction", "mean"),
+        "area_fraction_std": stat("area_fraction", "std"),
+        "phi_over_phi_o_mean": stat("phi_over_phi_o", "mean"),
+        "phi_over_phi_o_std": stat("phi_over_phi_o", "std"),
+        "phi_mean": stat("phi", "mean"),
+        "phi_std": stat("phi", "std"),
+        "phi_area_over_phi_o_mean": (
+            stat("area_fraction", "mean") / reference[1] if reference else float("nan")
+        ),
+        "reference_number_density_mm2": reference[0] if reference else float("nan"),
+        "reference_area_fraction": reference[1] if reference else float("nan"),
+        "reference_phi": reference_phi,
+    }
+    row.update(extra or {})
+    return row
