@@ -397,16 +397,23 @@ def test_campaign_figures_and_report(tmp_path, rng, cfg):
     manifest = _campaign(tmp_path, rng, corrupt=True)
     runs = batch.read_manifest(manifest, config=cfg)
     out = tmp_path / "out"
-    res = batch.run_batch(runs, out, config=cfg, executor="serial", runners=FAKE, figures=True)
-    assert res.figure_errors == []
+    stages = {k: v for k, v in FAKE.items() if k != "fit"}  # the real fit on the fake metrics
+    res = batch.run_batch(runs, out, config=cfg, executor="serial", runners=stages, figures=True)
+    assert res.figure_errors == [] and res.fit_error == ""
     names = sorted(p.name for p in (out / "figures").iterdir())
     assert names == [
         "fig3_vs_B.png",
         "fig3_vs_f.png",
         "fig4e_phi_planes.png",
+        "fig5_reynolds.png",
+        "fig7_forces.png",
+        "fig8_speeds.png",
         "shapes_hb0.png",
         "shapes_hb1.png",
     ]
+    fit = pd.read_csv(out / "fit" / "fit.csv")
+    assert sorted(fit["h_b_cm"]) == [0.0, 1.0]
+    assert "fit/fit.csv" in (out / "report.html").read_text()
     html = (out / "report.html").read_text()
     for name in names:
         assert f"src='figures/{name}'" in html

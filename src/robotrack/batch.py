@@ -28,6 +28,7 @@ import csv
 import gc
 import hashlib
 import importlib
+import inspect
 import json
 import math
 import os
@@ -1201,6 +1202,7 @@ def _fit(
     config: Mapping[str, Any],
     figures: bool,
     runner: str | Callable[..., Any],
+    log: Callable[[str], None] | None = None,
 ) -> tuple[str, bool]:
     """Run the fit on the ok back-lit rows; returns (error, ran)."""
     rows = summary[(summary["kind"] == "backlit") & (summary["status"] == "ok")]
@@ -1210,10 +1212,18 @@ def _fit(
     try:
         if fit_dir.exists():
             shutil.rmtree(fit_dir)
-        _resolve(runner)(rows.reset_index(drop=True), fit_dir, config=config, figures=figures)
+        func = _resolve(runner)
+        kwargs: dict[str, Any] = {"config": config, "figures": figures}
+        if "warn" in inspect.signature(func).parameters:
+            kwargs["warn"] = (lambda msg: log(f"fit: {msg}")) if log is not None else _ignore
+        func(rows.reset_index(drop=True), fit_dir, **kwargs)
     except Exception as exc:  # the tables and report are still written
         return _reason(exc), False
     return "", True
+
+
+def _ignore(_: str) -> None:
+    pass
 
 
 def _log(log: Callable[[str], None] | None, text: str) -> None:
@@ -1298,7 +1308,7 @@ def run_batch(
     planes = aggregate_planes(summary)
     write_csv(planes, out / "planes.csv", columns=PLANES_COLUMNS)
     _log(log, "fitting the force model ...")
-    fit_error, fit_ran = _fit(summary, out, config, figures, names["fit"])
+    fit_error, fit_ran = _fit(summary, out, config, figures, names["fit"], log)
     if fit_error:
         _log(log, f"fit failed: {fit_error}")
     figure_errors: list[str] = []

@@ -41,6 +41,10 @@ _CAPTIONS = {
     "(mean ± std over trials).",
     "fig4e_phi_planes": "Fig. 4e: φ/φ_o in the robot's plane and above it, for each bed depth "
     "(mean ± std over runs).",
+    "fig5_reynolds": "Fig. 5: Reynolds numbers of the head and the body against f for each bed.",
+    "fig7_forces": "Fig. 7: thrust and the drag components against f for each bed.",
+    "fig8_speeds": "Fig. 8: measured and model speeds U_r against f for each bed "
+    "(φ fitted per bed).",
 }
 
 

@@ -118,7 +118,7 @@ def plot_phi_planes(summary: pd.DataFrame, *, ax: Any = None) -> Any:
     if "status" in df:
         df = df[df["status"] == "ok"]
     planes = sorted(df["plane_mm"].unique())
-    width = 0.15 * (len(planes) - 1) if len(planes) > 1 else 0.0
+    width = 0.12 if len(planes) > 1 else 0.0
     for i, plane in enumerate(planes):
         g = df[df["plane_mm"] == plane].groupby("h_b_cm")["phi_over_phi_o_mean"]
         mean, std = g.mean(), g.std(ddof=1).fillna(0.0)
@@ -132,6 +132,10 @@ def plot_phi_planes(summary: pd.DataFrame, *, ax: Any = None) -> Any:
             capsize=3,
             label="robot's plane" if plane == 0 else f"{plane:g} mm above",
         )
+    beds = sorted(df["h_b_cm"].unique())
+    if beds:
+        ax.set_xticks(beds)
+        ax.set_xlim(min(beds) - 0.6, max(beds) + 0.6)
     ax.axhline(1.0, color="0.4", linestyle="--", linewidth=1, label=r"settled bed $\phi_o$")
     ax.set_xlabel("bed depth $h_b$ (cm)")
     ax.set_ylabel(r"$\phi/\phi_o$")
