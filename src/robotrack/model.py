@@ -573,8 +573,7 @@ def _model_speed(f, A_mm, v_mm, phi, mu, p) -> NDArray[np.float64]:
         root = 2.0 * e / (alpha + np.sqrt(alpha**2 + 4.0 * c * np.where(e > 0, e, 0.0)))
         U = np.where(e > 0, root, 0.0) / _MM
     bad = np.isnan(e) | np.isnan(c) | np.isnan(alpha) | np.isnan(v)
-    U = np.where(bad, np.nan, U)
-    return np.where(np.isnan(U) | np.isfinite(U), U, 0.0)
+    return np.where(bad, np.nan, U)
 
 
 # --------------------------------------------------------------------------------------------
