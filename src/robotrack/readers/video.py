@@ -1,0 +1,121 @@
+"""Video files (.avi, .mp4, .mov, ...) read through OpenCV, converted to grayscale."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import RobotrackError
+from ._base import Recording
+
+__all__ = ["VideoRecording"]
+
+# Forward gaps up to this many frames are skipped with grab() instead of a (slow,
+# sometimes inexact) seek.
+_MAX_GRAB_GAP = 64
+
+
+def _to_gray(frame: np.ndarray) -> np.ndarray:
+    if frame.ndim == 2:
+        return frame
+    if frame.shape[2] == 4:
+        return cv2.cvtColor(frame, cv2.COLOR_BGRA2GRAY)
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+
+
+class VideoRecording(Recording):
+    """A video container opened with :class:`cv2.VideoCapture`.
+
+    The frame count from the container (``CAP_PROP_FRAME_COUNT``) is checked by decoding the
+    last frame and probing one past it; when it is wrong the frames are counted by grabbing
+    (no decoding) through the file once. Random access seeks; forward steps and iteration
+    read sequentially.
+    """
+
+    format = "video"
+
+    def __init__(self, path: str | os.PathLike, *, fps: float | None = None) -> None:
+        path = Path(path)
+        self._cap = None
+        cap = cv2.VideoCapture(str(path))
+        if not cap.isOpened():
+            raise RobotrackError("cannot open the video (unknown codec or corrupt file)", path=path)
+        self._cap = cap
+        self._pos = 0  # index of the frame the next cap.read() returns
+        ok, first = cap.read()
+        if not ok or first is None:
+            self._close_source()
+            raise RobotrackError("the video has no readable frames", path=path)
+        self._pos = 1
+        first = _to_gray(first)
+        n = self._count_frames(int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0))
+        container_fps = float(cap.get(cv2.CAP_PROP_FPS) or 0) or None
+        fourcc = int(cap.get(cv2.CAP_PROP_FOURCC) or 0)
+        codec = "".join(chr((fourcc >> 8 * k) & 0xFF) for k in range(4)).strip("\0 ")
+        metadata = {
+            "codec": codec or None,
+            "container_frame_count": int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0),
+            "container_fps": container_fps,
+        }
+        super().__init__(
+            path,
+            n_frames=n,
+            frame_shape=first.shape[:2],
+            dtype=first.dtype,
+            bit_depth=8 * first.dtype.itemsize,
+            fps=fps if fps is not None else container_fps,
+            metadata=metadata,
+        )
+
+    def _seek(self, index: int) -> None:
+        if index == self._pos:
+            return
+        if self._pos >= 0 and 0 < index - self._pos <= _MAX_GRAB_GAP:
+            while self._pos < index:
+                if not self._cap.grab():
+                    break
+                self._pos += 1
+            return
+        self._cap.set(cv2.CAP_PROP_POS_FRAMES, index)
+        self._pos = index
+
+    def _count_frames(self, claimed: int) -> int:
+        cap = self._cap
+        if claimed > 0:
+            self._seek(claimed - 1)
+            ok, _ = cap.read()
+            if ok:
+                extra = 0
+                while cap.grab():  # container under-reports: count the rest
+                    extra += 1
+                self._pos = -1
+                return claimed + extra
+        # the claim is wrong (or absent): count by grabbing from the start
+        cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+        n = 0
+        while cap.grab():
+            n += 1
+        self._pos = -1
+        return n
+
+    def _read(self, index: int) -> np.ndarray:
+        self._seek(index)
+        ok, frame = self._cap.read()
+        if not ok or frame is None:
+            self._pos = -1
+            raise RobotrackError(f"cannot decode frame {index} of the video", path=self.path)
+        self._pos = index + 1
+        return _to_gray(frame)
+
+    def _iter_indices(self, indices: range) -> Iterator[np.ndarray]:
+        for i in indices:
+            yield self._read(i)  # sequential: _seek() grabs forward, never seeks back
+
+    def _close_source(self) -> None:
+        if getattr(self, "_cap", None) is not None:
+            self._cap.release()
+            self._cap = None
