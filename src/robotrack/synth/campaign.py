@@ -6,7 +6,7 @@ Back-lit runs (480 x 240 px at 6 px/mm): f = 3, 6, 12 Hz in water (h_b = 0) and 
 1-cm bed (h_b = 1), two trials at 6 Hz in each, and a below-onset run at 1 Hz that
 oscillates without advancing; B_o = 4 mT throughout. Strokes follow the paper's trends:
 the tail amplitude falls with f (6 -> 3 mm in water, lower in the bed), the phase velocity
-is nearly independent of f (about 160-250 mm/s), the rigid share of the stroke is large at
+is nearly independent of f (about 120-250 mm/s), the rigid share of the stroke is large at
 low f. The speed of each run is the force-balance model's
 (:func:`robotrack.model.model_speed`) for the run's *truth* A_r and v_phi, with phi = 0 in
 water and phi = 0.53 in the bed (the paper's fitted value), so that fitting the campaign
@@ -53,7 +53,7 @@ _B_MT = 4.0
 _MAX_TRAVEL_MM = 36.0  # keep the run in the 80 x 40 mm field of view
 #: (h_b_cm, f_Hz) -> tail amplitude A_r (mm), phase velocity (mm/s), rigid share
 _STROKES = {
-    (0, 1.0): (6.0, 150.0, 0.6),
+    (0, 1.0): (6.0, 60.0, 0.6),
     (0, 3.0): (5.5, 170.0, 0.3),
     (0, 6.0): (4.5, 200.0, 0.1),
     (0, 12.0): (3.0, 250.0, 0.0),

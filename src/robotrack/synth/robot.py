@@ -215,7 +215,7 @@ def _swimming_axis(shapes: np.ndarray) -> tuple[np.ndarray, float, bool]:
     if dist > 1e-6:
         return disp / dist, dist, True
     acc = np.zeros(2)
-    for shape in shapes:
+    for shape in shapes[:-1]:  # the last sample repeats the first phase
         _, v = _tls_direction(shape)
         if np.dot(v, shape[0] - shape[-1]) < 0:
             v = -v
