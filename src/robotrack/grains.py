@@ -144,8 +144,8 @@ class Segmentation:
     ----------
     grains : pandas.DataFrame
         One row per grain: ``x_px``, ``y_px`` (centroid, pixels), ``r_px`` (equivalent
-        radius, pixels), ``area_px`` (pixels), ``brightness`` (plateau level above the dark
-        floor, in the frame's grey levels), ``level`` (plateau level relative to the local
+        radius, pixels), ``area_px`` (pixels), ``brightness`` (mean grey level of the
+        grain's core in the input frame, the frame's own units), ``level`` (plateau level relative to the local
         envelope, dimensionless).
     grain_mask : numpy.ndarray of bool
         Pixels belonging to accepted grains (the half-level area).
@@ -261,6 +261,46 @@ def _merge_peaks(
     return np.unique(roots)
 
 
+_METHODS = {"seeded", "watershed"}
+
+
+def _apollonius_labels(
+    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, d: np.ndarray, extent: np.ndarray
+) -> np.ndarray:
+    """Divide the extent mask among grains by the nearest seed disc (OpenCV, one pass).
+
+    Each grain's seed is a disc at its marker, of its inscribed radius less a constant; a
+    pixel goes to the seed whose edge is nearest. With a constant offset the boundary
+    between two touching discs of any sizes passes through their contact point (an
+    additively weighted Voronoi diagram), so polydisperse neighbours are split where they
+    touch, not half way between their centres. Pixels farther than the offset plus a few
+    pixels from every seed stay unassigned.
+    """
+    offset = 2.5
+    ids = np.zeros(shape, np.int32)
+    xi = np.rint(np.asarray(x) * 16).astype(int).tolist()
+    yi = np.rint(np.asarray(y) * 16).astype(int).tolist()
+    ri = np.rint(np.maximum(np.asarray(d) - offset, 0.0) * 16).astype(int).tolist()
+    for k, (cx, cy, rr) in enumerate(zip(xi, yi, ri)):
+        cv2.circle(ids, (cx, cy), rr, k + 1, -1, lineType=cv2.LINE_8, shift=4)
+    seeds = np.where(ids == 0, np.uint8(255), np.uint8(0))
+    zero = ids.ravel() != 0
+    if not np.any(zero):
+        return np.zeros(shape, np.int32)
+    dist, lab = cv2.distanceTransformWithLabels(
+        seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    lut = np.concatenate([[0], ids.ravel()[zero]]).astype(np.int32)
+    reach = np.concatenate([[0.0], offset + 3.0 + 0.25 * np.asarray(d)]).astype(np.float32)
+    where = np.flatnonzero(extent.ravel())
+    lw = lut[lab.ravel()[where]]
+    lw[dist.ravel()[where] > reach[lw]] = 0
+    labels = np.zeros(extent.size, np.int32)
+    labels[where] = lw
+    labels = labels.reshape(shape)
+    return labels
+
+
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -268,7 +308,7 @@ def segment_grains(
     min_radius_mm: float,
     max_radius_mm: float,
     invert: bool = False,
-    method: str = "watershed",
+    method: str = "seeded",
 ) -> Segmentation:
     """Detect grains (bright discs on a dark field) in one frame.
 
@@ -282,23 +322,25 @@ def segment_grains(
         Smallest and largest equivalent section radius kept, mm.
     invert : bool
         Dark grains on a bright field.
-    method : {"watershed"}
-        Splitting of touching grains: distance-transform maxima with a watershed.
+    method : {"seeded", "watershed"}
+        Division of touching grains among their markers: ``"seeded"`` (default) gives each
+        pixel to the nearest seed disc (one OpenCV distance transform, exact for touching
+        discs, fast); ``"watershed"`` floods the extent mask's distance transform
+        (``skimage.segmentation.watershed``; follows irregular necks, slower).
 
     Returns
     -------
     Segmentation
     """
-    if method not in {"watershed"}:
-        raise RobotrackError(f"unknown detection method {method!r} (known: watershed)")
+    if method not in _METHODS:
+        known = ", ".join(sorted(_METHODS))
+        raise RobotrackError(f"unknown detection method {method!r} (known: {known})")
     if px_per_mm <= 0:
         raise RobotrackError(f"px_per_mm must be > 0, got {px_per_mm}")
     if not 0 < min_radius_mm < max_radius_mm:
         raise RobotrackError(
             f"need 0 < min radius < max radius, got {min_radius_mm} and {max_radius_mm} mm"
         )
-    from skimage.segmentation import watershed
-
     r_min_px = max(_MIN_RADIUS_PX, min_radius_mm * px_per_mm)
     r_max_px = max(r_min_px + 1.0, max_radius_mm * px_per_mm)
     n = _normalise(frame, r_max_px, invert)
@@ -307,11 +349,14 @@ def segment_grains(
     low = 0.5 * thr
     core = (n > thr).astype(np.uint8)
     extent = n > low
-    dist = cv2.distanceTransform(core, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    m = max(1, round(0.5 * r_min_px))
+    dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
+    m = max(2, round(0.5 * r_min_px))
     dil = cv2.dilate(dist, _ellipse(m))
     peaks = ((dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))).astype(np.uint8)
-    npk, plab, _, cents = cv2.connectedComponentsWithStats(peaks, connectivity=8)
+    # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
+    # merged below, never joined by connectivity, which can chain a neck to a grain)
+    py_, px_ = np.nonzero(peaks)
+    npk = len(px_) + 1
     empty = Segmentation(
         grains=pd.DataFrame(columns=["x_px", "y_px", "r_px", "area_px", "brightness", "level"]),
         grain_mask=np.zeros(n.shape, bool),
@@ -321,40 +366,43 @@ def segment_grains(
     )
     if npk <= 1:
         return empty
-    cents = cents[1:]
-    ix = np.clip(np.rint(cents[:, 0]).astype(int), 0, n.shape[1] - 1)
-    iy = np.clip(np.rint(cents[:, 1]).astype(int), 0, n.shape[0] - 1)
-    # a plateau's centroid may fall off the plateau (ring shapes): use its max pixel value
-    vals = ndimage.maximum(dist, plab, np.arange(1, npk))
-    vals = np.asarray(vals, float)
+    cents = np.column_stack([px_, py_]).astype(float)
+    ix, iy = px_, py_
+    vals = dist[py_, px_].astype(float)
     keep = _merge_peaks(cents, vals, dist, r_max_px)
-    markers = np.zeros(n.shape, np.int32)
-    markers[iy[keep], ix[keep]] = np.arange(1, len(keep) + 1)
-    # markers must lie in the extent mask
-    markers[~extent] = 0
-    dist_ext = cv2.distanceTransform(extent.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    labels = watershed(-dist_ext, markers, mask=extent)
     nl = len(keep)
-    lab = labels.ravel()
-    nv = n.ravel()
-    inlab = lab > 0
-    # core of each grain: pixels at least half its inscribed radius inside
+    kx, ky, kd = cents[keep, 0], cents[keep, 1], vals[keep]
+    if method == "watershed":
+        from skimage.segmentation import watershed
+
+        markers = np.zeros(n.shape, np.int32)
+        markers[iy[keep], ix[keep]] = np.arange(1, nl + 1)
+        markers[~extent] = 0  # markers must lie in the extent mask
+        dist_ext = cv2.distanceTransform(extent.astype(np.uint8), cv2.DIST_L2, 5)
+        labels = watershed(-dist_ext, markers, mask=extent)
+    else:
+        labels = _apollonius_labels(n.shape, kx, ky, kd, extent)
+    # per-grain sums over the labelled pixels only (compressed arrays: fast)
+    flat = np.flatnonzero(labels.ravel())
+    lab = labels.ravel()[flat]
+    nv = n.ravel()[flat]
     dmax_l = np.zeros(nl + 1)
-    dmax_l[1:] = vals[keep]
-    dflat = dist.ravel()
-    is_core = inlab & (dflat >= 0.5 * dmax_l[lab])
-    cnt_core = np.bincount(lab[is_core], minlength=nl + 1).astype(float)
-    sum_core = np.bincount(lab[is_core], weights=nv[is_core], minlength=nl + 1)
+    dmax_l[1:] = kd
+    # core of each grain: pixels at least half its inscribed radius inside
+    is_core = dist.ravel()[flat] >= 0.5 * dmax_l[lab]
+    lc = lab[is_core]
+    cnt_core = np.bincount(lc, minlength=nl + 1).astype(float)
+    sum_core = np.bincount(lc, weights=nv[is_core], minlength=nl + 1)
     level = np.where(cnt_core > 0, sum_core / np.maximum(cnt_core, 1), 0.0)
-    half = inlab & (nv >= 0.5 * level[lab])
-    area = np.bincount(lab[half], minlength=nl + 1).astype(float)
-    rows, cols = np.divmod(np.flatnonzero(half), n.shape[1])
-    sx = np.bincount(lab[half], weights=cols, minlength=nl + 1)
-    sy = np.bincount(lab[half], weights=rows, minlength=nl + 1)
-    fr = np.asarray(frame, np.float32).ravel()
-    if invert:
-        fr = float(fr.max()) - fr
-    sb = np.bincount(lab[is_core], weights=fr[is_core], minlength=nl + 1)
+    half = nv >= 0.5 * level[lab]
+    lh = lab[half]
+    fh = flat[half]
+    area = np.bincount(lh, minlength=nl + 1).astype(float)
+    rows, cols = np.divmod(fh, n.shape[1])
+    sx = np.bincount(lh, weights=cols, minlength=nl + 1)
+    sy = np.bincount(lh, weights=rows, minlength=nl + 1)
+    fr = np.asarray(frame).ravel()[flat[is_core]].astype(np.float64)
+    sb = np.bincount(lc, weights=fr, minlength=nl + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         x = sx / area
         y = sy / area
@@ -365,7 +413,9 @@ def segment_grains(
     good_ids = np.flatnonzero(ok)
     accepted = np.zeros(nl + 1, bool)
     accepted[good_ids] = True
-    grain_mask = (half & accepted[lab]).reshape(n.shape)
+    grain_mask = np.zeros(n.size, bool)
+    grain_mask[fh[accepted[lh]]] = True
+    grain_mask = grain_mask.reshape(n.shape)
     grains = pd.DataFrame(
         {
             "x_px": x[good_ids],
