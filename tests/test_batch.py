@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +56,7 @@ def fake_track(
     frames = _load(recording)
     if os.environ.get("ROBOTRACK_TEST_INTERRUPT") == Path(out_dir).name:
         raise KeyboardInterrupt
+    time.sleep(float(os.environ.get("ROBOTRACK_TEST_SLOW_S", "0")))
     _count(out_dir, Path(out_dir).name)
     n, h, w = frames.shape
     fps = fps or 100.0
@@ -465,3 +470,55 @@ def test_plot_functions_return_axes(tmp_path, rng, cfg):
     ax = campaign.plot_shape_overlay(cl, f_Hz=5.0, n_shapes=8)
     assert len(ax.get_lines()) == 16
     plt.close("all")
+
+
+_DRIVER = """
+import sys
+sys.path.insert(0, {tests!r})
+import test_batch
+from robotrack import batch
+batch.DEFAULT_RUNNERS.update(test_batch.FAKE)
+from robotrack.cli import main
+if __name__ == "__main__":
+    main(sys.argv[1:])
+"""
+
+
+@pytest.mark.parametrize(("executor", "sig"), [("serial", "SIGKILL"), ("process", "SIGTERM")])
+def test_killed_batch_subprocess_leaves_no_ragged_csv_and_resumes(tmp_path, rng, executor, sig):
+    manifest = _campaign(tmp_path, rng)
+    out = tmp_path / "out"
+    driver = tmp_path / "driver.py"
+    driver.write_text(_DRIVER.format(tests=os.fspath(Path(__file__).parent)))
+    args = [sys.executable, os.fspath(driver), "batch", os.fspath(manifest), "--out",
+            os.fspath(out), "--executor", executor, "-j", "2", "--no-figures", "-q"]  # fmt: skip
+    env = dict(os.environ, ROBOTRACK_TEST_SLOW_S="0.25")
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 40
+    while len(list(out.glob("runs/*/done.json"))) < 3 and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode != 0
+    if sig == "SIGTERM":
+        assert proc.returncode == 130, err.decode()
+    time.sleep(0.5)  # no worker may outlive the batch and go on writing
+    finished = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/done.json")}
+    calls = (out / "calls.log").read_text().split()
+    assert 3 <= len(finished) < 10
+    assert not (out / "summary.csv").exists()
+    for csv_path in out.rglob("*.csv"):  # whatever is there is whole
+        pd.read_csv(csv_path)
+    time.sleep(0.3)
+    assert (out / "calls.log").read_text().split() == calls
+
+    res = subprocess.run(args, env=os.environ, capture_output=True, timeout=60)
+    assert res.returncode == 0, res.stderr.decode()
+    redone = (out / "calls.log").read_text().split()[len(calls) :]
+    assert not set(redone) & set(finished)
+    assert len(redone) == 10 - len(finished)
+    assert {p.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/done.json")
+            if p.parent.name in finished} == finished  # fmt: skip
+    _ragged_free(out)
+    assert (out / "report.html").is_file()

@@ -941,6 +941,10 @@ def _execute_process(tasks: Sequence[dict[str, Any]], jobs: int) -> Iterator[dic
                     else:
                         retry.append(task)
         except BaseException:
+            # interrupted (Ctrl-C, SIGTERM) or the consumer stopped: stop the workers now;
+            # their unfinished runs have no done.json and are redone on the next batch
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown(wait=True)

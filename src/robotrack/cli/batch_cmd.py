@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -168,6 +169,14 @@ def command(
             f"({executor}{'' if executor == 'serial' else f', {jobs or os.cpu_count()} workers'})",
             err=True,
         )
+
+    def _terminated(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt  # clean up like Ctrl-C: stop the workers, exit 130
+
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminated)
+    except ValueError:  # not the main thread: leave signals alone
+        previous = None
     try:
         result = run_batch(
             runs,
@@ -183,6 +192,8 @@ def command(
             source=source,
         )
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         progress.close()
     if result.n_error:
         click.echo(f"robotrack: {result.n_error} of {len(runs)} runs failed:", err=True)
