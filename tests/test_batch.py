@@ -24,9 +24,8 @@ from robotrack import RobotrackError, batch, load_config
 from robotrack.cli import cli
 from robotrack.report import write_csv, write_json
 
-# Metrics of the fake stages are computed from the recording's pixels, so identical inputs
-# must give identical numbers whatever the executor: compared exactly.
-FLOAT_TOL = 0.0
+# Aggregates (mean, std over trials) against pandas on the same rows: float round-off only.
+AGG_TOL = 1e-12
 
 HERE = "test_batch"
 FAKE = {
@@ -288,8 +287,8 @@ def test_corrupt_recording_fails_alone(tmp_path, rng, cfg):
     row = cond[(cond.h_b_cm == 1) & (cond.B_mT == 4)].iloc[0]
     assert (row["n_trials"], row["n_failed"]) == (2, 1)
     ok = summary[(summary.h_b_cm == 1) & (summary.B_mT == 4) & (summary.status == "ok")]
-    assert abs(row["A_r_mm_mean"] - ok["A_r_mm"].mean()) <= 1e-12
-    assert abs(row["A_r_mm_std"] - ok["A_r_mm"].std(ddof=1)) <= 1e-12
+    assert abs(row["A_r_mm_mean"] - ok["A_r_mm"].mean()) <= AGG_TOL
+    assert abs(row["A_r_mm_std"] - ok["A_r_mm"].std(ddof=1)) <= AGG_TOL
     planes = pd.read_csv(out / "planes.csv")
     assert sorted(planes["plane_mm"]) == [0, 5]
     assert (out / "fit" / "fit.csv").is_file()
@@ -522,3 +521,57 @@ def test_killed_batch_subprocess_leaves_no_ragged_csv_and_resumes(tmp_path, rng,
             if p.parent.name in finished} == finished  # fmt: skip
     _ragged_free(out)
     assert (out / "report.html").is_file()
+
+
+def _real_stages() -> None:
+    from robotrack.cli import grains_cmd, track_cmd
+
+    if not (hasattr(track_cmd, "run_track") and hasattr(grains_cmd, "run_grains")):
+        pytest.skip("the track/grains stages are not in this checkout yet")
+
+
+def test_real_stages_end_to_end(tmp_path):
+    """The real track, grains and fit stages on tiny renders, through the CLI with 2 workers."""
+    _real_stages()
+    from robotrack import synth
+
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    lines = ["path,kind,h_b_cm,f_Hz,B_mT,trial,plane_mm,fps,px_per_mm,roi_mm,reference"]
+    truth = {}
+    for trial, amp in ((1, 3.0), (2, 3.2)):
+        name = f"hb0cm_f5Hz_B4mT_t{trial}.avi"
+        result = synth.render_robot(
+            n_frames=60, fps=100.0, px_per_mm=5.0, width=240, height=112, f_hz=5.0,
+            amplitude_mm=amp, wavelength_mm=40.0, speed_mm_s=10.0, seed=trial,
+        )  # fmt: skip
+        synth.write_synth(result, rec / name)
+        truth[f"rec/{name}"] = result.truth
+        lines.append(f"rec/{name},backlit,0,5,4,{trial},0,100,5,,")
+    settled = dict(n_frames=4, px_per_mm=8.0, width=200, height=104, robot=False, burrow=False)
+    synth.write_synth(synth.render_grains(**settled, seed=5), rec / "reference.tif")
+    synth.write_synth(synth.render_grains(**settled, phi=0.5, seed=6), rec / "laser.tif")
+    lines.append("rec/laser.tif,laser,1,5,4,1,0,100,8,2 2 20 10,rec/reference.tif")
+    good = (rec / "hb0cm_f5Hz_B4mT_t1.avi").read_bytes()
+    (rec / "truncated.avi").write_bytes(good[: len(good) // 50])
+    lines.append("rec/truncated.avi,backlit,0,5,4,3,0,100,5,,")
+    manifest = tmp_path / "manifest.csv"
+    manifest.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    res = CliRunner().invoke(
+        cli, ["batch", str(manifest), "--out", str(out), "-j", "2", "--no-figures", "-q"]
+    )
+    assert res.exit_code == 1, res.output
+    summary = pd.read_csv(out / "summary.csv").set_index("path")
+    assert summary.loc["rec/truncated.avi", "status"] == "error"
+    assert summary.loc["rec/truncated.avi", "error"]
+    for path in truth:
+        assert summary.loc[path, "status"] == "ok", summary.loc[path, "error"]
+        assert summary.loc[path, "A_r_mm"] > 0 and summary.loc[path, "n_tracked"] > 0
+        assert (out / "runs" / summary.loc[path, "run_id"] / "centerlines.csv").is_file()
+    laser = summary.loc["rec/laser.tif"]
+    assert laser["status"] == "ok", laser["error"]
+    assert 0 < laser["phi_over_phi_o_mean"] < 1.2
+    cond = pd.read_csv(out / "conditions.csv")
+    assert cond["n_trials"].tolist() == [2] and cond["n_failed"].tolist() == [1]
+    assert (out / "fit" / "fit.csv").is_file() and (out / "report.html").is_file()
