@@ -71,7 +71,7 @@ class Recording:
                 fps = None
         self.fps = fps
         self.metadata = dict(metadata or {})
-        self._closed = False
+        self._state = {"closed": False}  # shared by all views of the same file
 
     # -- to be provided by subclasses -------------------------------------------------
     def _read(self, index: int) -> np.ndarray:  # pragma: no cover - abstract
@@ -91,7 +91,7 @@ class Recording:
         return len(self._indices)
 
     def _check_open(self) -> None:
-        if self._closed:
+        if self._state["closed"]:
             raise RobotrackError("the recording is closed", path=self.path)
 
     def __getitem__(self, key: int | slice) -> np.ndarray | Recording:
@@ -129,8 +129,8 @@ class Recording:
 
     def close(self) -> None:
         """Close the file; a closed recording (and its views) can no longer be read."""
-        if not self._closed:
-            self._closed = True
+        if not self._state["closed"]:
+            self._state["closed"] = True
             self._close_source()
 
     def __enter__(self) -> Recording:

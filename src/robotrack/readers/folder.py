@@ -72,8 +72,8 @@ def _imread(path: Path) -> np.ndarray | None:
 
         try:
             return to_gray(tifffile.imread(path, key=0), order="rgb")
-        except Exception:
-            return None
+        except Exception:  # e.g. a compression that needs imagecodecs: try OpenCV
+            pass
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         return None

@@ -80,7 +80,11 @@ class TiffRecording(Recording):
         except Exception as exc:  # corrupt IFDs and the like
             tif.close()
             raise RobotrackError(f"corrupt TIFF file ({exc})", path=path) from None
-        metadata = {"pages": len(tif.pages), "software": page0.software or None}
+        metadata = {
+            "pages": len(tif.pages),
+            "software": page0.software or None,
+            "compression": page0.compression.name.lower(),
+        }
         if tif.imagej_metadata:
             metadata["imagej"] = {
                 k: v for k, v in tif.imagej_metadata.items() if isinstance(v, int | float | str)
@@ -95,12 +99,30 @@ class TiffRecording(Recording):
             metadata=metadata,
         )
 
+    def _page(self, index: int) -> np.ndarray:
+        try:
+            return self._tif.pages[index].asarray()
+        except (ValueError, ImportError, NotImplementedError) as exc:
+            # compressions tifffile cannot decode without imagecodecs (e.g. LZW): OpenCV
+            import cv2
+
+            ok, imgs = cv2.imreadmulti(
+                str(self.path), start=index, count=1, flags=cv2.IMREAD_UNCHANGED
+            )
+            if not ok or not imgs:
+                raise RobotrackError(
+                    f"cannot decode page {index} ({exc})", path=self.path
+                ) from None
+            img = imgs[0]
+            if img.ndim == 3:  # OpenCV gives BGR
+                img = img[:, :, 2::-1] if img.shape[2] >= 3 else img
+            return img
+
     def _read(self, index: int) -> np.ndarray:
         if self._planes:
-            arr = self._tif.pages[0].asarray()[index]
+            arr = self._page(0)[index]
         else:
-            page = self._tif.pages[index]
-            arr = page.asarray()
+            arr = self._page(index)
             if tuple(arr.shape[:2]) != self.frame_shape:
                 raise RobotrackError(
                     f"page {index} is {arr.shape[1]}x{arr.shape[0]} pixels, the first page is "

@@ -27,6 +27,14 @@ def _to_gray(frame: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
 
 
+class _Capture:
+    """The OpenCV capture and its read position, shared by a recording and its views."""
+
+    def __init__(self, cap: cv2.VideoCapture) -> None:
+        self.cap = cap
+        self.pos = 0  # index of the frame the next cap.read() returns; -1 unknown
+
+
 class VideoRecording(Recording):
     """A video container opened with :class:`cv2.VideoCapture`.
 
@@ -40,25 +48,26 @@ class VideoRecording(Recording):
 
     def __init__(self, path: str | os.PathLike, *, fps: float | None = None) -> None:
         path = Path(path)
-        self._cap = None
+        self._src = None
         cap = cv2.VideoCapture(str(path))
         if not cap.isOpened():
+            cap.release()
             raise RobotrackError("cannot open the video (unknown codec or corrupt file)", path=path)
-        self._cap = cap
-        self._pos = 0  # index of the frame the next cap.read() returns
+        self._src = _Capture(cap)
         ok, first = cap.read()
         if not ok or first is None:
             self._close_source()
             raise RobotrackError("the video has no readable frames", path=path)
-        self._pos = 1
+        self._src.pos = 1
         first = _to_gray(first)
-        n = self._count_frames(int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0))
+        claimed = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        n = self._count_frames(claimed)
         container_fps = float(cap.get(cv2.CAP_PROP_FPS) or 0) or None
         fourcc = int(cap.get(cv2.CAP_PROP_FOURCC) or 0)
         codec = "".join(chr((fourcc >> 8 * k) & 0xFF) for k in range(4)).strip("\0 ")
         metadata = {
             "codec": codec or None,
-            "container_frame_count": int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0),
+            "container_frame_count": claimed,
             "container_fps": container_fps,
         }
         super().__init__(
@@ -72,43 +81,45 @@ class VideoRecording(Recording):
         )
 
     def _seek(self, index: int) -> None:
-        if index == self._pos:
+        src = self._src
+        if index == src.pos:
             return
-        if self._pos >= 0 and 0 < index - self._pos <= _MAX_GRAB_GAP:
-            while self._pos < index:
-                if not self._cap.grab():
-                    break
-                self._pos += 1
+        if src.pos >= 0 and 0 < index - src.pos <= _MAX_GRAB_GAP:
+            while src.pos < index:
+                if not src.cap.grab():
+                    src.pos = -1
+                    return
+                src.pos += 1
             return
-        self._cap.set(cv2.CAP_PROP_POS_FRAMES, index)
-        self._pos = index
+        src.cap.set(cv2.CAP_PROP_POS_FRAMES, index)
+        src.pos = index
 
     def _count_frames(self, claimed: int) -> int:
-        cap = self._cap
+        src = self._src
         if claimed > 0:
             self._seek(claimed - 1)
-            ok, _ = cap.read()
+            ok, _ = src.cap.read()
             if ok:
                 extra = 0
-                while cap.grab():  # container under-reports: count the rest
+                while src.cap.grab():  # container under-reports: count the rest
                     extra += 1
-                self._pos = -1
+                src.pos = -1
                 return claimed + extra
         # the claim is wrong (or absent): count by grabbing from the start
-        cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+        src.cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
         n = 0
-        while cap.grab():
+        while src.cap.grab():
             n += 1
-        self._pos = -1
+        src.pos = -1
         return n
 
     def _read(self, index: int) -> np.ndarray:
         self._seek(index)
-        ok, frame = self._cap.read()
+        ok, frame = self._src.cap.read()
         if not ok or frame is None:
-            self._pos = -1
+            self._src.pos = -1
             raise RobotrackError(f"cannot decode frame {index} of the video", path=self.path)
-        self._pos = index + 1
+        self._src.pos = index + 1
         return _to_gray(frame)
 
     def _iter_indices(self, indices: range) -> Iterator[np.ndarray]:
@@ -116,6 +127,6 @@ class VideoRecording(Recording):
             yield self._read(i)  # sequential: _seek() grabs forward, never seeks back
 
     def _close_source(self) -> None:
-        if getattr(self, "_cap", None) is not None:
-            self._cap.release()
-            self._cap = None
+        if getattr(self, "_src", None) is not None:
+            self._src.cap.release()
+            self._src.cap = None
