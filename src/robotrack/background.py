@@ -1,0 +1,175 @@
+"""Background (back-light) estimation and flicker normalisation.
+
+Pure functions over numpy arrays. The back-light is estimated from a subsample of frames:
+
+* **temporal**: a per-pixel high percentile over the subsample. Where the robot moves away
+  at least part of the time, this is the bare back-light.
+* **spatial**: where a pixel is dark in most of the subsample (the robot barely moves, or
+  stays in view the whole time), the temporal estimate still contains the robot. Those
+  pixels are found as being markedly darker than a grey-level closing of the temporal
+  estimate (the closing removes dark structures narrower than the structuring element) and
+  are replaced by the closing, i.e. filled from the surrounding back-light.
+
+Flicker (a global change of the lamp's brightness from frame to frame) is removed by a robust
+per-frame gain: the median ratio of frame to background on a sparse grid of pixels.
+
+The normalised *darkness* ``1 - frame / (gain * background)`` is 0 on the bare back-light and
+approaches 1 for an opaque body, whatever the vignetting.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "darkness",
+    "estimate_background",
+    "frame_gain",
+    "sample_indices",
+]
+
+_METHODS = {"auto", "temporal", "spatial"}
+
+
+def sample_indices(n_frames: int, *, n_samples: int = 41) -> np.ndarray:
+    """Evenly spaced frame indices for the background subsample.
+
+    Parameters
+    ----------
+    n_frames : int
+        Number of frames in the recording.
+    n_samples : int
+        How many frames to take (fewer when the recording is shorter).
+
+    Returns
+    -------
+    ndarray of int
+        Sorted unique indices in ``[0, n_frames)``.
+    """
+    if n_frames <= 0:
+        return np.zeros(0, dtype=int)
+    k = max(1, min(int(n_samples), int(n_frames)))
+    return np.unique(np.linspace(0, n_frames - 1, k).round().astype(int))
+
+
+def estimate_background(
+    frames: np.ndarray | Sequence[np.ndarray],
+    *,
+    method: str = "auto",
+    percentile: float = 90.0,
+    fill_size_px: int = 61,
+    dark_fraction: float = 0.08,
+) -> np.ndarray:
+    """Estimate the back-light from a subsample of frames.
+
+    Parameters
+    ----------
+    frames : array (k, h, w) or sequence of 2-D arrays
+        The subsample, grey levels in any numeric dtype.
+    method : {"auto", "temporal", "spatial"}
+        ``"temporal"``: per-pixel percentile only. ``"spatial"``: grey closing of the
+        percentile image everywhere. ``"auto"``: the percentile image, with pixels that are
+        dark in most frames filled from the closing (see the module docstring).
+    percentile : float
+        Per-pixel percentile (0-100) over the subsample; high, so that the robot passing
+        over a pixel in a minority of frames does not darken it.
+    fill_size_px : int
+        Side of the structuring element of the closing, pixels; must exceed the widest
+        part of the robot (the magnet) seen in the image.
+    dark_fraction : float
+        A pixel of the percentile image darker than the closing by more than this
+        fraction of the closing is treated as covered by the robot in most frames.
+
+    Returns
+    -------
+    ndarray of float32, shape (h, w)
+        Background grey levels (same scale as the frames), strictly positive.
+    """
+    if method not in _METHODS:
+        raise ValueError(f"method must be one of {sorted(_METHODS)}, got {method!r}")
+    stack = np.asarray(frames if isinstance(frames, np.ndarray) else np.stack(list(frames)))
+    if stack.ndim == 2:
+        stack = stack[None]
+    if stack.ndim != 3 or stack.shape[0] == 0:
+        raise ValueError("frames must be a non-empty (k, h, w) stack")
+    stack = stack.astype(np.float32, copy=False)
+    k = stack.shape[0]
+    # Per-pixel high percentile (np.partition: linear time).
+    q = int(np.clip(round(percentile / 100.0 * (k - 1)), 0, k - 1))
+    temporal = np.partition(stack, q, axis=0)[q] if k > 1 else stack[0].copy()
+    temporal = np.ascontiguousarray(temporal, dtype=np.float32)
+    if method == "temporal":
+        return np.maximum(temporal, 1e-3)
+    size = int(fill_size_px) | 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    closed = cv2.morphologyEx(temporal, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_REFLECT)
+    # Closing takes the local maximum of noise: smooth it a little to stay unbiased.
+    closed = cv2.GaussianBlur(closed, (0, 0), sigmaX=size / 8.0)
+    closed = np.maximum(closed, temporal)
+    if method == "spatial":
+        return np.maximum(closed, 1e-3)
+    dark = temporal < closed * (1.0 - dark_fraction)
+    if not dark.any():
+        return np.maximum(temporal, 1e-3)
+    grow = max(3, size // 8) | 1
+    dark = cv2.dilate(
+        dark.view(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (grow, grow))
+    ).astype(bool)
+    out = temporal.copy()
+    out[dark] = closed[dark]
+    return np.maximum(out, 1e-3)
+
+
+def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 8) -> float:
+    """Robust global brightness gain of a frame relative to the background (flicker).
+
+    Parameters
+    ----------
+    frame : ndarray (h, w)
+        Grey levels.
+    background : ndarray (h, w)
+        Background from :func:`estimate_background`.
+    step : int
+        Sampling step of the sparse pixel grid, pixels.
+
+    Returns
+    -------
+    float
+        Median of ``frame / background`` over the grid (dimensionless, about 1).
+        The robot covers a small part of the field, so the median ignores it.
+    """
+    f = frame[::step, ::step].astype(np.float32)
+    b = background[::step, ::step]
+    g = float(np.median(f / b))
+    return g if np.isfinite(g) and g > 0 else 1.0
+
+
+def darkness(
+    frame: np.ndarray,
+    background: np.ndarray,
+    *,
+    gain: float = 1.0,
+) -> np.ndarray:
+    """Background-normalised darkness ``1 - frame / (gain * background)``.
+
+    Parameters
+    ----------
+    frame : ndarray (h, w)
+        Grey levels (any numeric dtype); may be a crop, with ``background`` the same crop.
+    background : ndarray (h, w)
+        Background grey levels (float32).
+    gain : float
+        Flicker gain from :func:`frame_gain` (dimensionless).
+
+    Returns
+    -------
+    ndarray of float32
+        0 on the bare back-light, towards 1 on an opaque body (dimensionless).
+    """
+    f = frame.astype(np.float32, copy=False)
+    d = cv2.divide(f, background, scale=1.0 / gain, dtype=cv2.CV_32F)
+    np.subtract(np.float32(1.0), d, out=d)
+    return d

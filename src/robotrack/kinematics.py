@@ -1,0 +1,405 @@
+"""Run kinematics from head→tail centerlines: f, A_r, A_b, v_phi, U_r and their spread.
+
+Pure functions over numpy arrays (mm, s). Definitions (tracking issue, "Kinematics"; the
+paper's quantities in the frame moving with the robot):
+
+* **centroid**: mean of the (arc-length equidistant) centerline points of a frame;
+  **orientation**: the TLS direction of a frame's points, pointing tail→head.
+* **f** (``f_Hz``): dominant frequency of the tail's lateral displacement. It is found on
+  the tail's displacement from the centroid, across the mean orientation, by a
+  least-squares (Lomb-Scargle) periodogram that tolerates missing frames, refined to the
+  exact maximum of the least-squares sinusoid fit.
+* The run is cut into **blocks** of whole cycles (one cycle, or as many as needed to have
+  at least ``min_block_samples`` frames). In each block the centroid is fitted by
+  ``c0 + V t + sum_k harmonics(k f)``: ``V`` is the mean velocity with the stroke's own
+  oscillation removed. The **swimming axis** is the direction of ``V`` when the robot
+  advances (over the run, more than ``min_advance_mm``), otherwise the block's mean
+  orientation; **lateral displacement** is the signed distance from the axis line through
+  the fitted centroid track (normal = axis turned +90° in image coordinates).
+* ``A_r_mm``: half the peak-to-peak of the harmonic fit (up to ``n_harmonics``, within
+  Nyquist) of the tail's lateral displacement in each block, averaged over blocks.
+* ``A_b_mm``: RMS distance of a frame's points from their TLS line, averaged over frames.
+* ``wavelength_mm``: λ = 2π / |dφ/dx|, with φ the phase of each point's lateral
+  displacement at f and x its mean axial position relative to the centroid (along the axis,
+  not the arc); points with < 10 % of the largest amplitude are left out. ``v_phi = f λ``.
+* ``U_r_mm_s``: ``V`` projected on the axis (the centroid's displacement over whole cycles
+  per unit time), averaged over blocks.
+* ``heading_deg``: direction of the axis, ``atan2(dy, dx)`` in image coordinates (y down).
+* ``<metric>_err``: standard deviation of the metric over blocks (spread over cycles).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import minimize_scalar
+from scipy.signal import lombscargle
+
+__all__ = ["METRICS", "dominant_frequency", "frame_table", "run_kinematics"]
+
+#: Run metrics, in the order of ``summary.csv``.
+METRICS = (
+    "f_Hz",
+    "A_r_mm",
+    "A_b_mm",
+    "v_phi_mm_s",
+    "U_r_mm_s",
+    "wavelength_mm",
+    "length_mm",
+    "heading_deg",
+)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.hypot(v[..., 0], v[..., 1])
+    return v / np.maximum(n, 1e-12)[..., None]
+
+
+def _orientation(points: np.ndarray) -> np.ndarray:
+    """TLS direction of each frame's points (T, 2), oriented tail→head."""
+    c = points - points.mean(axis=1, keepdims=True)
+    sxx = np.mean(c[..., 0] ** 2, axis=1)
+    syy = np.mean(c[..., 1] ** 2, axis=1)
+    sxy = np.mean(c[..., 0] * c[..., 1], axis=1)
+    ang = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    v = np.column_stack([np.cos(ang), np.sin(ang)])
+    ht = points[:, 0] - points[:, -1]
+    sign = np.sign(np.einsum("ij,ij->i", v, ht))
+    sign[sign == 0] = 1
+    return v * sign[:, None]
+
+
+def _bend_rms(points: np.ndarray) -> np.ndarray:
+    """RMS distance from the TLS line per frame (T,), same unit as the points."""
+    c = points - points.mean(axis=1, keepdims=True)
+    sxx = np.mean(c[..., 0] ** 2, axis=1)
+    syy = np.mean(c[..., 1] ** 2, axis=1)
+    sxy = np.mean(c[..., 0] * c[..., 1], axis=1)
+    tr, det = sxx + syy, sxx * syy - sxy**2
+    lam_min = 0.5 * tr - np.sqrt(np.maximum(0.25 * tr**2 - det, 0.0))
+    return np.sqrt(np.maximum(lam_min, 0.0))
+
+
+def _design(t: np.ndarray, f: float, n_harm: int, *, trend: bool) -> np.ndarray:
+    cols = [np.ones_like(t)]
+    if trend:
+        cols.append(t)
+    for k in range(1, n_harm + 1):
+        w = 2 * np.pi * k * f * t
+        cols += [np.cos(w), np.sin(w)]
+    return np.column_stack(cols)
+
+
+def _ls_power(t: np.ndarray, y: np.ndarray, f: float) -> float:
+    """Variance explained by a sinusoid at ``f`` (with offset and linear trend)."""
+    x = _design(t, f, 1, trend=True)
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    return float(coef[2] ** 2 + coef[3] ** 2)
+
+
+def dominant_frequency(
+    t: np.ndarray, y: np.ndarray, *, f_min: float | None = None, f_max: float | None = None
+) -> float:
+    """Dominant frequency of a (possibly gappy) signal.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    y : ndarray
+        Signal (any unit).
+    f_min, f_max : float, optional
+        Search range, Hz (default: one cycle over the span up to the Nyquist frequency of
+        the median sampling interval).
+
+    Returns
+    -------
+    float
+        Frequency, Hz (NaN when it cannot be determined).
+    """
+    ok = np.isfinite(y)
+    t, y = t[ok], y[ok]
+    if t.size < 6:
+        return float("nan")
+    span = t[-1] - t[0]
+    dt = float(np.median(np.diff(t)))
+    if span <= 0 or dt <= 0:
+        return float("nan")
+    f_lo = f_min if f_min is not None else 0.8 / span
+    f_hi = f_max if f_max is not None else 0.5 / dt
+    if f_hi <= f_lo:
+        return float("nan")
+    tc = t - t.mean()
+    yd = y - np.polyval(np.polyfit(tc, y, 2), tc)
+    if np.std(yd) <= 0:
+        return float("nan")
+    n_grid = int(np.clip(10 * (f_hi - f_lo) * span, 200, 20000))
+    freqs = np.linspace(f_lo, f_hi, n_grid)
+    power = lombscargle(tc, yd, 2 * np.pi * freqs, precenter=True)
+    j = int(np.argmax(power))
+    step = freqs[1] - freqs[0]
+    lo, hi = max(freqs[j] - 2 * step, f_lo), min(freqs[j] + 2 * step, f_hi)
+    res = minimize_scalar(
+        lambda f: -_ls_power(tc, y, f), bounds=(lo, hi), method="bounded",
+        options={"xatol": 1e-7 * max(freqs[j], 1e-3)},
+    )  # fmt: skip
+    return float(res.x)
+
+
+def _n_harm(fps: float, f: float, n_harmonics: int) -> int:
+    return int(max(1, min(n_harmonics, math.floor(0.45 * fps / f))))
+
+
+def _half_p2p(coef: np.ndarray, n_harm: int) -> float:
+    ph = np.linspace(0, 2 * np.pi, 512, endpoint=False)
+    y = np.zeros_like(ph)
+    for k in range(1, n_harm + 1):
+        y += coef[2 * k - 1] * np.cos(k * ph) + coef[2 * k] * np.sin(k * ph)
+    return float(0.5 * (y.max() - y.min()))
+
+
+def _wavelength(coef_c: np.ndarray, coef_s: np.ndarray, axial: np.ndarray) -> float:
+    z = coef_c - 1j * coef_s
+    amp = np.abs(z)
+    if amp.max() <= 0:
+        return float("inf")
+    keep = amp >= 0.1 * amp.max()
+    if keep.sum() < 3:
+        return float("inf")
+    phase = np.unwrap(np.angle(z[keep]))
+    slope = np.polyfit(axial[keep], phase, 1)[0]
+    return float("inf") if abs(slope) < 1e-9 else float(2 * np.pi / abs(slope))
+
+
+def run_kinematics(
+    points_mm: np.ndarray,
+    t_s: np.ndarray,
+    *,
+    fps: float,
+    f_nominal: float | None = None,
+    n_harmonics: int = 3,
+    min_block_samples: int = 8,
+    min_advance_mm: float = 0.8,
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Kinematics of a run from its centerlines.
+
+    Parameters
+    ----------
+    points_mm : ndarray (T, N, 2)
+        Centerlines head→tail, mm; NaN rows for frames without a centerline.
+    t_s : ndarray (T,)
+        Frame times, s.
+    fps : float
+        Frame rate, frames per second.
+    f_nominal : float, optional
+        Nominal drive frequency, Hz; the measured f is checked against it.
+    n_harmonics : int
+        Harmonics used to fit a cycle's waveform (limited by the Nyquist frequency).
+    min_block_samples : int
+        A block of whole cycles holds at least this many frames.
+    min_advance_mm : float
+        The robot advances when the centroid's net displacement over the run exceeds this
+        (mm); otherwise the axis is the mean body orientation.
+
+    Returns
+    -------
+    summary : dict
+        The :data:`METRICS` and their ``_err`` (NaN when not measurable), plus ``n_cycles``,
+        ``n_blocks``, ``advancing`` and ``f_check``.
+    per_frame : dict of ndarray (T,)
+        ``tail_lateral_mm``, ``bend_rms_mm``, ``length_mm``, ``com_x_mm``, ``com_y_mm``.
+    """
+    pts = np.asarray(points_mm, float)
+    t = np.asarray(t_s, float)
+    T = len(t)
+    summary: dict[str, Any] = {m: float("nan") for m in METRICS}
+    summary.update({f"{m}_err": float("nan") for m in METRICS})
+    summary.update({"n_cycles": 0, "n_blocks": 0, "advancing": False, "f_check": "none"})
+    valid = np.isfinite(pts).all(axis=(1, 2))
+    com = np.full((T, 2), np.nan)
+    bend = np.full(T, np.nan)
+    length = np.full(T, np.nan)
+    tail_lat = np.full(T, np.nan)
+    per_frame = {
+        "tail_lateral_mm": tail_lat,
+        "bend_rms_mm": bend,
+        "length_mm": length,
+        "com_x_mm": com[:, 0],
+        "com_y_mm": com[:, 1],
+    }
+    if valid.sum() < 2:
+        return summary, per_frame
+    P = pts[valid]
+    tv = t[valid]
+    com_v = P.mean(axis=1)
+    com[valid] = com_v
+    per_frame["com_x_mm"], per_frame["com_y_mm"] = com[:, 0], com[:, 1]
+    bend[valid] = _bend_rms(P)
+    length[valid] = np.hypot(*np.moveaxis(np.diff(P, axis=1), -1, 0)).sum(axis=1)
+    orient = _orientation(P)
+    o_mean = _unit(orient.sum(axis=0))
+    summary["length_mm"] = float(np.mean(length[valid]))
+    summary["A_b_mm"] = float(np.mean(bend[valid]))
+
+    # frequency from the tail's displacement from the centroid, across the mean orientation
+    n_mean = np.array([-o_mean[1], o_mean[0]])
+    s = (P[:, -1] - com_v) @ n_mean
+    f = dominant_frequency(tv, s)
+    if f_nominal is not None and f_nominal > 0:
+        if not np.isfinite(f):
+            summary["f_check"] = "not measured"
+        elif abs(f - f_nominal) <= 0.05 * f_nominal:
+            summary["f_check"] = "ok"
+        else:
+            summary["f_check"] = f"differs from nominal {f_nominal:g} Hz"
+    span = tv[-1] - tv[0]
+    # advancing? (net centroid displacement with the oscillation fitted out)
+    nh = _n_harm(fps, f, n_harmonics) if np.isfinite(f) else 0
+    tc = tv - tv.mean()
+    x = _design(tc, f, nh, trend=True) if nh else _design(tc, 1.0, 0, trend=True)
+    coef, *_ = np.linalg.lstsq(x, com_v, rcond=None)
+    v_glob = coef[1]
+    advancing = bool(np.hypot(*v_glob) * span > min_advance_mm)
+    summary["advancing"] = advancing
+
+    if not np.isfinite(f):
+        axis = _unit(v_glob) if advancing else o_mean
+        summary["U_r_mm_s"] = float(v_glob @ axis)
+        summary["heading_deg"] = math.degrees(math.atan2(axis[1], axis[0]))
+        return summary, per_frame
+    summary["f_Hz"] = f
+    spc = fps / f
+    k_cyc = max(1, int(math.ceil(min_block_samples / spc)))
+    n_cyc = int(math.floor(span * f + 1e-9))
+    summary["n_cycles"] = n_cyc
+    block_len = k_cyc / f
+    n_blocks = max(1, int(math.floor(span / block_len + 1e-9)))
+    if n_cyc < k_cyc:
+        block_len = span + 1.0 / fps
+    per = {m: [] for m in ("f", "A_r", "A_b", "lam", "U", "head", "len")}
+    t0 = tv[0]
+    block_id = np.full(T, -1)
+    axes = []
+    for b in range(n_blocks):
+        a, e = t0 + b * block_len, t0 + (b + 1) * block_len
+        sel = (tv >= a - 1e-9) & (tv < e - 1e-9)
+        expected = block_len * fps
+        if sel.sum() < max(6, 0.6 * expected, 2 * nh + 3):
+            axes.append(None)
+            continue
+        tb = tv[sel] - 0.5 * (a + e)
+        Pb = P[sel]
+        cb = com_v[sel]
+        xb = _design(tb, f, nh, trend=True)
+        cf, *_ = np.linalg.lstsq(xb, cb, rcond=None)
+        V = cf[1]
+        if advancing:
+            ex = _unit(V)
+        else:
+            ex = _unit(orient[sel].sum(axis=0))
+        ey = np.array([-ex[1], ex[0]])
+        axes.append((ex, ey, cf[0], V, 0.5 * (a + e)))
+        track = cf[0][None, :] + tb[:, None] * V[None, :]
+        lat = np.einsum("tnk,k->tn", Pb - track[:, None, :], ey)
+        axial = np.einsum("tnk,k->tn", Pb - cb[:, None, :], ex)
+        xh = _design(tb, f, nh, trend=False)
+        ch, *_ = np.linalg.lstsq(xh, lat, rcond=None)  # (1 + 2 nh, N)
+        per["A_r"].append(_half_p2p(ch[:, -1], nh))
+        per["lam"].append(_wavelength(ch[1], ch[2], axial.mean(axis=0)))
+        per["A_b"].append(float(np.mean(_bend_rms(Pb))))
+        per["U"].append(float(V @ ex))
+        per["head"].append(math.atan2(ex[1], ex[0]))
+        per["len"].append(float(np.mean(length[valid][sel])))
+        fb = dominant_frequency(tb, lat[:, -1], f_min=0.7 * f, f_max=min(1.3 * f, 0.5 * fps))
+        per["f"].append(fb)
+        block_id[np.flatnonzero(valid)[sel]] = b
+    good = [i for i, ax in enumerate(axes) if ax is not None]
+    summary["n_blocks"] = len(good)
+    if not good:
+        return summary, per_frame
+
+    def _mean_err(values):
+        v = np.asarray([x for x in values if np.isfinite(x)], float)
+        if v.size == 0:
+            return float("nan"), float("nan")
+        return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan")
+
+    summary["A_r_mm"], summary["A_r_mm_err"] = _mean_err(per["A_r"])
+    _, summary["A_b_mm_err"] = _mean_err(per["A_b"])
+    summary["U_r_mm_s"], summary["U_r_mm_s_err"] = _mean_err(per["U"])
+    lam, lam_err = _mean_err(per["lam"])
+    summary["wavelength_mm"], summary["wavelength_mm_err"] = lam, lam_err
+    summary["v_phi_mm_s"] = f * lam
+    summary["v_phi_mm_s_err"] = f * lam_err
+    _, summary["f_Hz_err"] = _mean_err(per["f"])
+    _, summary["length_mm_err"] = _mean_err(per["len"])
+    h = np.asarray(per["head"])
+    mc, ms = np.cos(h).mean(), np.sin(h).mean()
+    summary["heading_deg"] = math.degrees(math.atan2(ms, mc))
+    if h.size > 1:
+        r = min(np.hypot(mc, ms), 1.0)
+        summary["heading_deg_err"] = math.degrees(math.sqrt(max(-2 * math.log(r), 0.0)))
+    # per-frame tail lateral displacement, each frame in its (nearest) block's axis frame
+    centres = np.array([axes[i][4] for i in good])
+    vidx = np.flatnonzero(valid)
+    for j, ti in enumerate(tv):
+        bi = block_id[vidx[j]]
+        ax = (
+            axes[bi]
+            if bi >= 0 and axes[bi] is not None
+            else axes[good[np.argmin(abs(centres - ti))]]
+        )
+        ex, ey, c0, V, tm = ax
+        tail_lat[vidx[j]] = float((P[j, -1] - (c0 + (ti - tm) * V)) @ ey)
+    return summary, per_frame
+
+
+def frame_table(
+    points_mm: np.ndarray,
+    t_s: np.ndarray,
+    tracked: np.ndarray,
+    flags: list[str],
+    per_frame: dict[str, np.ndarray],
+) -> pd.DataFrame:
+    """The ``frames.csv`` table (one row per frame; units in the column names).
+
+    Parameters
+    ----------
+    points_mm : ndarray (T, N, 2)
+        Centerlines head→tail, mm (NaN where missing).
+    t_s : ndarray (T,)
+        Frame times, s.
+    tracked : ndarray of bool (T,)
+        Measured (not interpolated) frames.
+    flags : list of str
+        Per-frame flag.
+    per_frame : dict
+        From :func:`run_kinematics`.
+
+    Returns
+    -------
+    DataFrame
+        ``frame, t_s, tracked, flag, head_x_mm, head_y_mm, tail_x_mm, tail_y_mm, com_x_mm,
+        com_y_mm, length_mm, tail_lateral_mm, bend_rms_mm``.
+    """
+    T = len(t_s)
+    return pd.DataFrame(
+        {
+            "frame": np.arange(T),
+            "t_s": np.asarray(t_s, float),
+            "tracked": np.asarray(tracked, bool).astype(int),
+            "flag": list(flags),
+            "head_x_mm": points_mm[:, 0, 0],
+            "head_y_mm": points_mm[:, 0, 1],
+            "tail_x_mm": points_mm[:, -1, 0],
+            "tail_y_mm": points_mm[:, -1, 1],
+            "com_x_mm": per_frame["com_x_mm"],
+            "com_y_mm": per_frame["com_y_mm"],
+            "length_mm": per_frame["length_mm"],
+            "tail_lateral_mm": per_frame["tail_lateral_mm"],
+            "bend_rms_mm": per_frame["bend_rms_mm"],
+        }
+    )

@@ -1,0 +1,353 @@
+"""Centerline of a silhouette: skeleton, longest path, ends, ordering, resampling, sub-pixel.
+
+Pure functions over numpy arrays. :func:`extract_centerline` takes a filled silhouette (a
+tight box) and the darkness image around it and returns an ordered curve of ``n_points``
+points equidistant in arc length:
+
+1. ``skimage.morphology.skeletonize`` thins the silhouette (on the tight box only);
+2. the skeleton pixels become a graph (8-neighbours, weights 1 and sqrt 2) and the longest
+   geodesic path is found with two Dijkstra sweeps (``scipy.sparse.csgraph``) - spurs and
+   side branches are dropped by construction;
+3. about one body radius is trimmed at each end (thinning forks and bends there) and each
+   end is extended along its tangent to the silhouette's boundary, located with sub-pixel
+   precision where the darkness falls to half the local body contrast;
+4. the curve is smoothed (cubic Savitzky-Golay over about two body diameters), resampled,
+   and each interior point is moved along its normal to the darkness-weighted centre of the
+   body's cross-profile (sub-pixel ridge), then resampled equidistantly again;
+5. for ordering, each end gets a score: mean half-width times mean darkness over the last
+   ``end_fraction`` of the length. The robot's head (magnet and thickened neck) is the
+   wider, darker end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.ndimage import map_coordinates, maximum_filter1d
+from scipy.signal import savgol_filter
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from skimage.morphology import skeletonize
+
+__all__ = [
+    "Centerline",
+    "extract_centerline",
+    "longest_path",
+    "resample_curve",
+    "tls_rms",
+]
+
+
+@dataclass
+class Centerline:
+    """A centerline in the pixel coordinates of the darkness image it was found in.
+
+    Attributes
+    ----------
+    points : ndarray (n_points, 2)
+        ``(x, y)`` = (column, row) at pixel centres, first end to last end, pixels.
+    length_px : float
+        Arc length, pixels.
+    radius_px : ndarray (n_points,)
+        Half-width of the silhouette at each point (distance transform), pixels.
+    end_scores : tuple of float
+        Head-likeness of the first and last end (width x darkness); the head is the larger.
+    """
+
+    points: np.ndarray
+    length_px: float
+    radius_px: np.ndarray
+    end_scores: tuple[float, float]
+
+    def reversed(self) -> Centerline:
+        """The same curve ordered from the other end."""
+        return Centerline(
+            self.points[::-1].copy(),
+            self.length_px,
+            self.radius_px[::-1].copy(),
+            (self.end_scores[1], self.end_scores[0]),
+        )
+
+
+def resample_curve(points: np.ndarray, n: int) -> np.ndarray:
+    """Resample a polyline to ``n`` points equidistant in arc length.
+
+    Parameters
+    ----------
+    points : ndarray (m, 2)
+        Polyline vertices (any length unit).
+    n : int
+        Number of output points.
+
+    Returns
+    -------
+    ndarray (n, 2)
+        Same unit; the first and last points are kept.
+    """
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return np.repeat(points[:1], n, axis=0)
+    keep = np.concatenate([[True], seg > 1e-9])
+    s, p = s[keep], points[keep]
+    u = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(u, s, p[:, 0]), np.interp(u, s, p[:, 1])])
+
+
+def tls_rms(points: np.ndarray) -> float:
+    """RMS perpendicular distance of points from their total-least-squares line.
+
+    Parameters
+    ----------
+    points : ndarray (n, 2)
+        Any length unit.
+
+    Returns
+    -------
+    float
+        Same unit; zero for collinear points.
+    """
+    p = points - points.mean(axis=0)
+    cov = p.T @ p / len(p)
+    return float(np.sqrt(max(np.linalg.eigvalsh(cov)[0], 0.0)))
+
+
+_OFFSETS = ((0, 1, 1.0), (1, -1, np.sqrt(2)), (1, 0, 1.0), (1, 1, np.sqrt(2)))
+
+
+def longest_path(skel: np.ndarray) -> np.ndarray:
+    """Longest geodesic path through a skeleton (two Dijkstra sweeps).
+
+    Parameters
+    ----------
+    skel : ndarray of bool (h, w)
+        One-pixel-wide skeleton.
+
+    Returns
+    -------
+    ndarray (m, 2) of int
+        ``(row, col)`` of the path's pixels in order; empty when the skeleton is empty.
+    """
+    rr, cc = np.nonzero(skel)
+    n = rr.size
+    if n == 0:
+        return np.zeros((0, 2), int)
+    if n == 1:
+        return np.array([[rr[0], cc[0]]])
+    h, w = skel.shape
+    index = np.full((h + 2, w + 2), -1, np.int64)
+    index[rr + 1, cc + 1] = np.arange(n)
+    src, dst, wts = [], [], []
+    for dr, dc, wt in _OFFSETS:
+        nb = index[rr + 1 + dr, cc + 1 + dc]
+        ok = nb >= 0
+        src.append(np.flatnonzero(ok))
+        dst.append(nb[ok])
+        wts.append(np.full(int(ok.sum()), wt))
+    src, dst, wts = np.concatenate(src), np.concatenate(dst), np.concatenate(wts)
+    graph = csr_matrix((wts, (src, dst)), shape=(n, n))
+    d0 = dijkstra(graph, directed=False, indices=0)
+    d0[~np.isfinite(d0)] = -1
+    a = int(np.argmax(d0))
+    da, pred = dijkstra(graph, directed=False, indices=a, return_predecessors=True)
+    da[~np.isfinite(da)] = -1
+    b = int(np.argmax(da))
+    path = [b]
+    while path[-1] != a:
+        p = pred[path[-1]]
+        if p < 0:
+            break
+        path.append(int(p))
+    path = np.asarray(path[::-1])
+    return np.column_stack([rr[path], cc[path]])
+
+
+def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``img`` at (x=col, y=row); 0 outside."""
+    return map_coordinates(img, [y.ravel(), x.ravel()], order=1, mode="constant", cval=0.0).reshape(
+        np.shape(x)
+    )
+
+
+def _arc(points: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+
+
+def _extend_end(
+    dark: np.ndarray, pts: np.ndarray, radius: float, level: float, back: float
+) -> np.ndarray:
+    """Points continuing ``pts`` beyond its end to where darkness drops below ``level``.
+
+    The path is continued along a quadratic fitted (against arc length) to its last
+    ``back`` pixels, so the end's curvature is kept. Returns (m, 2) points, the last one on
+    the boundary (sub-pixel), possibly none.
+    """
+    s = _arc(pts)
+    total = s[-1]
+    sel = s >= total - back
+    if sel.sum() < 3:
+        sel = np.zeros(len(pts), bool)
+        sel[-3:] = True
+    ss = s[sel] - total
+    deg = 2 if sel.sum() >= 5 else 1
+    cx = np.polyfit(ss, pts[sel, 0], deg)
+    cy = np.polyfit(ss, pts[sel, 1], deg)
+    t = np.arange(0.0, 3.0 * radius + 4.0, 0.25)
+    xs = np.polyval(cx, t)
+    ys = np.polyval(cy, t)
+    # keep the end of the path exactly, continue from it
+    xs += pts[-1, 0] - xs[0]
+    ys += pts[-1, 1] - ys[0]
+    vals = _sample(dark, xs, ys)
+    # half of the local plateau (running maximum from the path's end), at least ``level``
+    plateau = np.maximum.accumulate(vals)
+    below = np.flatnonzero(vals < np.maximum(0.5 * plateau, level))
+    if below.size == 0:
+        return np.column_stack([xs[1:], ys[1:]])
+    k = int(below[0])
+    if k == 0:
+        return np.zeros((0, 2))
+    level = max(0.5 * plateau[k], level)
+    v0, v1 = vals[k - 1], vals[k]
+    frac = (v0 - level) / (v0 - v1) if v0 != v1 else 0.0
+    tip = [xs[k - 1] + frac * (xs[k] - xs[k - 1]), ys[k - 1] + frac * (ys[k] - ys[k - 1])]
+    return np.vstack([np.column_stack([xs[1:k], ys[1:k]]), tip])
+
+
+def _smooth(points: np.ndarray, window: int) -> np.ndarray:
+    m = len(points)
+    win = min(window | 1, m - 1 if (m - 1) % 2 == 1 else m - 2)
+    if win < 5:
+        return points
+    return savgol_filter(points, win, 3, axis=0, mode="interp")
+
+
+def extract_centerline(
+    mask: np.ndarray,
+    dark: np.ndarray,
+    *,
+    offset: tuple[int, int] = (0, 0),
+    n_points: int = 50,
+    refine: bool = True,
+    end_fraction: float = 0.15,
+) -> Centerline | None:
+    """Ordered, sub-pixel centerline of a silhouette.
+
+    Parameters
+    ----------
+    mask : ndarray of bool (h, w)
+        Filled silhouette in a tight box.
+    dark : ndarray of float32 (H, W)
+        Darkness image (dimensionless) containing the box, with room around it.
+    offset : (row0, col0)
+        Position of ``mask``'s top-left pixel in ``dark``, pixels.
+    n_points : int
+        Number of output points.
+    refine : bool
+        Move points to the sub-pixel ridge of the darkness.
+    end_fraction : float
+        Fraction of the length at each end used for the head/tail scores.
+
+    Returns
+    -------
+    Centerline or None
+        ``None`` when the silhouette is too small to have a centerline. Points are in
+        ``dark``'s pixel coordinates (x = column, y = row, pixel centres).
+    """
+    r0, c0 = offset
+    pad = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
+    pad[1:-1, 1:-1] = mask
+    skel = skeletonize(pad)
+    path_rc = longest_path(skel)
+    if len(path_rc) < 3:
+        return None
+    dt = cv2.distanceTransform(pad.view(np.uint8), cv2.DIST_L2, 5)
+    rad_path = dt[path_rc[:, 0], path_rc[:, 1]].astype(float)
+    pts = np.column_stack([path_rc[:, 1] + c0 - 1, path_rc[:, 0] + r0 - 1]).astype(float)
+    r_med = float(np.median(rad_path)) if rad_path.size else 1.0
+    r_med = max(r_med, 1.0)
+    # Resample the pixel path at ~1 px spacing and smooth it.
+    s = _arc(pts)
+    total = s[-1]
+    if total < 2.0:
+        return None
+    m = max(int(np.ceil(total)) + 1, 8)
+    pts = resample_curve(pts, m)
+    rad = np.interp(np.linspace(0, s[-1], m), s, rad_path)
+    # Trim the ends (forks and bends of the thinning): the largest radius near each end.
+    step = total / (m - 1)
+    n_end = max(3, int(round(3.0 * r_med / step)))
+    trim = []
+    for ends in (rad[:n_end], rad[::-1][:n_end]):
+        trim.append(int(round(min(float(np.max(ends)), total / 6.0) / step)))
+    a, b = trim[0], m - trim[1]
+    if b - a >= 5:
+        pts, rad = pts[a:b], rad[a:b]
+    pts = _smooth(pts, int(round(4.0 * r_med / step)))
+    if refine:
+        # sub-pixel ridge of the trimmed path, before extending it (every station has a
+        # full cross-profile there)
+        n_st = int(np.clip(_arc(pts)[-1] / max(2.0, 0.5 * r_med), 12, 150))
+        pts = resample_curve(pts, n_st)
+        rad_st = _sample(dt, pts[:, 0] - c0 + 1, pts[:, 1] - r0 + 1)
+        contrast = float(np.median(_sample(dark, pts[:, 0], pts[:, 1])))
+        pts = _refine(dark, pts, np.maximum(rad_st, 1.0), max(contrast, 1e-3))
+        rad = np.maximum(_sample(dt, pts[:, 0] - c0 + 1, pts[:, 1] - r0 + 1), 1.0)
+    # Local contrast for the end levels (ridge darkness near each end).
+    ridge = _sample(dark, pts[:, 0], pts[:, 1])
+    k = max(3, len(pts) // 8)
+    ends = []
+    for seg_pts, seg_rad, seg_ridge in (
+        (pts[::-1], rad[::-1], ridge[::-1]),
+        (pts, rad, ridge),
+    ):
+        r_e = max(float(np.median(seg_rad[-k:])), 1.0)
+        level = 0.25 * float(np.median(seg_ridge[-k:]))
+        ends.append(_extend_end(dark, seg_pts, r_e, level, back=3.0 * r_e + 2.0))
+    curve = np.vstack([ends[0][::-1], pts, ends[1]])
+    out = resample_curve(curve, n_points)
+    length = float(_arc(out)[-1])
+    radius = _sample(dt, out[:, 0] - c0 + 1, out[:, 1] - r0 + 1)
+    peak = _sample(dark, out[:, 0], out[:, 1])
+    ke = max(2, int(round(end_fraction * n_points)))
+    s0 = float(np.mean(radius[:ke]) * np.mean(peak[:ke]))
+    s1 = float(np.mean(radius[-ke:]) * np.mean(peak[-ke:]))
+    return Centerline(out, length, radius, (s0, s1))
+
+
+def _refine(
+    dark: np.ndarray, pts: np.ndarray, radius: np.ndarray, contrast: float, n_iter: int = 3
+) -> np.ndarray:
+    """Move points along their normals to the darkness-weighted centre of the cross-profile.
+
+    Parameters are pixel coordinates (x, y) of a polyline, the local radius at each point
+    (pixels) and the body's darkness contrast (dimensionless). Each iteration recomputes the normals, so a profile that starts oblique (a
+    skeleton bent into a corner of the magnet) turns towards the perpendicular.
+    """
+    n = len(pts)
+    local = maximum_filter1d(radius, size=11, mode="nearest")
+    halfw = 1.3 * local + 2.0
+    n_off = int(np.ceil(2 * float(halfw.max()) / 0.5)) | 1
+    unit = np.linspace(-1.0, 1.0, n_off)
+    offs = unit[None, :] * halfw[:, None]
+    win = max(5, (n // 10) | 1)
+    for _ in range(n_iter):
+        tan = np.gradient(_smooth(pts, win) if n >= 9 else pts, axis=0)
+        tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-9)[:, None]
+        nrm = np.column_stack([-tan[:, 1], tan[:, 0]])
+        xs = pts[:, 0, None] + nrm[:, 0, None] * offs
+        ys = pts[:, 1, None] + nrm[:, 1, None] * offs
+        prof = _sample(dark, xs, ys)
+        # soft silhouette (0 below 0.3, 1 above 0.7 of the body contrast): its centroid is
+        # the middle of the chord, not pulled towards the darker magnet
+        wts = np.clip((prof - 0.3 * contrast) / (0.4 * contrast), 0.0, 1.0)
+        tot = wts.sum(axis=1)
+        shift = np.where(tot > 0, (wts * offs).sum(axis=1) / np.maximum(tot, 1e-12), 0.0)
+        shift = np.clip(shift, -0.6 * halfw, 0.6 * halfw)
+        new = pts + nrm * shift[:, None]
+        if n >= 9:
+            new = _smooth(new, 5)
+        pts = resample_curve(new, n)
+    return pts

@@ -1,0 +1,435 @@
+"""Streaming per-frame tracking of the robot over a recording.
+
+:func:`track` walks the frames once, in order, and keeps only the small per-frame results
+(the centerline, a flag), so memory does not grow with the recording except for those rows.
+Per frame it
+
+1. computes the background-normalised darkness (:mod:`robotrack.background`) in a region of
+   interest: the previous silhouette's box grown by ``roi_margin_mm`` (the whole frame when
+   the robot is not known yet or was lost);
+2. segments the robot (:mod:`robotrack.segment`), choosing it among the components by size
+   and continuity with the previous frame;
+3. extracts the sub-pixel centerline (:mod:`robotrack.skeleton`) and orders it head→tail:
+   by continuity with the previous centerline while the robot is followed, and by the
+   head-likeness of the ends (the magnet end is wider and darker) when a chain of followed
+   frames starts. After the pass, every chain is turned as a whole if most of its frames'
+   end scores say the other end is the head (so the head never flips within a chain);
+4. flags failures instead of producing garbage: ``no_robot``, ``touches_border`` (the
+   silhouette touches the frame's edge, so part of the robot may be outside),
+   ``self_contact`` (a hole enclosed by the body), ``no_centerline`` and ``bad_length``
+   (length far from the run's median, e.g. merged with debris). Gaps of at most
+   ``max_interpolated_frames`` failed frames between tracked frames are filled by linear
+   interpolation and flagged ``interpolated:<reason>``.
+
+The background is estimated before the pass from an evenly spaced subsample of frames
+(random access), unless one is given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from . import background as _bg
+from . import segment as _seg
+from . import skeleton as _sk
+
+__all__ = ["HEAD_HINTS", "TrackResult", "estimate_scale", "track"]
+
+#: Allowed values of the ``head`` option.
+HEAD_HINTS = ("auto", "left", "right", "up", "down")
+
+FLAG_OK = "ok"
+
+
+@dataclass
+class TrackResult:
+    """Per-frame tracking results (pixel units; see :func:`track`).
+
+    Attributes
+    ----------
+    points_px : ndarray (T, n_points, 2)
+        Centerline ``(x, y)`` = (column, row) at pixel centres, head→tail, pixels; NaN where
+        the frame is neither tracked nor interpolated.
+    tracked : ndarray of bool (T,)
+        The centerline was measured in this frame (not interpolated).
+    flags : list of str (T,)
+        ``"ok"`` or the reason the frame failed; ``"interpolated:<reason>"`` when filled.
+    length_px : ndarray (T,)
+        Centerline arc length, pixels (NaN when not available).
+    background : ndarray (h, w)
+        The background used, grey levels.
+    info : dict
+        Thresholds, number of chains and head decisions, etc. (JSON-serialisable).
+    """
+
+    points_px: np.ndarray
+    tracked: np.ndarray
+    flags: list[str]
+    length_px: np.ndarray
+    background: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.tracked.size)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Frames with a centerline (tracked or interpolated)."""
+        return np.isfinite(self.points_px[:, 0, 0])
+
+
+def _blur_sigma(d_px: float) -> float:
+    return float(np.clip(0.08 * d_px, 0.7, 2.0))
+
+
+def _gauss(img: np.ndarray, sigma: float) -> np.ndarray:
+    return cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, borderType=cv2.BORDER_REPLICATE)
+
+
+def _load_background(frames: Sequence[np.ndarray], n_samples: int, fill_px: int) -> np.ndarray:
+    idx = _bg.sample_indices(len(frames), n_samples=n_samples)
+    stack = np.stack([np.asarray(frames[int(i)], dtype=np.float32) for i in idx])
+    return _bg.estimate_background(stack, method="auto", fill_size_px=fill_px)
+
+
+def estimate_scale(
+    frames: Sequence[np.ndarray],
+    *,
+    length_mm: float,
+    background: np.ndarray | None = None,
+    n_samples: int = 9,
+) -> float:
+    """Image scale from the robot's known length: median skeleton length / ``length_mm``.
+
+    Parameters
+    ----------
+    frames : sequence of 2-D arrays
+        The recording (random access).
+    length_mm : float
+        The robot's length, mm.
+    background : ndarray, optional
+        Background grey levels; estimated when omitted.
+    n_samples : int
+        Number of evenly spaced frames measured.
+
+    Returns
+    -------
+    float
+        Pixels per mm.
+
+    Raises
+    ------
+    ValueError
+        When the robot is not found in any of the sampled frames.
+    """
+    h, w = np.asarray(frames[0]).shape
+    bgd = background if background is not None else _load_background(frames, 41, max(h, w) // 8)
+    lengths = []
+    for i in _bg.sample_indices(len(frames), n_samples=n_samples):
+        frame = np.asarray(frames[int(i)])
+        d = _gauss(_bg.darkness(frame, bgd, gain=_bg.frame_gain(frame, bgd)), 1.0)
+        th = _seg.auto_thresholds(d)
+        seg = _seg.segment(d, th, min_area_px=20)
+        if seg is None or seg.touches_edge:
+            continue
+        cl = _sk.extract_centerline(seg.mask, d, offset=seg.box[:2], n_points=50)
+        if cl is not None:
+            lengths.append(cl.length_px)
+    if not lengths:
+        raise ValueError("the robot was not found in the sampled frames")
+    return float(np.median(lengths) / length_mm)
+
+
+class _Tracker:
+    def __init__(self, *, shape, background, px_per_mm, body_diameter_mm, length_mm,
+                 head_diameter_mm, roi_margin_mm, n_points, head) -> None:  # fmt: skip
+        self.H, self.W = shape
+        self.bg = background
+        k = float(px_per_mm)
+        self.k = k
+        self.d_px = body_diameter_mm * k
+        self.L_px = length_mm * k
+        self.sigma = _blur_sigma(self.d_px)
+        area = self.L_px * self.d_px
+        self.min_area = max(15.0, 0.08 * area)
+        self.max_area = 6.0 * self.L_px * max(head_diameter_mm, body_diameter_mm) * k
+        self.margin = int(np.ceil(roi_margin_mm * k))
+        self.n_points = n_points
+        self.head = head
+        self.thresholds: _seg.Thresholds | None = None
+        self.prev_box: tuple[int, int, int, int] | None = None
+        self.prev_centroid: tuple[float, float] | None = None
+        self.prev_area: float | None = None
+        self.prev_points: np.ndarray | None = None
+        self.prev_age = 0
+        self.chain = -1
+
+    # ------------------------------------------------------------------------------------
+    def _dark(self, frame: np.ndarray, gain: float, box: tuple[int, int, int, int]):
+        r0, c0, r1, c1 = box
+        d = _bg.darkness(frame[r0:r1, c0:c1], self.bg[r0:r1, c0:c1], gain=gain)
+        return _gauss(d, self.sigma)
+
+    def _roi(self) -> tuple[int, int, int, int]:
+        if self.prev_box is None:
+            return (0, 0, self.H, self.W)
+        r0, c0, r1, c1 = self.prev_box
+        m = self.margin
+        return (max(r0 - m, 0), max(c0 - m, 0), min(r1 + m, self.H), min(c1 + m, self.W))
+
+    def _find(self, frame: np.ndarray, gain: float):
+        roi = self._roi()
+        full = roi == (0, 0, self.H, self.W)
+        for attempt in range(2):
+            d = self._dark(frame, gain, roi)
+            if self.thresholds is None:
+                th0 = _seg.auto_thresholds(d)
+                seg0 = _seg.segment(d, th0, min_area_px=self.min_area, max_area_px=self.max_area)
+                if seg0 is None:
+                    return None, d, roi
+                # thresholds again in a window around the robot (body contrast dominates)
+                r0, c0, r1, c1 = seg0.box
+                m = self.margin
+                win = d[max(r0 - m, 0) : r1 + m, max(c0 - m, 0) : c1 + m]
+                th = _seg.auto_thresholds(win)
+            else:
+                th = self.thresholds
+            prev = None
+            if self.prev_centroid is not None and not full:
+                prev = (self.prev_centroid[0] - roi[1], self.prev_centroid[1] - roi[0])
+            seg = _seg.segment(
+                d, th, min_area_px=self.min_area, max_area_px=self.max_area,
+                previous=prev, previous_area_px=self.prev_area,
+            )  # fmt: skip
+            if seg is not None:
+                sr0, sc0, sr1, sc1 = seg.box
+                at_roi_edge = seg.touches_edge
+                at_frame_edge = (
+                    (sr0 == 0 and roi[0] == 0)
+                    or (sc0 == 0 and roi[1] == 0)
+                    or (sr1 >= d.shape[0] and roi[2] == self.H)
+                    or (sc1 >= d.shape[1] and roi[3] == self.W)
+                )
+                if at_roi_edge and not at_frame_edge and not full:
+                    roi, full = (0, 0, self.H, self.W), True
+                    continue
+                seg.touches_edge = bool(at_frame_edge)
+                if self.thresholds is None:
+                    self.thresholds = th
+                return seg, d, roi
+            if full or attempt == 1:
+                return None, d, roi
+            roi, full = (0, 0, self.H, self.W), True
+        return None, None, roi
+
+    # ------------------------------------------------------------------------------------
+    def step(self, frame: np.ndarray) -> dict[str, Any]:
+        gain = _bg.frame_gain(frame, self.bg)
+        seg, d, roi = self._find(frame, gain)
+        out: dict[str, Any] = {"flag": FLAG_OK, "points": None, "length": np.nan, "vote": 0}
+        self.prev_age += 1
+        if seg is None:
+            out["flag"] = "no_robot"
+            self._lose()
+            return out
+        r0, c0 = roi[0], roi[1]
+        sr0, sc0, sr1, sc1 = seg.box
+        self.prev_box = (sr0 + r0, sc0 + c0, sr1 + r0, sc1 + c0)
+        self.prev_centroid = (seg.centroid[0] + c0, seg.centroid[1] + r0)
+        self.prev_area = float(seg.area_px)
+        if seg.touches_edge:
+            out["flag"] = "touches_border"
+            return out
+        if seg.hole_area_px > max(4.0, 0.25 * self.d_px**2):
+            out["flag"] = "self_contact"
+            return out
+        cl = _sk.extract_centerline(seg.mask, d, offset=(sr0, sc0), n_points=self.n_points)
+        if cl is None:
+            out["flag"] = "no_centerline"
+            return out
+        pts = cl.points + np.array([c0, r0], float)
+        morph_first = cl.end_scores[0] >= cl.end_scores[1]
+        if self.prev_points is not None and self.prev_age <= 10:
+            direct = np.mean(np.hypot(*(pts - self.prev_points).T))
+            rev = np.mean(np.hypot(*(pts[::-1] - self.prev_points).T))
+            first_is_head = direct <= rev
+        else:
+            self.chain += 1
+            first_is_head = self._initial_head(pts, morph_first)
+        if not first_is_head:
+            pts = pts[::-1]
+        out["vote"] = 1 if first_is_head == morph_first else -1
+        out["chain"] = self.chain
+        out["points"] = pts
+        out["length"] = cl.length_px
+        self.prev_points = pts
+        self.prev_age = 0
+        return out
+
+    def _initial_head(self, pts: np.ndarray, morph_first: bool) -> bool:
+        a, b = pts[0], pts[-1]
+        if self.head == "left":
+            return bool(a[0] <= b[0])
+        if self.head == "right":
+            return bool(a[0] >= b[0])
+        if self.head == "up":
+            return bool(a[1] <= b[1])
+        if self.head == "down":
+            return bool(a[1] >= b[1])
+        return morph_first
+
+    def _lose(self) -> None:
+        self.prev_box = None
+        self.prev_centroid = None
+        self.prev_area = None
+
+
+def track(
+    frames: Sequence[np.ndarray],
+    *,
+    px_per_mm: float,
+    body_diameter_mm: float = 1.63,
+    length_mm: float = 32.0,
+    head_diameter_mm: float = 3.26,
+    n_points: int = 50,
+    max_interpolated_frames: int = 3,
+    roi_margin_mm: float = 8.0,
+    background: np.ndarray | None = None,
+    head: str = "auto",
+    n_background: int = 41,
+    length_tolerance: float = 0.2,
+) -> TrackResult:
+    """Track the robot in every frame of a recording.
+
+    Parameters
+    ----------
+    frames : sequence of 2-D arrays
+        The recording: ``len``, random access (background subsample) and iteration (the
+        pass). A :class:`robotrack.readers.Recording` or an ``(T, h, w)`` array.
+    px_per_mm : float
+        Image scale, pixels per mm.
+    body_diameter_mm, length_mm, head_diameter_mm : float
+        Robot dimensions, mm (plausible silhouette areas, smoothing scale).
+    n_points : int
+        Centerline points, head (0) to tail (n_points - 1).
+    max_interpolated_frames : int
+        Longest run of failed frames between tracked ones that is filled by interpolation.
+    roi_margin_mm : float
+        Margin of the search window around the previous silhouette, mm.
+    background : ndarray (h, w), optional
+        Back-light grey levels (e.g. from a background recording); estimated when omitted.
+    head : {"auto", "left", "right", "up", "down"}
+        How the head is chosen when a chain of followed frames starts: from the robot
+        (wider, darker end) or the end nearer that side of the image.
+    n_background : int
+        Frames in the background subsample.
+    length_tolerance : float
+        Frames whose length differs from the run's median by more than this fraction are
+        flagged ``bad_length``.
+
+    Returns
+    -------
+    TrackResult
+    """
+    if head not in HEAD_HINTS:
+        raise ValueError(f"head must be one of {HEAD_HINTS}, got {head!r}")
+    n = len(frames)
+    if n == 0:
+        raise ValueError("the recording has no frames")
+    first = np.asarray(frames[0])
+    if first.ndim != 2:
+        raise ValueError(f"frames must be 2-D grey images, got shape {first.shape}")
+    shape = first.shape
+    fill_px = int(np.ceil(2.5 * max(head_diameter_mm, body_diameter_mm) * px_per_mm)) | 1
+    if background is None:
+        background = _load_background(frames, n_background, fill_px)
+    else:
+        background = np.maximum(np.asarray(background, dtype=np.float32), 1e-3)
+        if background.shape != shape:
+            raise ValueError(
+                f"background shape {background.shape} differs from the frames' {shape}"
+            )
+    tracker = _Tracker(
+        shape=shape, background=background, px_per_mm=px_per_mm,
+        body_diameter_mm=body_diameter_mm, length_mm=length_mm,
+        head_diameter_mm=head_diameter_mm, roi_margin_mm=roi_margin_mm, n_points=n_points,
+        head=head,
+    )  # fmt: skip
+    pts = np.full((n, n_points, 2), np.nan)
+    lengths = np.full(n, np.nan)
+    flags = [FLAG_OK] * n
+    votes = np.zeros(n, int)
+    chains = np.full(n, -1, int)
+    count = 0
+    for i, frame in enumerate(frames):
+        if i >= n:
+            break
+        res = tracker.step(np.asarray(frame))
+        flags[i] = res["flag"]
+        if res["points"] is not None:
+            pts[i] = res["points"]
+            lengths[i] = res["length"]
+            votes[i] = res["vote"]
+            chains[i] = res["chain"]
+        count += 1
+    if count < n:
+        for i in range(count, n):
+            flags[i] = "no_frame"
+    tracked = np.isfinite(lengths)
+    # Head/tail: turn each chain as a whole when most of its frames disagree.
+    turned = 0
+    if head == "auto":
+        for c in np.unique(chains[chains >= 0]):
+            sel = chains == c
+            if votes[sel].sum() < 0:
+                pts[sel] = pts[sel][:, ::-1]
+                turned += 1
+    # Length outliers.
+    if tracked.any():
+        med = float(np.median(lengths[tracked]))
+        bad = tracked & (np.abs(lengths - med) > length_tolerance * med)
+        for i in np.flatnonzero(bad):
+            flags[i] = "bad_length"
+        pts[bad] = np.nan
+        lengths[bad] = np.nan
+        tracked &= ~bad
+    else:
+        med = float("nan")
+    n_interp = _interpolate(pts, lengths, tracked, flags, int(max_interpolated_frames))
+    th = tracker.thresholds
+    info = {
+        "thresholds": None
+        if th is None
+        else {"low": th.low, "high": th.high, "noise": th.noise, "body_contrast": th.body_contrast},
+        "n_chains": int(tracker.chain + 1),
+        "chains_turned_by_vote": int(turned),
+        "median_length_px": med,
+        "n_interpolated": int(n_interp),
+        "blur_sigma_px": tracker.sigma,
+    }
+    return TrackResult(pts, tracked, flags, lengths, background, info)
+
+
+def _interpolate(pts, lengths, tracked, flags, max_gap: int) -> int:
+    """Fill runs of at most ``max_gap`` failed frames between tracked frames (in place)."""
+    if max_gap <= 0:
+        return 0
+    idx = np.flatnonzero(tracked)
+    filled = 0
+    for a, b in zip(idx[:-1], idx[1:]):
+        gap = b - a - 1
+        if gap < 1 or gap > max_gap:
+            continue
+        for j in range(a + 1, b):
+            w = (j - a) / (b - a)
+            pts[j] = (1 - w) * pts[a] + w * pts[b]
+            lengths[j] = (1 - w) * lengths[a] + w * lengths[b]
+            flags[j] = f"interpolated:{flags[j]}"
+            filled += 1
+    return filled
