@@ -236,9 +236,21 @@ def test_missing_required_column_is_reported(tmp_path, rng, cfg):
     manifest.write_text("path,h_b_cm,f_Hz,trial\na.npy,1,5,1\n")
     with pytest.raises(batch.ManifestError) as info:
         batch.read_manifest(manifest, config=cfg)
-    text = "\n".join(info.value.problems)
-    assert "missing required column 'kind'" in text
-    assert "missing required column 'B_mT'" in text
+    problems = info.value.problems
+    assert sum("missing required column 'kind'" in p for p in problems) == 1
+    assert sum("missing required column 'B_mT'" in p for p in problems) == 1
+    assert len(problems) == 2, problems  # reported once per column, not once per row
+    # with a filename pattern the column is only missing where the names cannot give it
+    pattern = "hb{h_b_cm}cm_f{f_Hz}Hz_B{B_mT}mT_t{trial}.npy"
+    with pytest.raises(batch.ManifestError) as info:
+        batch.read_manifest(manifest, config=cfg, pattern=pattern)
+    problems = info.value.problems
+    assert len(problems) == 2, problems
+    assert any("'B_mT'" in p and "lines 2 " in p and "pattern" in p for p in problems)
+    _recording(tmp_path / "hb1cm_f5Hz_B4mT_t1.npy", rng, level=50)
+    manifest.write_text("path,kind\nhb1cm_f5Hz_B4mT_t1.npy,backlit\n")
+    (run,) = batch.read_manifest(manifest, config=cfg, pattern=pattern)
+    assert run.run_id == "hb1_f5_B4_t1_backlit"
 
 
 def test_pattern_fills_values_and_manifest_overrides(tmp_path, rng, cfg):

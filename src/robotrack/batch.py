@@ -301,6 +301,7 @@ def _validate_row(
 ) -> tuple[Run | None, list[str]]:
     problems: list[str] = []
     get = {k: (values.get(k) or "").strip() for k in MANIFEST_COLUMNS}
+    quiet = set((values.get("__quiet__") or "").split(","))  # reported once as a column
     shown = get["path"]
     path: Path | None = None
     if not shown:
@@ -312,7 +313,9 @@ def _validate_row(
         if not path.exists():
             problems.append(f"{where}: recording not found: {shown}")
     kind = get["kind"].lower()
-    if not kind:
+    if not kind and "kind" in quiet:
+        pass
+    elif not kind:
         problems.append(f"{where}: kind is empty (backlit or laser)")
     elif kind not in KINDS:
         problems.append(f"{where}: unknown kind {get['kind']!r} (backlit or laser)")
@@ -329,7 +332,7 @@ def _validate_row(
     for name, (test, msg) in limits.items():
         text = get[name]
         if not text:
-            if name in REQUIRED_COLUMNS:
+            if name in REQUIRED_COLUMNS and name not in quiet:
                 problems.append(f"{where}: {name} is empty")
             nums[name] = None
             continue
@@ -365,6 +368,8 @@ def _validate_row(
             )
     if problems:
         return None, problems
+    if not kind or any(nums[c] is None for c in ("h_b_cm", "f_Hz", "B_mT", "trial")):
+        return None, []  # a missing column, reported once for the whole manifest
     plane = nums["plane_mm"] or 0.0
     run = Run(
         run_id=run_id_for(
@@ -484,8 +489,9 @@ def read_manifest(
     problems = []
     if not header:
         raise ManifestError(["line 1: no header row"], path=path)
-    for col in REQUIRED_COLUMNS:
-        if col not in header and (col == "path" or col not in pattern_fields):
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    for col in missing:
+        if col == "path" or col not in pattern_fields:
             problems.append(f"line 1: missing required column {col!r}")
     raw = []
     for line, values in rows:
@@ -495,6 +501,16 @@ def read_manifest(
         merged = dict(_pattern_values(regex, (values.get("path") or "").strip()))
         merged.update({k: v for k, v in values.items() if v is not None and v.strip()})
         raw.append((line, where, merged))
+    for col in (c for c in missing if c != "path" and c in pattern_fields):
+        lacking = [line for line, _, merged in raw if not merged.get(col)]
+        if lacking:
+            shown = ", ".join(str(n) for n in lacking[:10]) + (" ..." if len(lacking) > 10 else "")
+            problems.append(
+                f"line 1: missing required column {col!r} (the file names on lines {shown} "
+                f"do not match the pattern {pattern!r} that could give it)"
+            )
+    for _, _, merged in raw:
+        merged["__quiet__"] = ",".join(missing)
     if any("missing required column 'path'" in p for p in problems):
         raise ManifestError(problems, path=path)
     return _finish(raw, problems, path.parent, config, path)
