@@ -164,10 +164,14 @@ def command(
             progress._line(text)
 
     if verbosity >= 0:
+        if executor == "serial":
+            how = "serial"
+        elif scheduler:
+            how = f"dask scheduler {scheduler}"
+        else:
+            how = f"{executor}, {jobs or os.cpu_count()} workers"
         click.echo(
-            f"robotrack batch: {len(runs)} runs from {source} -> {out_dir} "
-            f"({executor}{'' if executor == 'serial' else f', {jobs or os.cpu_count()} workers'})",
-            err=True,
+            f"robotrack batch: {len(runs)} runs from {source} -> {out_dir} ({how})", err=True
         )
 
     def _terminated(signum: int, frame: Any) -> None:
