@@ -269,16 +269,16 @@ def _write_video(path: Path, stream: _FrameStream, *, fps: float, bit_depth, cod
                 f"OpenCV cannot write {path.suffix} video with codec {codec!r}", path=path
             )
         try:
-            for frame in stream:
-                f8 = _to_8bit(frame, bd)
-                if pad_h or pad_w:
-                    f8 = np.pad(f8, ((0, pad_h), (0, pad_w)), mode="edge")
-                writer.write(np.ascontiguousarray(f8))
-        finally:
-            writer.release()
-        try:
+            try:
+                for frame in stream:
+                    f8 = _to_8bit(frame, bd)
+                    if pad_h or pad_w:
+                        f8 = np.pad(f8, ((0, pad_h), (0, pad_w)), mode="edge")
+                    writer.write(np.ascontiguousarray(f8))
+            finally:
+                writer.release()
             os.replace(tmp_video, tmp)
-        except OSError:
+        except BaseException:
             _unlink(tmp_video)
             raise
 
@@ -513,11 +513,14 @@ def _write_cine(
         size_bmi = F.table_size(F.BITMAPINFOHEADER)
         size_setup = F.table_size(F.SETUP)
         off_setup = size_hdr + size_bmi
-        trig_s = F.time64_to_seconds(trig)
-        times = np.array(
-            [F.seconds_to_time64(trig_s + (first_no + i) / fps) for i in range(n)], dtype="<u8"
-        )
-        blocks = [_tag_block(F.TAG_TIME_ONLY, times.tobytes())]
+        blocks = []
+        if trig:  # per-image time stamps only when the trigger time is known
+            trig_s = F.time64_to_seconds(trig)
+            times = np.array(
+                [F.seconds_to_time64(max(trig_s + (first_no + i) / fps, 0.0)) for i in range(n)],
+                dtype="<u8",
+            )
+            blocks.append(_tag_block(F.TAG_TIME_ONLY, times.tobytes()))
         if exposure_s is not None:
             exp = np.full(n, min(int(round(float(exposure_s) * 2**32)), 2**32 - 1), dtype="<u4")
             blocks.append(_tag_block(F.TAG_EXPOSURE_ONLY, exp.tobytes()))
