@@ -476,15 +476,22 @@ def find_robot(
     px_per_mm: float,
     body_half_width_mm: float,
     min_area_mm2: float,
+    head_half_width_mm: float = 1.5,
     previous: Robot | None = None,
+    model: dict[str, float] | None = None,
 ) -> Robot | None:
     """Find the robot as the largest dark region thick enough to hold its body.
 
     The dark mask is opened with a disc of 90 % of the body's half width (pixels of fluid
     between settled grains do not survive, the robot's body does); the largest remaining
-    region of at least ``min_area_mm2`` is the silhouette. The head is the end of its long
-    axis where it is thicker (magnet and neck); with ``previous`` given, the heading keeps
-    the previous frame's sense.
+    region of at least ``min_area_mm2`` is the silhouette. Its thick part (inscribed radius
+    at least 80 % of ``head_half_width_mm``: the magnet and the neck) gives the head: the
+    front end of the thick part along the silhouette's long axis; the heading points from the
+    silhouette's centroid towards the thick part (with ``previous`` given, it keeps the
+    previous frame's sense). With ``model`` (``length_mm``, ``head_length_mm``,
+    ``neck_length_mm``, ``head_half_width_mm``, ``neck_half_width_mm``) the silhouette is
+    rebuilt from its centre line and those half widths, so that voids of a burrow next to
+    the body are not taken for the robot.
 
     Returns
     -------
@@ -514,33 +521,83 @@ def find_robot(
         return None
     pts = np.column_stack([xs, ys]).astype(float)
     c = pts.mean(axis=0)
-    cov = np.cov((pts - c).T)
-    evals, evecs = np.linalg.eigh(cov)
+    evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
     axis = evecs[:, int(np.argmax(evals))]
-    proj = (pts - c) @ axis
-    lo, hi = proj.min(), proj.max()
-    span = hi - lo
-    thick = proj @ np.zeros(0) if False else None
-    lat = np.abs((pts - c) @ np.array([-axis[1], axis[0]]))
-    end = 0.15 * span
-    near_hi = proj > hi - end
-    near_lo = proj < lo + end
-    # thickness: pixels per unit length near each end
-    th_hi = near_hi.sum() / max(end, 1)
-    th_lo = near_lo.sum() / max(end, 1)
-    del thick, lat
+    # the thick part (magnet and neck): inscribed radius near the head's half width
+    inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    thick_thr = 0.8 * head_half_width_mm * px_per_mm
+    thick = inside >= thick_thr
+    if not thick.any():
+        thick = inside >= 0.8 * float(inside.max())
+    ty, tx = np.nonzero(thick)
+    tpts = np.column_stack([tx, ty]).astype(float)
     if previous is not None:
         sense = 1.0 if float(axis @ previous.axis) >= 0 else -1.0
     else:
-        sense = 1.0 if th_hi >= th_lo else -1.0
+        sense = 1.0 if float((tpts.mean(axis=0) - c) @ axis) >= 0 else -1.0
     axis = axis * sense
-    proj = (pts - c) @ axis
-    head_px = c + axis * proj.max()
+    # the head: the front end of the thick part, where the magnet's centre line ends
+    proj = (tpts - c) @ axis
+    front = tpts[proj >= proj.max() - 1.0].mean(axis=0)
+    head_px = front + axis * (0.2 * thick_thr)
+    if model is not None:
+        mask = _model_mask(mask, inside, head_px, axis, px_per_mm, body_half_width_mm, model)
     return Robot(
         head_mm=(float(head_px[0] / px_per_mm), float(head_px[1] / px_per_mm)),
         heading_rad=float(math.atan2(axis[1], axis[0])),
         mask=mask,
     )
+
+
+def _model_mask(
+    mask: np.ndarray,
+    inside: np.ndarray,
+    head_px: np.ndarray,
+    axis: np.ndarray,
+    ppm: float,
+    body_half_mm: float,
+    model: dict[str, float],
+) -> np.ndarray:
+    """The robot's silhouette rebuilt from its centre line and known half widths.
+
+    Voids of the bed next to the body merge into the dark region; the centre line (the
+    lateral median of the silhouette's core in 1-mm steps behind the head) with the robot's
+    half widths (magnet, neck, body) keeps only the robot, so a burrow stays medium.
+    """
+    core = inside >= 0.8 * body_half_mm * ppm
+    cy, cx = np.nonzero(core & mask)
+    if len(cx) < 5:
+        return mask
+    lat = np.array([-axis[1], axis[0]])
+    rel = np.column_stack([cx, cy]) - head_px
+    u = -(rel @ axis) / ppm  # distance behind the head, mm
+    v = (rel @ lat) / ppm
+    length = float(model["length_mm"])
+    edges = np.arange(0.0, length + 1.0, 1.0)
+    idx = np.digitize(u, edges) - 1
+    ok = (idx >= 0) & (idx < len(edges) - 1)
+    centres, lats = [], []
+    for k in np.unique(idx[ok]):
+        centres.append(0.5 * (edges[k] + edges[k + 1]))
+        lats.append(float(np.median(v[ok & (idx == k)])))
+    if not centres:
+        return mask
+    centres = np.asarray(centres)
+    s = np.arange(0.0, min(length, centres.max() + 0.5) + 1e-9, 0.25)
+    vs = np.interp(s, centres, np.asarray(lats))
+    vs[s < 1.0] = 0.0
+    head_len = float(model["head_length_mm"])
+    neck_len = float(model["neck_length_mm"])
+    half = np.where(
+        s <= head_len,
+        model["head_half_width_mm"],
+        np.where(s <= head_len + neck_len, model["neck_half_width_mm"], body_half_mm),
+    )
+    pts = head_px[None, :] - np.outer(s * ppm, axis) + np.outer(vs * ppm, lat)
+    out = np.zeros(mask.shape, np.uint8)
+    for (x, y), h in zip(pts, half):
+        cv2.circle(out, (round(x * 16), round(y * 16)), round((h * ppm + 1.0) * 16), 1, -1, shift=4)
+    return out.astype(bool) & mask
 
 
 def robot_from_track(track: pd.DataFrame, frame: int) -> Robot | None:
@@ -797,7 +854,8 @@ def fit_recovery(
     -------
     dict
         ``recovery_distance_mm`` (``l``), ``recovery_depth``, ``recovery_plateau``; NaN when
-        the profile cannot be fitted.
+        the profile cannot be fitted, shows no depletion, or its length runs to a bound
+        (0.25 mm, or twice the profile's length).
     """
     nan = {
         "recovery_distance_mm": float("nan"),
@@ -825,17 +883,22 @@ def fit_recovery(
         return nan
     s = -prof.index.to_numpy(float)
     v = prof.to_numpy(float)
-    p0 = [float(np.median(v[s >= np.median(s)])), max(1e-3, float(v.max() - v.min())), 5.0]
+    span = float(s.max() - s.min())
+    lo_l, hi_l = 0.25, max(1.0, 2.0 * span)
+    p0 = [float(np.median(v[s >= np.median(s)])), max(1e-3, float(v.max() - v.min())), span / 4]
     try:
         popt, _ = curve_fit(
             _recovery_model,
             s,
             v,
             p0=p0,
-            bounds=([0.0, 0.0, 0.05], [10.0, 10.0, 1e3]),
+            bounds=([0.0, 0.0, lo_l], [10.0, 10.0, hi_l]),
             maxfev=5000,
         )
     except (RuntimeError, ValueError):
+        return nan
+    # a length at a bound, or no depletion at all, is no recovery that was measured
+    if not (lo_l * 1.01 < popt[2] < hi_l * 0.99) or popt[1] <= 1e-3:
         return nan
     return {
         "recovery_distance_mm": float(popt[2]),

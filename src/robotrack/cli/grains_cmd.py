@@ -1,17 +1,630 @@
-"""``robotrack grains`` (not yet available)."""
+"""``robotrack grains``: grains, number density, area fraction and phi/phi_o in laser frames.
+
+:func:`run_grains` is the stage the batch runner calls; the click ``command`` wraps it.
+Frames are streamed (one at a time); only per-frame rows, detections and fixed-size
+accumulators (map, time-average image) are kept.
+"""
 
 from __future__ import annotations
 
-import click
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-from .. import RobotrackError
+import click
+import numpy as np
+import pandas as pd
+
+from ..errors import RobotrackError
+
+__all__ = ["command", "run_grains"]
+
+#: Solidity below which the segmentation is suspected of having the wrong polarity.
+_POLARITY_MIN_SCORE = 0.88
+
+
+def _load_cfg(config: Any) -> dict[str, Any]:
+    from ..config import load_config
+
+    if config is None or isinstance(config, str | os.PathLike):
+        return load_config(config)
+    return dict(config)
+
+
+def _open(recording: Any, fps: float | None):
+    """A sequence of frames with ``len`` plus its fps (None when unknown) and a path."""
+    if isinstance(recording, str | os.PathLike):
+        from ..readers import open_recording
+
+        rec = open_recording(recording, fps=fps)
+        return rec, (fps or rec.fps), Path(recording)
+    arr = recording
+    return arr, (fps or getattr(arr, "fps", None)), getattr(arr, "path", None)
+
+
+def _check_box(box_mm: Sequence[float], shape: tuple[int, int], ppm: float, what: str, path):
+    x0, y0, x1, y1 = (float(v) for v in box_mm)
+    w_mm, h_mm = (shape[1] - 0.5) / ppm, (shape[0] - 0.5) / ppm
+    lo = -0.5 / ppm
+    if not (x1 != x0 and y1 != y0):
+        raise RobotrackError(f"{what} {x0:g} {y0:g} {x1:g} {y1:g} mm has no area", path=path)
+    xa, xb = sorted((x0, x1))
+    ya, yb = sorted((y0, y1))
+    tol = 1e-6
+    if xa < lo - tol or ya < lo - tol or xb > w_mm + tol or yb > h_mm + tol:
+        raise RobotrackError(
+            f"{what} {x0:g} {y0:g} {x1:g} {y1:g} mm is outside the frame "
+            f"(x {lo:g}..{w_mm:g} mm, y {lo:g}..{h_mm:g} mm at {ppm:g} px/mm)",
+            path=path,
+        )
+
+
+def _whole_frame_box(shape: tuple[int, int], ppm: float, inset_mm: float):
+    from ..grains import Box
+
+    lo = -0.5 / ppm
+    w_mm, h_mm = (shape[1] - 0.5) / ppm, (shape[0] - 0.5) / ppm
+    inset = min(inset_mm, 0.25 * (w_mm - lo), 0.25 * (h_mm - lo))
+    return Box.from_corners(lo + inset, lo + inset, w_mm - inset, h_mm - inset)
+
+
+def _measure_reference(
+    frames,
+    *,
+    ppm: float,
+    seg_kw: dict[str, Any],
+    box_mm: Sequence[float] | None,
+    inset_mm: float,
+    robot_kw: dict[str, Any],
+    path,
+) -> tuple[list[dict[str, float]], Any]:
+    from ..grains import Box, box_measure, find_robot, segment_grains
+
+    measures = []
+    first = None
+    for frame in frames:
+        seg = segment_grains(frame, px_per_mm=ppm, **seg_kw)
+        if first is None:
+            first = seg
+            if box_mm is not None:
+                _check_box(box_mm, frame.shape, ppm, "reference box", path)
+        box = Box.from_corners(*box_mm) if box_mm is not None else None
+        if box is None:
+            box = _whole_frame_box(frame.shape, ppm, inset_mm)
+        rob = find_robot(seg, px_per_mm=ppm, **robot_kw)
+        measures.append(
+            box_measure(
+                seg,
+                box.pixel_mask(frame.shape, ppm),
+                box,
+                px_per_mm=ppm,
+                robot_mask=None if rob is None else rob.mask,
+            )
+        )
+    return measures, first
+
+
+def run_grains(
+    recording: Any,
+    out_dir: str | os.PathLike,
+    *,
+    px_per_mm: float | None,
+    roi: Sequence[float] | None = None,
+    follow: Sequence[float] | None = None,
+    follow_track: str | os.PathLike | None = None,
+    reference: str | os.PathLike | None = None,
+    reference_roi: Sequence[float] | None = None,
+    invert: bool = False,
+    plane_mm: float | None = None,
+    fps: float | None = None,
+    config: Any = None,
+    figures: bool = True,
+    min_radius_mm: float | None = None,
+    max_radius_mm: float | None = None,
+    map_cell_mm: float = 2.0,
+    method: str = "seeded",
+) -> dict[str, Any]:
+    """Detect grains in a laser-sheet recording and write the grains stage's outputs.
+
+    Parameters
+    ----------
+    recording : path-like or sequence of 2-D arrays
+        The laser-sheet recording (any format :func:`robotrack.open` reads), or frames.
+    out_dir : path-like
+        Output folder (created).
+    px_per_mm : float or None
+        Image scale, pixels per mm (None: ``camera.px_per_mm`` from the config).
+    roi : (x0, y0, x1, y1), optional
+        Measurement box fixed in the image, mm. Default: the whole frame, inset by the
+        largest grain radius (grains cut by the frame edge would bias counts).
+    follow : (behind_mm, length_mm, width_mm), optional
+        A box moving with the robot: centred ``behind_mm`` behind the head on the robot's
+        axis, ``length_mm`` along it and ``width_mm`` across, rotated with the robot.
+    follow_track : path-like, optional
+        ``frames.csv`` of ``robotrack track`` on a back-lit recording of the same run:
+        head and heading from it (``head_*``/``tail_*`` columns) instead of the laser frame.
+    reference : path-like, optional
+        A recording of the settled bed: ``n_o / A_o`` over all its frames (in ``roi`` if
+        given, else the inset whole frame).
+    reference_roi : (x0, y0, x1, y1), optional
+        An undisturbed region of the same frames (mm), pooled over all frames.
+    invert : bool
+        Dark grains on a bright field.
+    plane_mm : float, optional
+        Height of the laser plane above the robot's plane, mm (carried into the outputs).
+    fps : float, optional
+        Frame rate, Hz (default: the file's, else ``camera.fps``).
+    config : dict or path-like, optional
+        Loaded configuration or a TOML file (default: the packaged one).
+    figures : bool
+        Draw the figures into ``out_dir/figures``.
+    min_radius_mm, max_radius_mm : float, optional
+        Range of equivalent section radii kept, mm (default from the config's grain sizes).
+    map_cell_mm : float
+        Cell size of the phi map, mm.
+    method : {"seeded", "watershed"}
+        Splitting of touching grains (see :func:`robotrack.grains.segment_grains`).
+
+    Returns
+    -------
+    dict
+        The summary row (:data:`robotrack.grains.SUMMARY_COLUMNS`).
+    """
+    from .. import grains as G
+    from ..report import write_csv, write_sidecar
+
+    cfg = _load_cfg(config)
+    if px_per_mm is None:
+        px_per_mm = cfg.get("camera", {}).get("px_per_mm")
+    if px_per_mm is None or not float(px_per_mm) > 0:
+        raise RobotrackError("the image scale is missing: give --px-per-mm (or camera.px_per_mm)")
+    ppm = float(px_per_mm)
+    if roi is not None and (follow is not None or follow_track is not None):
+        raise RobotrackError("give either --roi or --follow/--follow-track, not both")
+    if follow_track is not None and follow is None:
+        raise RobotrackError("--follow-track needs --follow BEHIND_MM LENGTH_MM WIDTH_MM")
+    if reference is not None and reference_roi is not None:
+        raise RobotrackError("give either --reference or --reference-roi, not both")
+    if follow is not None:
+        follow = tuple(float(v) for v in follow)
+        if len(follow) != 3 or follow[1] <= 0 or follow[2] <= 0:
+            raise RobotrackError("--follow needs BEHIND_MM LENGTH_MM WIDTH_MM (sizes > 0)")
+    if map_cell_mm <= 0:
+        raise RobotrackError(f"map cell must be > 0 mm, got {map_cell_mm}")
+    dmin, dmax = G.default_radii_mm(cfg)
+    rmin = dmin if min_radius_mm is None else float(min_radius_mm)
+    rmax = dmax if max_radius_mm is None else float(max_radius_mm)
+    if not 0 < rmin < rmax:
+        raise RobotrackError(f"need 0 < min radius < max radius, got {rmin:g} and {rmax:g} mm")
+    seg_kw = {"min_radius_mm": rmin, "max_radius_mm": rmax, "invert": invert, "method": method}
+    rob_cfg = cfg["robot"]
+    robot_kw = {
+        "body_half_width_mm": 0.5 * rob_cfg["body_diameter_mm"],
+        "min_area_mm2": 0.25 * rob_cfg["body_diameter_mm"] * rob_cfg["length_mm"],
+        "head_half_width_mm": 0.5 * rob_cfg["magnet_diameter_mm"],
+        "model": {
+            "length_mm": rob_cfg["length_mm"],
+            "head_length_mm": rob_cfg["magnet_height_mm"],
+            "neck_length_mm": rob_cfg["neck_length_mm"],
+            "head_half_width_mm": 0.5 * rob_cfg["magnet_diameter_mm"],
+            "neck_half_width_mm": 0.5 * rob_cfg["neck_diameter_mm"],
+        },
+    }
+    reference_phi = float(cfg["grains"]["reference_phi"])
+    track = None
+    if follow_track is not None:
+        try:
+            track = pd.read_csv(follow_track)
+        except (OSError, ValueError) as exc:
+            raise RobotrackError(f"cannot read the track ({exc})", path=follow_track) from None
+        need = {"frame", "head_x_mm", "head_y_mm", "tail_x_mm", "tail_y_mm"}
+        if not need <= set(track.columns):
+            missing = ", ".join(sorted(need - set(track.columns)))
+            raise RobotrackError(f"the track lacks columns {missing}", path=follow_track)
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    frames, fps_used, rec_path = _open(recording, fps)
+    if fps_used is None:
+        fps_used = cfg.get("camera", {}).get("fps")
+    if fps_used is None:
+        raise RobotrackError("the frame rate is unknown: give --fps", path=rec_path)
+    fps_used = float(fps_used)
+    n_total = len(frames)
+    if n_total == 0:
+        raise RobotrackError("the recording has no frames", path=rec_path)
+
+    rows: list[dict[str, Any]] = []
+    det_parts: list[pd.DataFrame] = []
+    ref_measures: list[dict[str, float]] = []
+    robot_map = G.PhiMap((-(rob_cfg["length_mm"] + 16.0), 12.0), (-16.0, 16.0), float(map_cell_mm))
+    image_map = None
+    mean_img = None
+    first_frame = first_seg = first_box = None
+    heads: list[tuple[float, float, float, float]] = []
+    previous = None
+    fixed_box = None
+    shape = None
+    for i, frame in enumerate(frames):
+        frame = np.asarray(frame)
+        if frame.ndim != 2:
+            raise RobotrackError(f"frame {i} is not a 2-D grey image", path=rec_path)
+        seg = G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
+        if i == 0:
+            shape = frame.shape
+            _check_polarity(frame, seg, ppm, seg_kw, invert, rec_path)
+            if roi is not None:
+                _check_box(roi, shape, ppm, "box", rec_path)
+                fixed_box = G.Box.from_corners(*roi)
+            elif follow is None:
+                fixed_box = _whole_frame_box(shape, ppm, rmax)
+            if reference_roi is not None:
+                _check_box(reference_roi, shape, ppm, "reference box", rec_path)
+            h_mm, w_mm = shape[0] / ppm, shape[1] / ppm
+            image_map = G.PhiMap((-0.5 / ppm, w_mm), (-0.5 / ppm, h_mm), float(map_cell_mm))
+            fixed_mask = fixed_box.pixel_mask(shape, ppm) if fixed_box is not None else None
+            mean_img = np.zeros(shape, np.float64)
+        elif frame.shape != shape:
+            raise RobotrackError(f"frame {i} has a different size", path=rec_path)
+        mean_img += frame
+        t_s = i / fps_used
+        rob = G.find_robot(seg, px_per_mm=ppm, previous=previous, **robot_kw)
+        head = rob
+        if track is not None:
+            head = G.robot_from_track(track, i)
+        if head is not None:
+            previous = head
+            heads.append((t_s, head.head_mm[0], head.head_mm[1], head.heading_rad))
+        rmask = None if rob is None else rob.mask
+        row: dict[str, Any] = {"frame": i, "t_s": t_s, "plane_mm": plane_mm}
+        if follow is not None:
+            box = G.follow_box(head, *follow) if head is not None else None
+            bmask = box.pixel_mask(shape, ppm) if box is not None else None
+        else:
+            box, bmask = fixed_box, fixed_mask
+        if box is not None and bmask.any():
+            row.update(G.box_measure(seg, bmask, box, px_per_mm=ppm, robot_mask=rmask))
+        else:
+            row.update(n_grains=np.nan, medium_area_mm2=0.0)
+        row["robot_found"] = rob is not None
+        row["head_x_mm"] = head.head_mm[0] if head is not None else np.nan
+        row["head_y_mm"] = head.head_mm[1] if head is not None else np.nan
+        rows.append(row)
+        if reference_roi is not None:
+            rbox = G.Box.from_corners(*reference_roi)
+            ref_measures.append(
+                G.box_measure(
+                    seg, rbox.pixel_mask(shape, ppm), rbox, px_per_mm=ppm, robot_mask=rmask
+                )
+            )
+        g = seg.grains
+        det_parts.append(
+            pd.DataFrame(
+                {
+                    "frame": i,
+                    "x_mm": g["x_px"].to_numpy() / ppm,
+                    "y_mm": g["y_px"].to_numpy() / ppm,
+                    "r_mm": g["r_px"].to_numpy() / ppm,
+                    "brightness": g["brightness"].to_numpy(),
+                }
+            )
+        )
+        image_map.add(seg, px_per_mm=ppm, robot_mask=rmask)
+        if head is not None:
+            robot_map.add(
+                seg,
+                px_per_mm=ppm,
+                origin_mm=head.head_mm,
+                angle=head.heading_rad,
+                robot_mask=rmask,
+            )
+        if first_frame is None:
+            first_frame, first_seg, first_box = frame, seg, box
+    if hasattr(frames, "close") and isinstance(recording, str | os.PathLike):
+        frames.close()
+
+    detections = pd.concat(det_parts, ignore_index=True) if det_parts else pd.DataFrame()
+    if len(detections) == 0:
+        raise RobotrackError(
+            "no grains found in any frame (check --px-per-mm, --min-radius/--max-radius "
+            "and --invert)",
+            path=rec_path,
+        )
+    series = pd.DataFrame(rows)
+    ref = None
+    if reference is not None:
+        rframes, _, rpath = _open(reference, None)
+        try:
+            measures, rseg = _measure_reference(
+                rframes,
+                ppm=ppm,
+                seg_kw=seg_kw,
+                box_mm=roi,
+                inset_mm=rmax,
+                robot_kw=robot_kw,
+                path=rpath,
+            )
+        finally:
+            if hasattr(rframes, "close") and isinstance(reference, str | os.PathLike):
+                rframes.close()
+        ref = G.reference_density(measures)
+    elif reference_roi is not None:
+        ref = G.reference_density(ref_measures)
+    if ref is not None:
+        series["phi_over_phi_o"] = series["number_density_mm2"] / ref[0]
+        series["phi"] = reference_phi * series["phi_over_phi_o"]
+        series["phi_over_phi_o_area"] = series["area_fraction"] / ref[1]
+    else:
+        series["phi_over_phi_o"] = np.nan
+        series["phi"] = np.nan
+        series["phi_over_phi_o_area"] = np.nan
+
+    found = float(series["head_x_mm"].notna().mean())
+    use_robot_map = found >= 0.5
+    pmap = (robot_map if use_robot_map else image_map).table(ref[0] if ref else None)
+    speed = _robot_speed(heads, float(cfg["model"]["onset_speed_mm_s"]))
+    rec = {
+        "recovery_distance_mm": np.nan,
+        "recovery_depth": np.nan,
+        "recovery_plateau": np.nan,
+    }
+    if use_robot_map:
+        band = 0.5 * follow[2] if follow is not None else 5.0
+        value = "phi_over_phi_o" if ref is not None else "area_fraction"
+        rec = G.fit_recovery(pmap, band_mm=band, value=value)
+    rec_time = (
+        rec["recovery_distance_mm"] / abs(speed)
+        if np.isfinite(speed) and abs(speed) > 0 and np.isfinite(rec["recovery_distance_mm"])
+        else np.nan
+    )
+    summary = G.summarize(
+        series,
+        plane_mm=plane_mm,
+        reference=ref,
+        reference_phi=reference_phi,
+        extra={
+            "robot_found_fraction": found,
+            "robot_speed_mm_s": speed,
+            "map_frame": "robot" if use_robot_map else "image",
+            **rec,
+            "recovery_time_s": rec_time,
+        },
+    )
+    summary["fps"] = fps_used
+    summary["px_per_mm"] = ppm
+
+    write_csv(series, out / "grains.csv", columns=G.GRAINS_COLUMNS)
+    write_csv(detections, out / "detections.csv", columns=G.DETECTION_COLUMNS)
+    write_csv(pmap, out / "phi_map.csv", columns=G.MAP_COLUMNS)
+    write_csv(pd.DataFrame([summary]), out / "summary.csv", columns=G.SUMMARY_COLUMNS)
+    if figures:
+        _figures(
+            out / "figures",
+            first_frame,
+            first_seg,
+            first_box,
+            mean_img / max(1, len(rows)),
+            series,
+            pmap,
+            ppm=ppm,
+            plane_mm=plane_mm,
+            map_frame=summary["map_frame"],
+            has_ref=ref is not None,
+        )
+    inputs = [p for p in (rec_path, reference, follow_track) if isinstance(p, str | os.PathLike)]
+    write_sidecar(
+        out / "run.json",
+        command="grains",
+        parameters={
+            "px_per_mm": ppm,
+            "fps": fps_used,
+            "roi_mm": list(roi) if roi is not None else None,
+            "follow_mm": list(follow) if follow is not None else None,
+            "follow_track": os.fspath(follow_track) if follow_track is not None else None,
+            "reference": os.fspath(reference) if reference is not None else None,
+            "reference_roi_mm": list(reference_roi) if reference_roi is not None else None,
+            "invert": bool(invert),
+            "plane_mm": plane_mm,
+            "min_radius_mm": rmin,
+            "max_radius_mm": rmax,
+            "map_cell_mm": map_cell_mm,
+            "method": method,
+            "config": cfg,
+        },
+        inputs=inputs,
+        results=summary,
+    )
+    return summary
+
+
+def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
+    from ..grains import polarity_score, segment_grains
+
+    score = polarity_score(seg)
+    if score >= _POLARITY_MIN_SCORE:
+        return
+    other = segment_grains(frame, px_per_mm=ppm, **{**seg_kw, "invert": not invert})
+    other_score = polarity_score(other)
+    if other_score >= _POLARITY_MIN_SCORE and other_score > score:
+        if invert:
+            hint = "the grains look brighter than the background: run without --invert"
+        else:
+            hint = "the grains look darker than the background (wrong polarity): use --invert"
+        raise RobotrackError(
+            f"{hint} (roundness {score:.2f} as given, {other_score:.2f} inverted)", path=path
+        )
+
+
+def _robot_speed(heads: list[tuple[float, float, float, float]], onset: float) -> float:
+    """Speed of the head along its mean heading, mm/s (least squares); NaN if < 3 frames,
+    0 below the onset speed ``onset`` (mm/s)."""
+    if len(heads) < 3:
+        return float("nan")
+    h = np.asarray(heads)
+    ang = math.atan2(np.mean(np.sin(h[:, 3])), np.mean(np.cos(h[:, 3])))
+    s = h[:, 1] * math.cos(ang) + h[:, 2] * math.sin(ang)
+    t = h[:, 0]
+    if np.ptp(t) <= 0:
+        return float("nan")
+    slope = float(np.polyfit(t, s, 1)[0])
+    return slope if abs(slope) >= onset else 0.0
+
+
+def _figures(
+    fig_dir: Path,
+    frame,
+    seg,
+    box,
+    mean_img,
+    series,
+    pmap,
+    *,
+    ppm: float,
+    plane_mm,
+    map_frame: str,
+    has_ref: bool,
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..plots import grains as P
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    det = pd.DataFrame(
+        {
+            "x_mm": seg.grains["x_px"] / ppm,
+            "y_mm": seg.grains["y_px"] / ppm,
+            "r_mm": seg.grains["r_px"] / ppm,
+        }
+    )
+    jobs = [
+        ("fig4_frame_detections.png", lambda ax: P.plot_detections(frame, det, ppm, box, ax=ax)),
+        ("fig4_time_average.png", lambda ax: P.plot_time_average(mean_img, ppm, ax=ax)),
+        (
+            "fig4_phi_time.png",
+            lambda ax: P.plot_phi_time({plane_mm: series}, ax=ax),
+        ),
+        (
+            "fig4_phi_map.png",
+            lambda ax: P.plot_phi_map(
+                pmap, value="phi_over_phi_o" if has_ref else "area_fraction", frame=map_frame, ax=ax
+            ),
+        ),
+    ]
+    for name, draw in jobs:
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        try:
+            draw(ax)
+            fig.tight_layout()
+            fig.savefig(fig_dir / name, dpi=110)
+        finally:
+            plt.close(fig)
+
+
+def _floats(n: int):
+    return click.FLOAT if n == 1 else click.Tuple([float] * n)
 
 
 @click.command(
-    "grains",
-    context_settings={"ignore_unknown_options": True},
-    help="(not yet available)",
+    "grains", help="Detect grains in laser-sheet frames: counts, area fraction and phi/phi_o."
 )
-@click.argument("args", nargs=-1, type=click.UNPROCESSED)
-def command(args: tuple[str, ...]) -> None:
-    raise RobotrackError("robotrack grains is not yet available in this version")
+@click.argument("recording", type=click.Path(exists=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(), help="Output folder.")
+@click.option("--px-per-mm", type=float, default=None, help="Image scale, pixels per mm.")
+@click.option("--fps", type=float, default=None, help="Frame rate, Hz (default: the file's).")
+@click.option(
+    "--roi",
+    type=_floats(4),
+    default=None,
+    metavar="X0 Y0 X1 Y1",
+    help="Box fixed in the image, mm (default: the whole frame).",
+)
+@click.option(
+    "--follow",
+    type=_floats(3),
+    default=None,
+    metavar="BEHIND_MM LENGTH_MM WIDTH_MM",
+    help="Box moving with the robot: centred BEHIND_MM behind the head, rotated with it.",
+)
+@click.option(
+    "--follow-track",
+    type=click.Path(),
+    default=None,
+    help="frames.csv of 'robotrack track' on a back-lit recording of the same run: head and "
+    "heading for --follow.",
+)
+@click.option("--reference", type=click.Path(), default=None, help="Recording of the settled bed.")
+@click.option(
+    "--reference-roi",
+    type=_floats(4),
+    default=None,
+    metavar="X0 Y0 X1 Y1",
+    help="Undisturbed region of the same frames, mm.",
+)
+@click.option("--invert", is_flag=True, help="Dark grains on a bright field.")
+@click.option("--plane-mm", type=float, default=None, help="Laser plane above the robot, mm.")
+@click.option("--min-radius", type=float, default=None, help="Smallest section radius, mm.")
+@click.option("--max-radius", type=float, default=None, help="Largest section radius, mm.")
+@click.option("--map-cell", type=float, default=2.0, show_default=True, help="Map cell, mm.")
+@click.option(
+    "--method",
+    type=click.Choice(["seeded", "watershed"]),
+    default="seeded",
+    show_default=True,
+    help="Splitting of touching grains.",
+)
+@click.option("--config", type=click.Path(), default=None, help="Config file (TOML).")
+@click.option("--no-figures", is_flag=True, help="Skip the figures.")
+def command(
+    recording: str,
+    out_dir: str,
+    px_per_mm: float | None,
+    fps: float | None,
+    roi,
+    follow,
+    follow_track,
+    reference,
+    reference_roi,
+    invert: bool,
+    plane_mm: float | None,
+    min_radius: float | None,
+    max_radius: float | None,
+    map_cell: float,
+    method: str,
+    config,
+    no_figures: bool,
+) -> None:
+    """Count grains in a box (fixed or following the robot) and compare with a reference."""
+    summary = run_grains(
+        recording,
+        out_dir,
+        px_per_mm=px_per_mm,
+        roi=roi,
+        follow=follow,
+        follow_track=follow_track,
+        reference=reference,
+        reference_roi=reference_roi,
+        invert=invert,
+        plane_mm=plane_mm,
+        fps=fps,
+        config=config,
+        figures=not no_figures,
+        min_radius_mm=min_radius,
+        max_radius_mm=max_radius,
+        map_cell_mm=map_cell,
+        method=method,
+    )
+
+    def fmt(v):
+        return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.3f}"
+
+    click.echo(
+        f"{summary['n_frames']} frames: {fmt(summary['n_grains_mean'])} grains in the box, "
+        f"area fraction {fmt(summary['area_fraction_mean'])}, "
+        f"phi/phi_o {fmt(summary['phi_over_phi_o_mean'])}, phi {fmt(summary['phi_mean'])} "
+        f"-> {out_dir}"
+    )

@@ -38,7 +38,7 @@ __all__ = ["render_grains", "robot_mask", "truth_in_box"]
 
 _BURROW_DEFAULTS = {
     "depth": 0.6,  # largest fraction of grains missing just behind the head (dimensionless)
-    "recovery_time_s": 0.08,  # time for the burrow to close by a factor e
+    "recovery_time_s": 0.3,  # time for the burrow to close by a factor e
     "recovery_distance_mm": 6.0,  # used when the robot does not advance (speed 0)
     "half_width_mm": 3.5,  # Gaussian half width of the burrow across the robot's axis
 }
