@@ -152,7 +152,7 @@ def command() -> None:
     "exposure_s",
     type=click.FloatRange(min=0),
     default=None,
-    help="Exposure time, s (default half the frame interval).",
+    help="Exposure time, s (default half the frame interval, at most 2 ms).",
 )
 @click.option("--no-blur", is_flag=True, help="No motion blur over the exposure.")
 @click.option(

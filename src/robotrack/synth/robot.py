@@ -64,6 +64,7 @@ WAVE_COORDINATES = ("axis", "arc")
 _MAX_SLOPE = 0.95  # |dη/ds| clip of the "arc" convention (keeps dξ/ds real)
 _TRUTH_SAMPLES_PER_CYCLE = 128  # time resolution of the truth metrics
 _GRID_PX = 0.25  # centerline sample spacing used for rendering, pixels
+_DEFAULT_EXPOSURE_S = 0.002  # longest default exposure (high-speed camera, bright LED)
 
 
 class _Robot:
@@ -475,7 +476,7 @@ def render_robot(
     motion_blur : bool
         Average sub-frames over the exposure.
     exposure_s : float, optional
-        Exposure time, s (default half the frame interval).
+        Exposure time, s (default half the frame interval, at most 2 ms).
     bit_depth : int
         Output bits per pixel: 8 (uint8) or 10, 12, 16 (uint16).
     seed : int
@@ -568,7 +569,7 @@ def render_robot(
     jostle_phase = float(rng.uniform(0.0, 2.0 * np.pi))
     base = light * texture
 
-    exposure = 0.5 / fps if exposure_s is None else float(exposure_s)
+    exposure = min(0.5 / fps, _DEFAULT_EXPOSURE_S) if exposure_s is None else float(exposure_s)
     v_max = 2.0 * np.pi * f_hz * amplitude_mm + abs(speed_mm_s) + abs(math.radians(turn_deg_s)) * L
     blur_px = v_max * exposure * k
     n_sub = int(np.clip(math.ceil(blur_px / 0.5), 1, 8)) if motion_blur and exposure > 0 else 1
@@ -618,7 +619,7 @@ def render_robot(
             shape = (r1 - r0, c1 - c0)
             # candidate pixels: a thick polyline around every sub-frame's centerline
             band = np.zeros(shape, np.uint8)
-            thick = int(math.ceil(2.0 * (r_body_max + 3.0)))
+            thick = int(math.ceil(2.0 * (r_body_max + 2.0)))
             step = max(1, int(round(1.0 / _GRID_PX)))
             for j in range(len(t)):
                 poly = np.rint(pts_px[j, ::step] - (c0, r0)).astype(np.int32)
