@@ -579,6 +579,7 @@ def test_error_truncated_cine(tmp_path, rng, keep):
         ("BITMAPINFOHEADER", "biWidth", 0, "image size"),
         ("BITMAPINFOHEADER", "biHeight", 10**6, "image size"),
         ("BITMAPINFOHEADER", "biBitCount", 7, "unsupported cine pixel format"),
+        ("BITMAPINFOHEADER", "biSizeImage", 100, "biSizeImage"),
         ("SETUP", "Mark", b"XX", "'ST' mark"),
         ("SETUP", "Length", 60000, "setup length"),
     ],
@@ -687,3 +688,116 @@ def test_error_corrupt_tiff_and_npy(tmp_path):
     np.save(tmp_path / "flat.npy", np.zeros(10))
     with pytest.raises(RobotrackError, match="not frames"):
         open_recording(tmp_path / "flat.npy")
+
+
+# -- cine layouts of other cameras / older software, crafted from a written file ----------------
+def _layout(path: Path):
+    from robotrack.readers import _cine_format as F
+
+    data = bytearray(path.read_bytes())
+    hdr = F.unpack_table(F.CINEFILEHEADER, bytes(data))
+    n = hdr["ImageCount"]
+    offsets = np.frombuffer(bytes(data), "<i8", n, hdr["OffImageOffsets"]).copy()
+    return data, hdr, offsets
+
+
+@pytest.fixture
+def ref_and_copy(tmp_path, rng):
+    """A written cine (``ref.cine``) and its frames."""
+    frames = _noise_frames(rng, np.uint16, 4096)
+    ref = write_recording(tmp_path / "ref.cine", frames, fps=FPS, bit_depth=12)
+    return ref, frames
+
+
+def test_cine_32_bit_offsets_table(tmp_path, ref_and_copy):
+    ref, frames = ref_and_copy
+    data, hdr, offsets = _layout(ref)
+    table = hdr["OffImageOffsets"]
+    data[table : table + 8 * len(offsets)] = b"\0" * (8 * len(offsets))
+    data[table : table + 4 * len(offsets)] = offsets.astype("<u4").tobytes()
+    old = tmp_path / "old32.cine"
+    old.write_bytes(bytes(data))
+    with open_recording(old) as rec:
+        assert len(rec) == N_FRAMES
+        np.testing.assert_array_equal(rec[-1], frames[-1])
+
+
+def test_cine_overlapping_offsets_refused(tmp_path, ref_and_copy):
+    ref, _ = ref_and_copy
+    data, hdr, offsets = _layout(ref)
+    offsets[3] = offsets[2] + 100
+    data[hdr["OffImageOffsets"] : hdr["OffImageOffsets"] + 8 * len(offsets)] = offsets.astype(
+        "<i8"
+    ).tobytes()
+    bad = tmp_path / "bad.cine"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RobotrackError, match="overlap"):
+        open_recording(bad)
+
+
+def test_cine_large_annotation_blocks(tmp_path, ref_and_copy):
+    """Cameras that write text annotations: the image starts after the block's own size."""
+    ref, frames = ref_and_copy
+    data, hdr, offsets = _layout(ref)
+    image_bytes = SHAPE[0] * SHAPE[1] * 2
+    head = bytes(data[: offsets[0]])
+    body, new_offsets, pos = [], [], offsets[0]
+    for i, off in enumerate(offsets):
+        extra = 40 + 8 * i  # growing, so each image has its own annotation size
+        ann = (
+            (8 + extra).to_bytes(4, "little")
+            + bytes(range(extra))
+            + image_bytes.to_bytes(4, "little")
+        )
+        body.append(ann + bytes(data[off + 8 : off + 8 + image_bytes]))
+        new_offsets.append(pos)
+        pos += len(body[-1])
+    table = hdr["OffImageOffsets"]
+    head = bytearray(head)
+    head[table : table + 8 * len(offsets)] = np.array(new_offsets, "<i8").tobytes()
+    out = tmp_path / "annotated.cine"
+    out.write_bytes(bytes(head) + b"".join(body))
+    with open_recording(out) as rec:
+        for got, want in zip(rec, frames, strict=True):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_cine_short_legacy_setup(tmp_path, ref_and_copy):
+    """Old files have a shorter SETUP: fields past its Length are absent, not misread."""
+    import struct
+
+    from robotrack.readers import _cine_format as F
+
+    ref, frames = ref_and_copy
+    data, hdr, _ = _layout(ref)
+    pos, _ = F.field_offsets(F.SETUP)["Length"]
+    struct.pack_into("<H", data, hdr["OffSetup"] + pos, 5692)  # as cine_legacy.cine
+    old = tmp_path / "old.cine"
+    old.write_bytes(bytes(data))
+    with open_recording(old) as rec:
+        assert rec.metadata["setup_length"] == 5692
+        assert rec.metadata["camera_model"].startswith("Phantom (CameraVersion")
+        assert rec.fps == round(FPS)  # only the integer FrameRate field exists
+        assert rec.bit_depth == 12
+        np.testing.assert_array_equal(rec[4], frames[4])
+
+
+def test_cine_interpolated_colour_becomes_gray(tmp_path, rng):
+    import struct
+
+    from robotrack.readers import _cine_format as F
+
+    bgr = [rng.integers(0, 256, (*SHAPE, 3), dtype=np.uint8) for _ in range(3)]
+    # write the BGR bytes as an 8-bit image three times as wide, then declare 24 bits
+    wide = [f.reshape(SHAPE[0], SHAPE[1] * 3) for f in bgr]
+    p = write_recording(tmp_path / "colour.cine", wide, fps=FPS)
+    data = bytearray(p.read_bytes())
+    base = F.unpack_table(F.CINEFILEHEADER, bytes(data))["OffImageHeader"]
+    offs = F.field_offsets(F.BITMAPINFOHEADER)
+    struct.pack_into("<i", data, base + offs["biWidth"][0], SHAPE[1])
+    struct.pack_into("<H", data, base + offs["biBitCount"][0], 24)
+    p.write_bytes(bytes(data))
+    with open_recording(p) as rec:
+        assert rec.frame_shape == SHAPE and rec.dtype == np.uint8
+        assert rec.metadata["pixel_format"] == "bgr24"
+        np.testing.assert_array_equal(rec[1], cv2.cvtColor(bgr[1], cv2.COLOR_BGR2GRAY))

@@ -173,29 +173,14 @@ class CineRecording(Recording):
         self._width, self._height, self._n_pixels = width, height, n_pixels
         self._bottom_up = int(bmi["biHeight"]) > 0 and stored_bits not in (10, 12)
 
-        # image offsets table
-        off_table = int(hdr["OffImageOffsets"])
-        entry = 4 if int(hdr["Version"]) == 0 else 8
-        if off_table + n * entry > file_size:
+        bi_size_image = int(bmi["biSizeImage"])
+        if 0 < bi_size_image < self._image_bytes:
             raise RobotrackError(
-                f"truncated cine file: the image offsets table ({n} entries at byte "
-                f"{off_table}) ends past the end of the file ({file_size} bytes)",
+                f"corrupt cine header: biSizeImage {bi_size_image} is smaller than "
+                f"{width}x{height} pixels at {stored_bits} bits ({self._image_bytes} bytes)",
                 path=path,
             )
-        self._offsets = np.fromfile(
-            path, dtype="<u4" if entry == 4 else "<i8", count=n, offset=off_table
-        ).astype(np.int64)
-        if int(self._offsets.min()) < off_table + n * entry:
-            raise RobotrackError(
-                "corrupt cine header: an image offset points into the header", path=path
-            )
-        last = int(self._offsets.max())
-        if last + 8 + self._image_bytes > file_size:
-            raise RobotrackError(
-                f"truncated cine file: image data ends past the end of the file "
-                f"({file_size} bytes; the last image starts at byte {last})",
-                path=path,
-            )
+        self._offsets = self._read_offsets(path, hdr, n, file_size)
         # annotation sizes of the first and last image, checked for plausibility
         for k in {0, n - 1}:
             ann = int(np.fromfile(path, dtype="<u4", count=1, offset=int(self._offsets[k]))[0])
@@ -210,6 +195,7 @@ class CineRecording(Recording):
                     path=path,
                 )
 
+        off_table = int(hdr["OffImageOffsets"])
         self._times, self._exposures = self._read_tagged_blocks(head, path, tags_end, off_table)
         header_fps = self._header_fps(setup)
         metadata = self._metadata(hdr, setup, real_bpp)
@@ -225,6 +211,51 @@ class CineRecording(Recording):
         )
 
     # -- header ---------------------------------------------------------------------
+    def _read_offsets(self, path: Path, hdr: dict, n: int, file_size: int) -> np.ndarray:
+        """The image offsets table: 64-bit entries (all known files); 32-bit entries of
+        old files are accepted when the 64-bit reading is implausible and they are not."""
+        off_table = int(hdr["OffImageOffsets"])
+        first_error: RobotrackError | None = None
+        for entry in (8, 4):
+            if off_table + n * entry > file_size:
+                err = RobotrackError(
+                    f"truncated cine file: the image offsets table ({n} entries at byte "
+                    f"{off_table}) ends past the end of the file ({file_size} bytes)",
+                    path=path,
+                )
+            else:
+                offsets = np.fromfile(
+                    path, dtype="<i8" if entry == 8 else "<u4", count=n, offset=off_table
+                ).astype(np.int64)
+                err = self._check_offsets(path, offsets, off_table + n * entry, file_size)
+                if err is None:
+                    return offsets
+            first_error = first_error or err
+        raise first_error
+
+    def _check_offsets(
+        self, path: Path, offsets: np.ndarray, data_start: int, file_size: int
+    ) -> RobotrackError | None:
+        if int(offsets.min()) < data_start:
+            return RobotrackError(
+                "corrupt cine header: an image offset points into the header", path=path
+            )
+        last = int(offsets.max())
+        if last + 8 + self._image_bytes > file_size:
+            return RobotrackError(
+                f"truncated cine file: image data ends past the end of the file "
+                f"({file_size} bytes; the last image starts at byte {last})",
+                path=path,
+            )
+        gaps = np.diff(np.sort(offsets))
+        if gaps.size and int(gaps.min()) < 8 + self._image_bytes:
+            return RobotrackError(
+                "corrupt cine header: image offsets overlap (two images closer than "
+                f"{8 + self._image_bytes} bytes)",
+                path=path,
+            )
+        return None
+
     @staticmethod
     def _parse_headers(path: Path, head: bytes, file_size: int):
         size_hdr = F.table_size(F.CINEFILEHEADER)
