@@ -93,11 +93,12 @@ def _design(t: np.ndarray, f: float, n_harm: int, *, trend: bool) -> np.ndarray:
     return np.column_stack(cols)
 
 
-def _ls_power(t: np.ndarray, y: np.ndarray, f: float) -> float:
-    """Variance explained by a sinusoid at ``f`` (with offset and linear trend)."""
+def _ls_rss(t: np.ndarray, y: np.ndarray, f: float) -> float:
+    """Residual sum of squares of a sinusoid at ``f`` with offset and linear trend."""
     x = _design(t, f, 1, trend=True)
     coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-    return float(coef[2] ** 2 + coef[3] ** 2)
+    r = y - x @ coef
+    return float(r @ r)
 
 
 def dominant_frequency(
@@ -143,7 +144,7 @@ def dominant_frequency(
     step = freqs[1] - freqs[0]
     lo, hi = max(freqs[j] - 2 * step, f_lo), min(freqs[j] + 2 * step, f_hi)
     res = minimize_scalar(
-        lambda f: -_ls_power(tc, y, f), bounds=(lo, hi), method="bounded",
+        lambda f: _ls_rss(tc, y, f), bounds=(lo, hi), method="bounded",
         options={"xatol": 1e-7 * max(freqs[j], 1e-3)},
     )  # fmt: skip
     return float(res.x)
@@ -313,8 +314,9 @@ def run_kinematics(
         per["U"].append(float(V @ ex))
         per["head"].append(math.atan2(ex[1], ex[0]))
         per["len"].append(float(np.mean(length[valid][sel])))
-        fb = dominant_frequency(tb, lat[:, -1], f_min=0.7 * f, f_max=min(1.3 * f, 0.5 * fps))
-        per["f"].append(fb)
+        # phase of the tail's fundamental at a common time origin (for the local frequency)
+        per["f"].append(math.atan2(-ch[2, -1], ch[1, -1]) - 2 * np.pi * f * 0.5 * (a + e))
+        per.setdefault("tmid", []).append(0.5 * (a + e))
         block_id[np.flatnonzero(valid)[sel]] = b
     good = [i for i, ax in enumerate(axes) if ax is not None]
     summary["n_blocks"] = len(good)
@@ -334,7 +336,12 @@ def run_kinematics(
     summary["wavelength_mm"], summary["wavelength_mm_err"] = lam, lam_err
     summary["v_phi_mm_s"] = f * lam
     summary["v_phi_mm_s_err"] = f * lam_err
-    _, summary["f_Hz_err"] = _mean_err(per["f"])
+    if len(per["f"]) >= 3:
+        # local frequency between consecutive blocks from the advance of the tail's phase
+        ph = np.unwrap(np.asarray(per["f"]))
+        tm = np.asarray(per["tmid"])
+        f_loc = f + np.diff(ph) / (2 * np.pi * np.diff(tm))
+        summary["f_Hz_err"] = float(np.std(f_loc, ddof=1))
     _, summary["length_mm_err"] = _mean_err(per["len"])
     h = np.asarray(per["head"])
     mc, ms = np.cos(h).mean(), np.sin(h).mean()

@@ -176,7 +176,7 @@ def _arc(points: np.ndarray) -> np.ndarray:
 
 
 def _extend_end(
-    dark: np.ndarray, pts: np.ndarray, radius: float, level: float, back: float
+    dark: np.ndarray, pts: np.ndarray, reach: float, level: float, back: float
 ) -> np.ndarray:
     """Points continuing ``pts`` beyond its end to where darkness drops below ``level``.
 
@@ -194,7 +194,7 @@ def _extend_end(
     deg = 2 if sel.sum() >= 5 else 1
     cx = np.polyfit(ss, pts[sel, 0], deg)
     cy = np.polyfit(ss, pts[sel, 1], deg)
-    t = np.arange(0.0, 3.0 * radius + 4.0, 0.25)
+    t = np.arange(0.0, reach, 0.25)
     xs = np.polyval(cx, t)
     ys = np.polyval(cy, t)
     # keep the end of the path exactly, continue from it
@@ -273,15 +273,26 @@ def extract_centerline(
     total = s[-1]
     if total < 2.0:
         return None
+    # junctions of the skeleton on the path (a fork near an end: the corners of the
+    # magnet, the eyes of a fish): the path is cut back to the junction at each end
+    nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32))
+    junction_s = s[nb[path_rc[:, 0], path_rc[:, 1]] >= 4]
     m = max(int(np.ceil(total)) + 1, 8)
     pts = resample_curve(pts, m)
     rad = np.interp(np.linspace(0, s[-1], m), s, rad_path)
-    # Trim the ends (forks and bends of the thinning): the largest radius near each end.
+    # Trim the ends (forks and bends of the thinning): the largest radius near each end,
+    # or back to a junction within three such radii of the end.
     step = total / (m - 1)
     n_end = max(3, int(round(3.0 * r_med / step)))
     trim = []
-    for ends in (rad[:n_end], rad[::-1][:n_end]):
-        trim.append(int(round(min(float(np.max(ends)), total / 6.0) / step)))
+    for j, ends in enumerate((rad[:n_end], rad[::-1][:n_end])):
+        r_max = float(np.max(ends))
+        cut = r_max
+        from_end = junction_s if j == 0 else total - junction_s
+        near = from_end[from_end <= 3.0 * r_max]
+        if near.size:
+            cut = max(cut, float(near.max()))
+        trim.append(int(round(min(cut, total / 5.0) / step)))
     a, b = trim[0], m - trim[1]
     if b - a >= 5:
         pts, rad = pts[a:b], rad[a:b]
@@ -305,7 +316,8 @@ def extract_centerline(
     ):
         r_e = max(float(np.median(seg_rad[-k:])), 1.0)
         level = 0.25 * float(np.median(seg_ridge[-k:]))
-        ends.append(_extend_end(dark, seg_pts, r_e, level, back=3.0 * r_e + 2.0))
+        reach = 4.0 * max(r_e, float(np.max(seg_rad))) + 4.0
+        ends.append(_extend_end(dark, seg_pts, reach, level, back=3.0 * r_e + 2.0))
     curve = np.vstack([ends[0][::-1], pts, ends[1]])
     out = resample_curve(curve, n_points)
     length = float(_arc(out)[-1])
