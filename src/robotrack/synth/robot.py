@@ -36,6 +36,7 @@ a per-frame flicker gain, plus Gaussian noise, quantised to ``bit_depth`` bits.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -64,6 +65,8 @@ WAVE_COORDINATES = ("axis", "arc")
 _MAX_SLOPE = 0.95  # |dη/ds| clip of the "arc" convention (keeps dξ/ds real)
 _TRUTH_SAMPLES_PER_CYCLE = 128  # time resolution of the truth metrics
 _GRID_PX = 0.25  # centerline sample spacing used for rendering, pixels
+_TRUTH_GRID = 513  # arc-length samples of the shapes used for the truth metrics
+_BLOCK_ELEMENTS = 400_000  # time x grid samples evaluated at once (memory bound)
 _DEFAULT_EXPOSURE_S = 0.002  # longest default exposure (high-speed camera, bright LED)
 
 
@@ -101,22 +104,34 @@ class _Robot:
     def _denv(self, u):
         return self.A * 2.0 * (1.0 - self.a0) * u
 
+    def _axial_arc(self, t, u, xi_len, w):
+        """Arc length (T, 1) mm of the wave written along axial extents ``xi_len`` (T, 1)."""
+        phase = 2.0 * np.pi * (self.f * t - u * xi_len / self.lam)
+        d_eta = w * (
+            self._denv(u) * np.cos(phase)
+            + self._env(u) * np.sin(phase) * 2.0 * np.pi * xi_len / self.lam
+        )
+        ds = np.sqrt(xi_len**2 + d_eta**2)
+        return np.sum(0.5 * (ds[:, 1:] + ds[:, :-1]) * np.diff(u), axis=1, keepdims=True)
+
     def body(self, t: np.ndarray):
         """Body-frame shape at times ``t`` (T,): ξ, η and arc length s, each (T, M)."""
         t = np.atleast_1d(np.asarray(t, float))[:, None]
         u = self.u[None, :]
         w = 1.0 - self.r
         if self.conv == "axis":
-            xi_len = np.full_like(t, self.L)
-            for _ in range(12):  # fixed point Ξ <- Ξ L / S(Ξ)
-                phase = 2.0 * np.pi * (self.f * t - u * xi_len / self.lam)
-                d_eta = w * (
-                    self._denv(u) * np.cos(phase)
-                    + self._env(u) * np.sin(phase) * 2.0 * np.pi * xi_len / self.lam
-                )
-                ds = np.sqrt(xi_len**2 + d_eta**2)
-                arc = np.sum(0.5 * (ds[:, 1:] + ds[:, :-1]) * np.diff(u), axis=1, keepdims=True)
-                xi_len = xi_len * self.L / arc
+            # solve S(Ξ) = L: a fixed-point step, then secant steps (S is smooth in Ξ)
+            x0 = np.full_like(t, self.L)
+            s0 = self._axial_arc(t, u, x0, w)
+            x1 = x0 * self.L / s0
+            for _ in range(20):
+                s1 = self._axial_arc(t, u, x1, w)
+                if np.max(np.abs(s1 - self.L)) < 1e-10 * self.L:
+                    break
+                slope = (s1 - s0) / np.where(x1 != x0, x1 - x0, 1.0)
+                slope = np.where(np.abs(slope) > 1e-6, slope, 1.0)
+                x0, s0, x1 = x1, s1, x1 - (s1 - self.L) / slope
+            xi_len = x1
             phase = 2.0 * np.pi * (self.f * t - u * xi_len / self.lam)
             xi = u * xi_len
             eta = w * self._env(u) * np.cos(phase)
@@ -173,13 +188,17 @@ class _Robot:
         return pts, s
 
     def centerlines(self, t: np.ndarray, n_points: int) -> np.ndarray:
-        """(T, n_points, 2) mm, head→tail, equidistant in arc length."""
-        pts, s = self.world(t)
+        """(T, n_points, 2) mm, head→tail, equidistant in arc length (computed in blocks of
+        times so that memory stays bounded for long runs)."""
+        t = np.atleast_1d(np.asarray(t, float))
         q = np.linspace(0.0, self.L, n_points)
-        out = np.empty((pts.shape[0], n_points, 2))
-        for i in range(pts.shape[0]):
-            out[i, :, 0] = np.interp(q, s[i], pts[i, :, 0])
-            out[i, :, 1] = np.interp(q, s[i], pts[i, :, 1])
+        out = np.empty((len(t), n_points, 2))
+        block = max(1, _BLOCK_ELEMENTS // len(self.u))
+        for b0 in range(0, len(t), block):
+            pts, s = self.world(t[b0 : b0 + block])
+            for i in range(pts.shape[0]):
+                out[b0 + i, :, 0] = np.interp(q, s[i], pts[i, :, 0])
+                out[b0 + i, :, 1] = np.interp(q, s[i], pts[i, :, 1])
         return out
 
     def radius(self, s: np.ndarray) -> np.ndarray:
@@ -195,13 +214,6 @@ class _Robot:
 # ----------------------------------------------------------------------------------------------
 # truth metrics (independent of the tracker; definitions of the tracking issue)
 # ----------------------------------------------------------------------------------------------
-def _tls_direction(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Total-least-squares line through (n, 2) points: (centre, unit direction)."""
-    c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    return c, vt[0]
-
-
 def _swimming_axis(shapes: np.ndarray) -> tuple[np.ndarray, float, bool]:
     """Swimming axis over whole cycles from shapes (T, N, 2) sampled from t=0 to t=T_whole
     (first and last samples one whole number of cycles apart).
@@ -215,22 +227,23 @@ def _swimming_axis(shapes: np.ndarray) -> tuple[np.ndarray, float, bool]:
     dist = float(np.hypot(*disp))
     if dist > 1e-6:
         return disp / dist, dist, True
-    acc = np.zeros(2)
-    for shape in shapes[:-1]:  # the last sample repeats the first phase
-        _, v = _tls_direction(shape)
-        if np.dot(v, shape[0] - shape[-1]) < 0:
-            v = -v
-        acc += v
+    body = shapes[:-1]  # the last sample repeats the first phase
+    _, _, vt = np.linalg.svd(body - body.mean(axis=1, keepdims=True), full_matrices=False)
+    v = vt[:, 0, :]
+    flip = np.einsum("ij,ij->i", v, body[:, 0] - body[:, -1]) < 0
+    v[flip] *= -1.0
+    acc = v.sum(axis=0)
     axis = acc / max(np.hypot(*acc), 1e-12)
     return axis, float(np.dot(disp, axis)), False
 
 
-def _bend_rms(shape: np.ndarray) -> float:
-    """RMS perpendicular distance (mm) of (N, 2) centerline points from their TLS line."""
-    c, v = _tls_direction(shape)
-    rel = shape - c
-    perp = rel[:, 0] * v[1] - rel[:, 1] * v[0]
-    return float(np.sqrt(np.mean(perp**2)))
+def _bend_rms(shapes: np.ndarray) -> np.ndarray:
+    """RMS perpendicular distance (mm) of each (N, 2) centerline of ``shapes`` (T, N, 2)
+    from its total-least-squares line: the smaller singular value of the centred points
+    over sqrt(N)."""
+    rel = shapes - shapes.mean(axis=1, keepdims=True)
+    sv = np.linalg.svd(rel, compute_uv=False)
+    return sv[:, -1] / math.sqrt(shapes.shape[1])
 
 
 def _phase_wavelength(lat: np.ndarray, axial: np.ndarray, t: np.ndarray, f: float) -> float:
@@ -311,7 +324,7 @@ def robot_metrics(
         a_r = float(np.mean(0.5 * (per.max(axis=1) - per.min(axis=1))))
     else:
         a_r = float(0.5 * (tail.max() - tail.min()))
-    a_b = float(np.mean([_bend_rms(s) for s in shapes[:-1]]))
+    a_b = float(np.mean(_bend_rms(shapes[:-1])))
     lam = _phase_wavelength(lat, axial, t[:-1], f_hz)
     seg = np.hypot(*np.moveaxis(np.diff(shapes[:-1], axis=1), -1, 0))
     heading = math.degrees(math.atan2(axis[1], axis[0]))
@@ -552,8 +565,12 @@ def render_robot(
     in_view = bool(lo[0] >= 0 and lo[1] >= 0 and hi[0] * k <= width - 1 and hi[1] * k <= height - 1)
 
     duration = n_frames / fps  # the recording spans n_frames frame intervals
+    # the metrics sample the continuous motion densely: a coarser (still exact to < 1 µm)
+    # arc-length grid keeps that cheap for long runs
+    coarse = copy.copy(model)
+    coarse.u = np.linspace(0.0, 1.0, min(n_grid, _TRUTH_GRID))
     metrics = robot_metrics(
-        lambda tt: model.centerlines(tt, n_points), f_hz=f_hz, duration_s=duration,
+        lambda tt: coarse.centerlines(tt, n_points), f_hz=f_hz, duration_s=duration,
         n_points=n_points,
     )  # fmt: skip
 
