@@ -11,6 +11,7 @@ formats), the same frame rate and the same bit depth.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import re
@@ -427,14 +428,20 @@ def _time64(value: object, path: Path) -> int:
     return F.seconds_to_time64(seconds)
 
 
-def _encode_10(frame: np.ndarray) -> np.ndarray:
-    """12-bit linear values -> nearest 10-bit code of the Phantom curve."""
+@functools.cache
+def _nearest_codes() -> np.ndarray:
+    """For every 12-bit value, the 10-bit code whose linear value is nearest (4096 entries)."""
     lut = LUT10_TO_12.astype(np.int32)
-    v = frame.astype(np.int32)
+    v = np.arange(4096, dtype=np.int32)
     hi = np.clip(np.searchsorted(lut, v, side="left"), 0, len(lut) - 1)
     lo = np.clip(hi - 1, 0, len(lut) - 1)
     pick_lo = np.abs(lut[lo] - v) < np.abs(lut[hi] - v)
     return np.where(pick_lo, lo, hi).astype(np.uint16)
+
+
+def _encode_10(frame: np.ndarray) -> np.ndarray:
+    """12-bit linear values -> nearest 10-bit code of the Phantom curve."""
+    return np.take(_nearest_codes(), frame)
 
 
 def _write_cine(

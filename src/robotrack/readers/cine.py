@@ -55,24 +55,28 @@ _SUPPORTED_BITS = (8, 16, 24, 48)
 _MAX_ANNOTATION = 1 << 20  # bytes
 
 
-def _groups(buf: np.ndarray, n_pixels: int, pixels: int, nbytes: int) -> np.ndarray:
+def _groups(
+    buf: np.ndarray, n_pixels: int, pixels: int, nbytes: int, *, widen: bool = True
+) -> np.ndarray:
     """Whole groups of ``nbytes`` bytes holding ``pixels`` pixels each (zero-padded)."""
     n_groups = -(-n_pixels // pixels)
     need = n_groups * nbytes
     b = np.asarray(buf, dtype=np.uint8)[:need]
     if b.size < need:
         b = np.concatenate([b, np.zeros(need - b.size, np.uint8)])
-    return b.reshape(n_groups, nbytes).astype(np.uint16)
+    b = b.reshape(n_groups, nbytes)
+    return b.astype(np.uint16) if widen else b
 
 
 def unpack10(buf: np.ndarray, n_pixels: int) -> np.ndarray:
     """Unpack big-endian 10-bit pixels (4 pixels in 5 bytes) to ``n_pixels`` uint16 codes."""
-    b = _groups(buf, n_pixels, 4, 5)
+    b = _groups(buf, n_pixels, 4, 5, widen=False)
+    b0, b1, b2, b3 = (b[:, k].astype(np.uint16) for k in range(4))
     out = np.empty((b.shape[0], 4), dtype=np.uint16)
-    out[:, 0] = (b[:, 0] << 2) | (b[:, 1] >> 6)
-    out[:, 1] = ((b[:, 1] & 0x3F) << 4) | (b[:, 2] >> 4)
-    out[:, 2] = ((b[:, 2] & 0x0F) << 6) | (b[:, 3] >> 2)
-    out[:, 3] = ((b[:, 3] & 0x03) << 8) | b[:, 4]
+    out[:, 0] = (b0 << 2) | (b1 >> 6)
+    out[:, 1] = ((b1 & 0x3F) << 4) | (b2 >> 4)
+    out[:, 2] = ((b2 & 0x0F) << 6) | (b3 >> 2)
+    out[:, 3] = ((b3 & 0x03) << 8) | b[:, 4]
     return out.reshape(-1)[:n_pixels]
 
 
@@ -427,7 +431,7 @@ class CineRecording(Recording):
             img = data.view("<u2").reshape(h, w)
         elif fmt == "packed10":
             codes = unpack10(data, self._n_pixels).reshape(h, w)
-            img = LUT10_TO_12[codes] if linearise else codes
+            img = np.take(LUT10_TO_12, codes) if linearise else codes
         elif fmt == "packed12":
             img = unpack12(data, self._n_pixels).reshape(h, w)
         elif fmt == "bgr24":
