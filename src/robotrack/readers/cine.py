@@ -131,7 +131,7 @@ class CineRecording(Recording):
         try:
             file_size = path.stat().st_size
             with open(path, "rb") as fh:
-                head = fh.read(min(file_size, 1 << 16))
+                head = fh.read(min(file_size, 1 << 17))  # headers + SETUP (< 64 KiB)
         except OSError as exc:
             raise RobotrackError(f"cannot read the file ({exc.strerror})", path=path) from None
         hdr, bmi, setup, tags_end = self._parse_headers(path, head, file_size)
