@@ -312,6 +312,15 @@ def test_folder_natural_sort(tmp_path):
         assert [p.name for p in rec.files] == ["frame1.png", "frame2.png", "frame10.png"]
 
 
+def test_folder_ignores_hidden_and_other_files(tmp_path):
+    for k in (1, 2):
+        cv2.imwrite(str(tmp_path / f"frame{k}.png"), np.full(SHAPE, k, np.uint8))
+    (tmp_path / "._frame1.png").write_bytes(b"\x00\x05\x16\x07 resource fork")
+    (tmp_path / "notes.txt").write_text("hello")
+    with open_recording(tmp_path) as rec:
+        assert len(rec) == 2 and [int(f[0, 0]) for f in rec] == [1, 2]
+
+
 def test_folder_meta_file_gives_fps(tmp_path, rng):
     path = write_recording(tmp_path / "f", _noise_frames(rng, np.uint8, 256), fps=FPS)
     meta = json.loads((path / "robotrack_meta.json").read_text())

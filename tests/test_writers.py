@@ -260,6 +260,8 @@ def test_error_parent_is_a_file(tmp_path, rng, name):
         ({"fps": FPS, "bit_depth": 10}, "big", "more than 10 bits"),
         ({"fps": FPS, "trigger_time": "noon"}, None, "trigger_time"),
         ({"fps": FPS, "trigger_time": datetime(2020, 1, 1)}, None, "timezone"),
+        ({"fps": FPS, "exposure_s": "long"}, None, "exposure_s must be a number"),
+        ({"fps": FPS, "exposure_s": -1e-3}, None, "exposure_s must be between"),
     ],
 )
 def test_error_bad_arguments_cine(tmp_path, rng, kwargs, frames, words):

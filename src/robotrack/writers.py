@@ -483,6 +483,18 @@ def _write_cine(
     stored_bits = {"none": 8 * stream.dtype.itemsize, "10": 10, "12": 12}[packing]
     image_bytes = (h * w * stored_bits + 7) // 8
     trig = _time64(trigger_time, path)
+    if exposure_s is not None:
+        try:
+            exposure_s = float(exposure_s)
+        except (TypeError, ValueError):
+            raise RobotrackError(
+                f"exposure_s must be a number, got {exposure_s!r}", path=path
+            ) from None
+        if not 0 < exposure_s < 4.0:
+            raise RobotrackError(
+                f"exposure_s must be between 0 and 4 s, got {exposure_s}", path=path
+            )
+    camera_model, description = str(camera_model), str(description)
     try:
         first_no = int(first_image_number)
         serial = int(serial)

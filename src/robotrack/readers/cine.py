@@ -53,6 +53,7 @@ LUT10_TO_12.setflags(write=False)
 _MAX_SIDE = 1 << 16  # pixels; larger images are treated as a corrupt header
 _SUPPORTED_BITS = (8, 16, 24, 48)
 _MAX_ANNOTATION = 1 << 20  # bytes
+_HAVE_PREAD = hasattr(os, "pread")
 
 
 def _groups(
@@ -396,21 +397,26 @@ class CineRecording(Recording):
         trig = F.time64_to_seconds(int(self._header["TriggerTime"]))
         return (self._times - trig)[np.asarray(self._indices)]
 
-    def _raw_bytes(self, index: int) -> np.ndarray:
+    def _pread(self, size: int, offset: int) -> bytes:
+        """``size`` bytes at ``offset``; positional (thread-safe) where the OS has pread."""
         fh = self._fh
+        if _HAVE_PREAD:
+            return os.pread(fh.fileno(), size, offset)
+        fh.seek(offset)
+        return fh.read(size)
+
+    def _raw_bytes(self, index: int) -> np.ndarray:
         off = int(self._offsets[index])
-        fh.seek(off)
-        word = fh.read(4)
+        word = self._pread(4, off)
         ann = struct.unpack("<I", word)[0] if len(word) == 4 else 0
         if ann < 8 or ann > _MAX_ANNOTATION:
             raise RobotrackError(
                 f"corrupt cine file: bad annotation block before image {index}", path=self.path
             )
-        fh.seek(off + ann)
-        data = np.fromfile(fh, dtype=np.uint8, count=self._image_bytes)
-        if data.size != self._image_bytes:
+        data = self._pread(self._image_bytes, off + ann)
+        if len(data) != self._image_bytes:
             raise RobotrackError(f"truncated cine file: image {index} is cut off", path=self.path)
-        return data
+        return np.frombuffer(data, dtype=np.uint8)
 
     def read_codes(self, index: int) -> np.ndarray:
         """The stored pixel values of frame ``index`` of this (view of the) recording,

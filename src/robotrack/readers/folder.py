@@ -98,7 +98,9 @@ class FolderRecording(Recording):
             names = [
                 e.name
                 for e in os.scandir(path)
-                if e.is_file() and os.path.splitext(e.name)[1].lower() in IMAGE_EXTENSIONS
+                if e.is_file()
+                and not e.name.startswith(".")  # hidden files, e.g. macOS "._frame1.png"
+                and os.path.splitext(e.name)[1].lower() in IMAGE_EXTENSIONS
             ]
         except OSError as exc:
             raise RobotrackError(f"cannot list the folder ({exc.strerror})", path=path) from None
