@@ -230,6 +230,24 @@ def test_round_trip_through_every_format(tmp_path, ext):
         assert np.abs(back.astype(float) - frames).mean() < TOL_LOSSY_GREY
 
 
+@pytest.mark.parametrize(
+    ("name", "bit_depth", "options"),
+    [("r12.cine", 12, {"packing": "12"}), ("r16.cine", 16, {}), ("r12.tif", 12, {}),
+     ("r16.npy", 16, {})],
+)  # fmt: skip
+def test_round_trip_high_bit_depth(tmp_path, name, bit_depth, options):
+    pytest.importorskip("robotrack.writers")
+    from robotrack.synth import write_synth
+
+    result = render_robot(**{**SMALL, "n_frames": 4}, bit_depth=bit_depth)
+    frames = result.array()
+    assert frames.max() < 2**bit_depth
+    write_synth(result, tmp_path / name, **options)
+    with robotrack.open(tmp_path / name) as rec:
+        assert rec.bit_depth == bit_depth
+        np.testing.assert_array_equal(np.stack([np.asarray(f) for f in rec]), frames)
+
+
 def test_cli_robot_then_info(tmp_path, capsys):
     pytest.importorskip("robotrack.writers")
     from robotrack.cli import main

@@ -170,7 +170,13 @@ def command() -> None:
     help="Bits per pixel of the output.",
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
-def robot(out: str, no_blur: bool, bit_depth: str, **options) -> None:  # fmt: skip
+@click.option(
+    "--cine-packing",
+    type=click.Choice(["none", "10", "12"]),
+    default=None,
+    help="Pixel packing of a .cine output (10 and 12 need --bit-depth 12).",
+)
+def robot(out: str, no_blur: bool, bit_depth: str, cine_packing: str | None, **options) -> None:  # fmt: skip
     """Render a back-lit recording of the undulating robot to OUT.
 
     The extension of OUT picks the format (.avi, .mp4, .tif, .cine, .npy; no extension = a
@@ -180,7 +186,14 @@ def robot(out: str, no_blur: bool, bit_depth: str, **options) -> None:  # fmt: s
     from ..synth.robot import render_robot
 
     result = render_robot(motion_blur=not no_blur, bit_depth=int(bit_depth), **options)
-    path = write_synth(result, out)
+    writer = {}
+    if cine_packing is not None:
+        if not str(out).lower().endswith(".cine"):
+            raise RobotrackError("--cine-packing applies to .cine outputs only", path=out)
+        writer["packing"] = cine_packing
+    if str(out).lower().endswith(".cine"):
+        writer["exposure_s"] = result.truth["parameters"]["exposure_s"]
+    path = write_synth(result, out, **writer)
     m = result.truth["metrics"]
     click.echo(
         f"wrote {path} ({result.n_frames} frames at {result.fps:g} fps) and its truth: "

@@ -266,7 +266,10 @@ def render_campaign(
             from . import render_grains
 
             result = render_grains(**run["render"])
-        write_synth(result, out / run["name"])
+        writer = {}
+        if run["name"].endswith(".cine"):
+            writer["exposure_s"] = result.truth["parameters"]["exposure_s"]
+        write_synth(result, out / run["name"], **writer)
         if run["kind"] == "reference":
             reference = run["name"]
             continue
