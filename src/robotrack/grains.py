@@ -31,6 +31,7 @@ Coordinates: pixel (row r, column c) has its centre at ``(x, y) = (c, r) / px_pe
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,7 +40,7 @@ import cv2
 import numpy as np
 import pandas as pd
 from scipy import ndimage
-from scipy.optimize import curve_fit
+from scipy.optimize import OptimizeWarning, curve_fit
 from scipy.spatial import cKDTree
 
 from .errors import RobotrackError
@@ -169,7 +170,8 @@ def _ellipse(radius: int) -> np.ndarray:
 
 
 def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> np.ndarray:
-    """Illumination-corrected float32 image: dark floor 0, local grain plateau ~1."""
+    """Illumination-corrected float32 image (dark floor 0, local grain plateau ~1) and the
+    envelope it was divided by (grey levels above the floor)."""
     f = np.asarray(frame)
     if f.ndim != 2:
         raise RobotrackError(f"expected a 2-D grey frame, got shape {f.shape}")
@@ -193,8 +195,21 @@ def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> np.ndarray:
         env = cv2.resize(env, (w, h), interpolation=cv2.INTER_LINEAR)
     good = env[env > 0]
     eps = max(float(np.percentile(good, 50)) * 0.2 if good.size else 1.0, 1e-6)
-    out = (s - floor) / np.maximum(env, eps)
-    return out.astype(np.float32, copy=False)
+    env = np.maximum(env, eps)
+    out = (s - floor) / env
+    return out.astype(np.float32, copy=False), env
+
+
+#: Least contrast of a grain above the dark floor, in noise sigmas.
+_MIN_CONTRAST = 4.0
+
+
+def _noise_sigma(frame: np.ndarray) -> float:
+    """Pixel noise sigma (grey levels) from the median absolute neighbour difference."""
+    f = np.asarray(frame)
+    sub = f[:: max(1, f.shape[0] // 256), :].astype(np.float32)
+    d = np.abs(np.diff(sub, axis=1))
+    return max(float(np.median(d)) * 1.4826 / math.sqrt(2.0), 1e-6)
 
 
 def _otsu(values: np.ndarray) -> float:
@@ -343,7 +358,8 @@ def segment_grains(
         )
     r_min_px = max(_MIN_RADIUS_PX, min_radius_mm * px_per_mm)
     r_max_px = max(r_min_px + 1.0, max_radius_mm * px_per_mm)
-    n = _normalise(frame, r_max_px, invert)
+    n, env = _normalise(frame, r_max_px, invert)
+    noise = _noise_sigma(frame)
     sample = n[:: max(1, n.shape[0] // 256), :: max(1, n.shape[1] // 256)]
     thr = float(np.clip(_otsu(sample), 0.2, 0.6))
     low = 0.5 * thr
@@ -408,7 +424,13 @@ def segment_grains(
         y = sy / area
         bright = sb / np.maximum(cnt_core, 1)
     r = np.sqrt(area / np.pi)
-    ok = (area > 0) & (r >= r_min_px) & (r <= r_max_px) & (level > 0)
+    # contrast of each grain above the dark floor, grey levels: pure noise makes "grains"
+    # of a few noise sigmas at most
+    cyx = np.clip(np.rint(np.nan_to_num(np.column_stack([y, x]))).astype(int), 0, None)
+    cyx[:, 0] = np.minimum(cyx[:, 0], n.shape[0] - 1)
+    cyx[:, 1] = np.minimum(cyx[:, 1], n.shape[1] - 1)
+    contrast = level * env[cyx[:, 0], cyx[:, 1]]
+    ok = (area > 0) & (r >= r_min_px) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
     ok[0] = False
     good_ids = np.flatnonzero(ok)
     accepted = np.zeros(nl + 1, bool)
@@ -491,7 +513,10 @@ def find_robot(
     previous frame's sense). With ``model`` (``length_mm``, ``head_length_mm``,
     ``neck_length_mm``, ``head_half_width_mm``, ``neck_half_width_mm``) the silhouette is
     rebuilt from its centre line and those half widths, so that voids of a burrow next to
-    the body are not taken for the robot.
+    the body are not taken for the robot, and a dark region is taken for the robot only if
+    it is long (extent along its axis at least 35 % of the length) and the rebuilt
+    silhouette, shrunk by 1.5 px, is at least 92 % dark, its head and neck too (a winding
+    chain of voids in a loose bed is not).
 
     Returns
     -------
@@ -508,26 +533,40 @@ def find_robot(
     if nlab <= 1:
         return None
     areas = stats[1:, cv2.CC_STAT_AREA] * (k * k) / px_per_mm**2
-    best = int(np.argmax(areas)) + 1
-    if areas[best - 1] < min_area_mm2:
+    length = float(model["length_mm"]) if model is not None else None
+    mask = None
+    for best in np.argsort(-areas)[:5] + 1:
+        area = areas[best - 1]
+        if area < min_area_mm2:
+            break
+        comp = (lab == best).astype(np.uint8)
+        if k > 1:
+            comp = cv2.resize(comp, (w, h), interpolation=cv2.INTER_NEAREST)
+            comp = cv2.dilate(comp, _ellipse(max(1, k // 2)))
+        cand = comp.astype(bool) & seg.dark_mask
+        ys, xs = np.nonzero(cand)
+        if len(xs) < 10:
+            continue
+        pts = np.column_stack([xs, ys]).astype(float)
+        c = pts.mean(axis=0)
+        evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
+        axis = evecs[:, int(np.argmax(evals))]
+        extent = float(np.ptp((pts - c) @ axis)) / px_per_mm
+        # a long body (the model's coverage test below rejects chains of voids)
+        if length is not None and extent < 0.35 * length:
+            continue
+        mask = cand
+        break
+    if mask is None:
         return None
-    comp = (lab == best).astype(np.uint8)
-    if k > 1:
-        comp = cv2.resize(comp, (w, h), interpolation=cv2.INTER_NEAREST)
-        comp = cv2.dilate(comp, _ellipse(max(1, k // 2)))
-    mask = comp.astype(bool) & seg.dark_mask
-    ys, xs = np.nonzero(mask)
-    if len(xs) < 10:
-        return None
-    pts = np.column_stack([xs, ys]).astype(float)
-    c = pts.mean(axis=0)
-    evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
-    axis = evecs[:, int(np.argmax(evals))]
     # the thick part (magnet and neck): inscribed radius near the head's half width
-    inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    padded = np.pad(mask.astype(np.uint8), 1)  # the frame's edge is not inside the robot
+    inside = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
     thick_thr = 0.8 * head_half_width_mm * px_per_mm
     thick = inside >= thick_thr
     if not thick.any():
+        if model is not None:
+            return None  # no magnet-sized part: not the robot
         thick = inside >= 0.8 * float(inside.max())
     ty, tx = np.nonzero(thick)
     tpts = np.column_stack([tx, ty]).astype(float)
@@ -541,7 +580,11 @@ def find_robot(
     front = tpts[proj >= proj.max() - 1.0].mean(axis=0)
     head_px = front + axis * (0.2 * thick_thr)
     if model is not None:
-        mask = _model_mask(mask, inside, head_px, axis, px_per_mm, body_half_width_mm, model)
+        mask = _model_mask(
+            mask, inside, head_px, axis, px_per_mm, body_half_width_mm, model, seg.dark_mask
+        )
+        if mask is None:
+            return None
     return Robot(
         head_mm=(float(head_px[0] / px_per_mm), float(head_px[1] / px_per_mm)),
         heading_rad=float(math.atan2(axis[1], axis[0])),
@@ -557,7 +600,8 @@ def _model_mask(
     ppm: float,
     body_half_mm: float,
     model: dict[str, float],
-) -> np.ndarray:
+    dark_mask: np.ndarray,
+) -> np.ndarray | None:
     """The robot's silhouette rebuilt from its centre line and known half widths.
 
     Voids of the bed next to the body merge into the dark region; the centre line (the
@@ -595,8 +639,21 @@ def _model_mask(
     )
     pts = head_px[None, :] - np.outer(s * ppm, axis) + np.outer(vs * ppm, lat)
     out = np.zeros(mask.shape, np.uint8)
-    for (x, y), h in zip(pts, half):
-        cv2.circle(out, (round(x * 16), round(y * 16)), round((h * ppm + 1.0) * 16), 1, -1, shift=4)
+    body = np.zeros(mask.shape, np.uint8)
+    front_len = float(model["head_length_mm"]) + float(model["neck_length_mm"])
+    for (x, y), h, sk in zip(pts, half, s):
+        c = (round(x * 16), round(y * 16))
+        cv2.circle(out, c, round((h * ppm + 1.0) * 16), 1, -1, shift=4)
+        inner_r = round(max(h * ppm - 1.5, 1.0) * 16)
+        cv2.circle(body, c, inner_r, 2 if sk <= front_len else 1, -1, shift=4)
+    # the robot is dark all over: its model silhouette (shrunk by the blur) must be dark,
+    # the head and neck above all; a winding chain of voids is not
+    inner = body > 0
+    front = body == 2
+    if not inner.any() or not front.any():
+        return None
+    if dark_mask[inner].mean() < 0.92 or dark_mask[front].mean() < 0.92:
+        return None
     return out.astype(bool) & mask
 
 
@@ -887,14 +944,16 @@ def fit_recovery(
     lo_l, hi_l = 0.25, max(1.0, 2.0 * span)
     p0 = [float(np.median(v[s >= np.median(s)])), max(1e-3, float(v.max() - v.min())), span / 4]
     try:
-        popt, _ = curve_fit(
-            _recovery_model,
-            s,
-            v,
-            p0=p0,
-            bounds=([0.0, 0.0, lo_l], [10.0, 10.0, hi_l]),
-            maxfev=5000,
-        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizeWarning)
+            popt, _ = curve_fit(
+                _recovery_model,
+                s,
+                v,
+                p0=p0,
+                bounds=([0.0, 0.0, lo_l], [10.0, 10.0, hi_l]),
+                maxfev=5000,
+            )
     except (RuntimeError, ValueError):
         return nan
     # a length at a bound, or no depletion at all, is no recovery that was measured

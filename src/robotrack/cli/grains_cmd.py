@@ -7,6 +7,7 @@ accumulators (map, time-average image) are kept.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Sequence
@@ -125,6 +126,7 @@ def run_grains(
     max_radius_mm: float | None = None,
     map_cell_mm: float = 2.0,
     method: str = "seeded",
+    robot: bool | None = None,
 ) -> dict[str, Any]:
     """Detect grains in a laser-sheet recording and write the grains stage's outputs.
 
@@ -166,6 +168,10 @@ def run_grains(
         Cell size of the phi map, mm.
     method : {"seeded", "watershed"}
         Splitting of touching grains (see :func:`robotrack.grains.segment_grains`).
+    robot : bool, optional
+        Look for the robot's dark silhouette in the frames (excluded from the medium,
+        origin of the map). Default: yes, unless ``plane_mm`` is given and not 0 (the robot
+        is only in the sheet in its own plane) or ``follow_track`` gives it.
 
     Returns
     -------
@@ -224,219 +230,235 @@ def run_grains(
             missing = ", ".join(sorted(need - set(track.columns)))
             raise RobotrackError(f"the track lacks columns {missing}", path=follow_track)
 
+    if robot is None:
+        look_for_robot = plane_mm is None or float(plane_mm) == 0.0 or follow_track is not None
+    else:
+        look_for_robot = bool(robot)
+    if follow is not None and follow_track is None and not look_for_robot:
+        raise RobotrackError("--follow without --follow-track needs the robot in the frames")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    frames, fps_used, rec_path = _open(recording, fps)
-    if fps_used is None:
-        fps_used = cfg.get("camera", {}).get("fps")
-    if fps_used is None:
-        raise RobotrackError("the frame rate is unknown: give --fps", path=rec_path)
-    fps_used = float(fps_used)
-    n_total = len(frames)
-    if n_total == 0:
-        raise RobotrackError("the recording has no frames", path=rec_path)
+    with contextlib.ExitStack() as stack:
+        frames, fps_used, rec_path = _open(recording, fps)
+        if isinstance(recording, str | os.PathLike):
+            stack.callback(frames.close)
+        if fps_used is None:
+            fps_used = cfg.get("camera", {}).get("fps")
+        if fps_used is None:
+            raise RobotrackError("the frame rate is unknown: give --fps", path=rec_path)
+        fps_used = float(fps_used)
+        n_total = len(frames)
+        if n_total == 0:
+            raise RobotrackError("the recording has no frames", path=rec_path)
 
-    rows: list[dict[str, Any]] = []
-    det_parts: list[pd.DataFrame] = []
-    ref_measures: list[dict[str, float]] = []
-    robot_map = G.PhiMap((-(rob_cfg["length_mm"] + 16.0), 12.0), (-16.0, 16.0), float(map_cell_mm))
-    image_map = None
-    mean_img = None
-    first_frame = first_seg = first_box = None
-    heads: list[tuple[float, float, float, float]] = []
-    previous = None
-    fixed_box = None
-    shape = None
-    for i, frame in enumerate(frames):
-        frame = np.asarray(frame)
-        if frame.ndim != 2:
-            raise RobotrackError(f"frame {i} is not a 2-D grey image", path=rec_path)
-        seg = G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
-        if i == 0:
-            shape = frame.shape
-            _check_polarity(frame, seg, ppm, seg_kw, invert, rec_path)
-            if roi is not None:
-                _check_box(roi, shape, ppm, "box", rec_path)
-                fixed_box = G.Box.from_corners(*roi)
-            elif follow is None:
-                fixed_box = _whole_frame_box(shape, ppm, rmax)
+        rows: list[dict[str, Any]] = []
+        det_parts: list[pd.DataFrame] = []
+        ref_measures: list[dict[str, float]] = []
+        robot_map = G.PhiMap(
+            (-(rob_cfg["length_mm"] + 16.0), 12.0), (-16.0, 16.0), float(map_cell_mm)
+        )
+        image_map = None
+        mean_img = None
+        first_frame = first_seg = first_box = None
+        heads: list[tuple[float, float, float, float]] = []
+        previous = None
+        fixed_box = None
+        shape = None
+        for i, frame in enumerate(frames):
+            frame = np.asarray(frame)
+            if frame.ndim != 2:
+                raise RobotrackError(f"frame {i} is not a 2-D grey image", path=rec_path)
+            seg = G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
+            if i == 0:
+                shape = frame.shape
+                _check_polarity(frame, seg, ppm, seg_kw, invert, rec_path)
+                if roi is not None:
+                    _check_box(roi, shape, ppm, "box", rec_path)
+                    fixed_box = G.Box.from_corners(*roi)
+                elif follow is None:
+                    fixed_box = _whole_frame_box(shape, ppm, rmax)
+                if reference_roi is not None:
+                    _check_box(reference_roi, shape, ppm, "reference box", rec_path)
+                h_mm, w_mm = shape[0] / ppm, shape[1] / ppm
+                image_map = G.PhiMap((-0.5 / ppm, w_mm), (-0.5 / ppm, h_mm), float(map_cell_mm))
+                fixed_mask = fixed_box.pixel_mask(shape, ppm) if fixed_box is not None else None
+                mean_img = np.zeros(shape, np.float64)
+            elif frame.shape != shape:
+                raise RobotrackError(f"frame {i} has a different size", path=rec_path)
+            mean_img += frame
+            t_s = i / fps_used
+            rob = (
+                G.find_robot(seg, px_per_mm=ppm, previous=previous, **robot_kw)
+                if look_for_robot
+                else None
+            )
+            head = rob
+            if track is not None:
+                head = G.robot_from_track(track, i)
+            if head is not None:
+                previous = head
+                heads.append((t_s, head.head_mm[0], head.head_mm[1], head.heading_rad))
+            rmask = None if rob is None else rob.mask
+            row: dict[str, Any] = {"frame": i, "t_s": t_s, "plane_mm": plane_mm}
+            if follow is not None:
+                box = G.follow_box(head, *follow) if head is not None else None
+                bmask = box.pixel_mask(shape, ppm) if box is not None else None
+            else:
+                box, bmask = fixed_box, fixed_mask
+            if box is not None and bmask.any():
+                row.update(G.box_measure(seg, bmask, box, px_per_mm=ppm, robot_mask=rmask))
+            else:
+                row.update(n_grains=np.nan, medium_area_mm2=0.0)
+            row["robot_found"] = rob is not None
+            row["head_x_mm"] = head.head_mm[0] if head is not None else np.nan
+            row["head_y_mm"] = head.head_mm[1] if head is not None else np.nan
+            rows.append(row)
             if reference_roi is not None:
-                _check_box(reference_roi, shape, ppm, "reference box", rec_path)
-            h_mm, w_mm = shape[0] / ppm, shape[1] / ppm
-            image_map = G.PhiMap((-0.5 / ppm, w_mm), (-0.5 / ppm, h_mm), float(map_cell_mm))
-            fixed_mask = fixed_box.pixel_mask(shape, ppm) if fixed_box is not None else None
-            mean_img = np.zeros(shape, np.float64)
-        elif frame.shape != shape:
-            raise RobotrackError(f"frame {i} has a different size", path=rec_path)
-        mean_img += frame
-        t_s = i / fps_used
-        rob = G.find_robot(seg, px_per_mm=ppm, previous=previous, **robot_kw)
-        head = rob
-        if track is not None:
-            head = G.robot_from_track(track, i)
-        if head is not None:
-            previous = head
-            heads.append((t_s, head.head_mm[0], head.head_mm[1], head.heading_rad))
-        rmask = None if rob is None else rob.mask
-        row: dict[str, Any] = {"frame": i, "t_s": t_s, "plane_mm": plane_mm}
-        if follow is not None:
-            box = G.follow_box(head, *follow) if head is not None else None
-            bmask = box.pixel_mask(shape, ppm) if box is not None else None
-        else:
-            box, bmask = fixed_box, fixed_mask
-        if box is not None and bmask.any():
-            row.update(G.box_measure(seg, bmask, box, px_per_mm=ppm, robot_mask=rmask))
-        else:
-            row.update(n_grains=np.nan, medium_area_mm2=0.0)
-        row["robot_found"] = rob is not None
-        row["head_x_mm"] = head.head_mm[0] if head is not None else np.nan
-        row["head_y_mm"] = head.head_mm[1] if head is not None else np.nan
-        rows.append(row)
-        if reference_roi is not None:
-            rbox = G.Box.from_corners(*reference_roi)
-            ref_measures.append(
-                G.box_measure(
-                    seg, rbox.pixel_mask(shape, ppm), rbox, px_per_mm=ppm, robot_mask=rmask
+                rbox = G.Box.from_corners(*reference_roi)
+                ref_measures.append(
+                    G.box_measure(
+                        seg, rbox.pixel_mask(shape, ppm), rbox, px_per_mm=ppm, robot_mask=rmask
+                    )
+                )
+            g = seg.grains
+            det_parts.append(
+                pd.DataFrame(
+                    {
+                        "frame": i,
+                        "x_mm": g["x_px"].to_numpy() / ppm,
+                        "y_mm": g["y_px"].to_numpy() / ppm,
+                        "r_mm": g["r_px"].to_numpy() / ppm,
+                        "brightness": g["brightness"].to_numpy(),
+                    }
                 )
             )
-        g = seg.grains
-        det_parts.append(
-            pd.DataFrame(
-                {
-                    "frame": i,
-                    "x_mm": g["x_px"].to_numpy() / ppm,
-                    "y_mm": g["y_px"].to_numpy() / ppm,
-                    "r_mm": g["r_px"].to_numpy() / ppm,
-                    "brightness": g["brightness"].to_numpy(),
-                }
+            image_map.add(seg, px_per_mm=ppm, robot_mask=rmask)
+            if head is not None:
+                robot_map.add(
+                    seg,
+                    px_per_mm=ppm,
+                    origin_mm=head.head_mm,
+                    angle=head.heading_rad,
+                    robot_mask=rmask,
+                )
+            if first_frame is None:
+                first_frame, first_seg, first_box = frame, seg, box
+
+        detections = pd.concat(det_parts, ignore_index=True) if det_parts else pd.DataFrame()
+        if len(detections) == 0:
+            raise RobotrackError(
+                "no grains found in any frame (check --px-per-mm, --min-radius/--max-radius "
+                "and --invert)",
+                path=rec_path,
             )
+        series = pd.DataFrame(rows)
+        ref = None
+        if reference is not None:
+            rframes, _, rpath = _open(reference, None)
+            try:
+                measures, rseg = _measure_reference(
+                    rframes,
+                    ppm=ppm,
+                    seg_kw=seg_kw,
+                    box_mm=roi,
+                    inset_mm=rmax,
+                    robot_kw=robot_kw,
+                    path=rpath,
+                )
+            finally:
+                if hasattr(rframes, "close") and isinstance(reference, str | os.PathLike):
+                    rframes.close()
+            ref = G.reference_density(measures)
+        elif reference_roi is not None:
+            ref = G.reference_density(ref_measures)
+        if ref is not None:
+            series["phi_over_phi_o"] = series["number_density_mm2"] / ref[0]
+            series["phi"] = reference_phi * series["phi_over_phi_o"]
+            series["phi_over_phi_o_area"] = series["area_fraction"] / ref[1]
+        else:
+            series["phi_over_phi_o"] = np.nan
+            series["phi"] = np.nan
+            series["phi_over_phi_o_area"] = np.nan
+
+        found = float(series["head_x_mm"].notna().mean())
+        use_robot_map = found >= 0.5
+        pmap = (robot_map if use_robot_map else image_map).table(ref[0] if ref else None)
+        speed = _robot_speed(heads, float(cfg["model"]["onset_speed_mm_s"]))
+        rec = {
+            "recovery_distance_mm": np.nan,
+            "recovery_depth": np.nan,
+            "recovery_plateau": np.nan,
+        }
+        if use_robot_map:
+            band = 0.5 * follow[2] if follow is not None else 5.0
+            value = "phi_over_phi_o" if ref is not None else "area_fraction"
+            rec = G.fit_recovery(pmap, band_mm=band, value=value)
+        rec_time = (
+            rec["recovery_distance_mm"] / abs(speed)
+            if np.isfinite(speed) and abs(speed) > 0 and np.isfinite(rec["recovery_distance_mm"])
+            else np.nan
         )
-        image_map.add(seg, px_per_mm=ppm, robot_mask=rmask)
-        if head is not None:
-            robot_map.add(
-                seg,
-                px_per_mm=ppm,
-                origin_mm=head.head_mm,
-                angle=head.heading_rad,
-                robot_mask=rmask,
-            )
-        if first_frame is None:
-            first_frame, first_seg, first_box = frame, seg, box
-    if hasattr(frames, "close") and isinstance(recording, str | os.PathLike):
-        frames.close()
-
-    detections = pd.concat(det_parts, ignore_index=True) if det_parts else pd.DataFrame()
-    if len(detections) == 0:
-        raise RobotrackError(
-            "no grains found in any frame (check --px-per-mm, --min-radius/--max-radius "
-            "and --invert)",
-            path=rec_path,
-        )
-    series = pd.DataFrame(rows)
-    ref = None
-    if reference is not None:
-        rframes, _, rpath = _open(reference, None)
-        try:
-            measures, rseg = _measure_reference(
-                rframes,
-                ppm=ppm,
-                seg_kw=seg_kw,
-                box_mm=roi,
-                inset_mm=rmax,
-                robot_kw=robot_kw,
-                path=rpath,
-            )
-        finally:
-            if hasattr(rframes, "close") and isinstance(reference, str | os.PathLike):
-                rframes.close()
-        ref = G.reference_density(measures)
-    elif reference_roi is not None:
-        ref = G.reference_density(ref_measures)
-    if ref is not None:
-        series["phi_over_phi_o"] = series["number_density_mm2"] / ref[0]
-        series["phi"] = reference_phi * series["phi_over_phi_o"]
-        series["phi_over_phi_o_area"] = series["area_fraction"] / ref[1]
-    else:
-        series["phi_over_phi_o"] = np.nan
-        series["phi"] = np.nan
-        series["phi_over_phi_o_area"] = np.nan
-
-    found = float(series["head_x_mm"].notna().mean())
-    use_robot_map = found >= 0.5
-    pmap = (robot_map if use_robot_map else image_map).table(ref[0] if ref else None)
-    speed = _robot_speed(heads, float(cfg["model"]["onset_speed_mm_s"]))
-    rec = {
-        "recovery_distance_mm": np.nan,
-        "recovery_depth": np.nan,
-        "recovery_plateau": np.nan,
-    }
-    if use_robot_map:
-        band = 0.5 * follow[2] if follow is not None else 5.0
-        value = "phi_over_phi_o" if ref is not None else "area_fraction"
-        rec = G.fit_recovery(pmap, band_mm=band, value=value)
-    rec_time = (
-        rec["recovery_distance_mm"] / abs(speed)
-        if np.isfinite(speed) and abs(speed) > 0 and np.isfinite(rec["recovery_distance_mm"])
-        else np.nan
-    )
-    summary = G.summarize(
-        series,
-        plane_mm=plane_mm,
-        reference=ref,
-        reference_phi=reference_phi,
-        extra={
-            "robot_found_fraction": found,
-            "robot_speed_mm_s": speed,
-            "map_frame": "robot" if use_robot_map else "image",
-            **rec,
-            "recovery_time_s": rec_time,
-        },
-    )
-    summary["fps"] = fps_used
-    summary["px_per_mm"] = ppm
-
-    write_csv(series, out / "grains.csv", columns=G.GRAINS_COLUMNS)
-    write_csv(detections, out / "detections.csv", columns=G.DETECTION_COLUMNS)
-    write_csv(pmap, out / "phi_map.csv", columns=G.MAP_COLUMNS)
-    write_csv(pd.DataFrame([summary]), out / "summary.csv", columns=G.SUMMARY_COLUMNS)
-    if figures:
-        _figures(
-            out / "figures",
-            first_frame,
-            first_seg,
-            first_box,
-            mean_img / max(1, len(rows)),
+        summary = G.summarize(
             series,
-            pmap,
-            ppm=ppm,
             plane_mm=plane_mm,
-            map_frame=summary["map_frame"],
-            has_ref=ref is not None,
+            reference=ref,
+            reference_phi=reference_phi,
+            extra={
+                "robot_found_fraction": found,
+                "robot_speed_mm_s": speed,
+                "map_frame": "robot" if use_robot_map else "image",
+                **rec,
+                "recovery_time_s": rec_time,
+            },
         )
-    inputs = [p for p in (rec_path, reference, follow_track) if isinstance(p, str | os.PathLike)]
-    write_sidecar(
-        out / "run.json",
-        command="grains",
-        parameters={
-            "px_per_mm": ppm,
-            "fps": fps_used,
-            "roi_mm": list(roi) if roi is not None else None,
-            "follow_mm": list(follow) if follow is not None else None,
-            "follow_track": os.fspath(follow_track) if follow_track is not None else None,
-            "reference": os.fspath(reference) if reference is not None else None,
-            "reference_roi_mm": list(reference_roi) if reference_roi is not None else None,
-            "invert": bool(invert),
-            "plane_mm": plane_mm,
-            "min_radius_mm": rmin,
-            "max_radius_mm": rmax,
-            "map_cell_mm": map_cell_mm,
-            "method": method,
-            "config": cfg,
-        },
-        inputs=inputs,
-        results=summary,
-    )
-    return summary
+        summary["fps"] = fps_used
+        summary["px_per_mm"] = ppm
+
+        write_csv(series, out / "grains.csv", columns=G.GRAINS_COLUMNS)
+        write_csv(detections, out / "detections.csv", columns=G.DETECTION_COLUMNS)
+        write_csv(pmap, out / "phi_map.csv", columns=G.MAP_COLUMNS)
+        write_csv(pd.DataFrame([summary]), out / "summary.csv", columns=G.SUMMARY_COLUMNS)
+        if figures:
+            _figures(
+                out / "figures",
+                first_frame,
+                first_seg,
+                first_box,
+                mean_img / max(1, len(rows)),
+                series,
+                pmap,
+                ppm=ppm,
+                plane_mm=plane_mm,
+                map_frame=summary["map_frame"],
+                has_ref=ref is not None,
+            )
+        inputs = [
+            p for p in (rec_path, reference, follow_track) if isinstance(p, str | os.PathLike)
+        ]
+        write_sidecar(
+            out / "run.json",
+            command="grains",
+            parameters={
+                "px_per_mm": ppm,
+                "fps": fps_used,
+                "roi_mm": list(roi) if roi is not None else None,
+                "follow_mm": list(follow) if follow is not None else None,
+                "follow_track": os.fspath(follow_track) if follow_track is not None else None,
+                "reference": os.fspath(reference) if reference is not None else None,
+                "reference_roi_mm": list(reference_roi) if reference_roi is not None else None,
+                "invert": bool(invert),
+                "plane_mm": plane_mm,
+                "min_radius_mm": rmin,
+                "max_radius_mm": rmax,
+                "map_cell_mm": map_cell_mm,
+                "method": method,
+                "robot": look_for_robot,
+                "config": cfg,
+            },
+            inputs=inputs,
+            results=summary,
+        )
+        return summary
 
 
 def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
@@ -577,6 +599,11 @@ def _floats(n: int):
     show_default=True,
     help="Splitting of touching grains.",
 )
+@click.option(
+    "--robot/--no-robot",
+    default=None,
+    help="Look for the robot's dark silhouette (default: yes, unless --plane-mm is not 0).",
+)
 @click.option("--config", type=click.Path(), default=None, help="Config file (TOML).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def command(
@@ -595,6 +622,7 @@ def command(
     max_radius: float | None,
     map_cell: float,
     method: str,
+    robot: bool | None,
     config,
     no_figures: bool,
 ) -> None:
@@ -617,6 +645,7 @@ def command(
         max_radius_mm=max_radius,
         map_cell_mm=map_cell,
         method=method,
+        robot=robot,
     )
 
     def fmt(v):

@@ -1,0 +1,286 @@
+"""Grain detection and the grains stage, against renders with known truth and a real slice."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from robotrack import RobotrackError, load_config
+from robotrack import grains as G
+from robotrack.cli.grains_cmd import run_grains
+from robotrack.synth import write_synth
+from robotrack.synth.grains import render_grains, robot_mask, truth_in_box
+
+PPM = 12.0
+W, H = 400, 240  # non-square frames
+#: Relative error of the grain count (issue 4).
+COUNT_TOL = 0.02
+#: Absolute error of the area fraction (issue 4).
+AF_TOL = 0.02
+#: Relative error of phi/phi_o (issue 4).
+RATIO_TOL = 0.03
+#: Head position error of the robot found in a laser frame, mm.
+HEAD_TOL_MM = 3.0
+#: Heading error of the robot found in a laser frame, degrees.
+HEADING_TOL_DEG = 10.0
+#: Relative error of the medium area in a box moving with the robot.
+MEDIUM_TOL = 0.10
+
+CFG = load_config()
+RMIN, RMAX = G.default_radii_mm(CFG)
+
+
+def _render(phi, seed, **kw):
+    opts = dict(n_frames=1, phi=phi, px_per_mm=PPM, width=W, height=H, seed=seed,
+                robot=False, burrow=False)  # fmt: skip
+    opts.update(kw)
+    return render_grains(**opts)
+
+
+def _inset_box(inset=1.5):
+    return (inset, inset, W / PPM - inset, H / PPM - inset)
+
+
+def _measure(frame, box_mm, **kw):
+    seg = G.segment_grains(frame, px_per_mm=PPM, min_radius_mm=RMIN, max_radius_mm=RMAX, **kw)
+    box = G.Box.from_corners(*box_mm)
+    return seg, G.box_measure(seg, box.pixel_mask(frame.shape, PPM), box, px_per_mm=PPM)
+
+
+@pytest.mark.parametrize("phi", [0.2, 0.4, 0.62])
+def test_count_and_area_fraction_bounds(phi):
+    n_true = n_det = 0
+    for seed in (1, 2):
+        res = _render(phi, seed)
+        frame = next(iter(res.frames()))
+        truth = truth_in_box(res.truth["frames"][0], _inset_box(), px_per_mm=PPM, shape=(H, W))
+        _, m = _measure(frame, _inset_box())
+        n_true += truth["n_grains"]
+        n_det += m["n_grains"]
+        assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
+    assert abs(n_det - n_true) / n_true <= COUNT_TOL
+
+
+def test_radii_and_centroids_match_truth():
+    res = _render(0.5, 3)
+    frame = next(iter(res.frames()))
+    seg, _ = _measure(frame, _inset_box())
+    d = np.asarray(res.truth["frames"][0]["discs"]) * PPM
+    g = seg.grains[["x_px", "y_px", "r_px"]].to_numpy()
+    inner = (d[:, 0] > 20) & (d[:, 0] < W - 20) & (d[:, 1] > 20) & (d[:, 1] < H - 20)
+    d = d[inner]
+    dist = np.hypot(d[:, None, 0] - g[None, :, 0], d[:, None, 1] - g[None, :, 1])
+    j = dist.argmin(axis=1)
+    assert np.median(dist[np.arange(len(d)), j]) < 0.3  # px
+    rel = (g[j, 2] - d[:, 2]) / d[:, 2]
+    assert abs(np.median(rel)) < 0.03
+
+
+def test_phi_over_phi_o_against_reference_file(tmp_path):
+    ref = _render(0.6, 21, n_frames=2)
+    meas = _render(0.35, 22, n_frames=2)
+    write_synth(ref, tmp_path / "ref.tif")
+    write_synth(meas, tmp_path / "meas.tif")
+    s = run_grains(
+        tmp_path / "meas.tif",
+        tmp_path / "out",
+        px_per_mm=PPM,
+        reference=tmp_path / "ref.tif",
+        plane_mm=5.0,
+        figures=False,
+    )
+    inset = RMAX  # the whole-frame box is inset by the largest radius
+    lo = -0.5 / PPM + inset
+    box = (lo, lo, (W - 0.5) / PPM - inset, (H - 0.5) / PPM - inset)
+    t_ref = [truth_in_box(f, box, px_per_mm=PPM, shape=(H, W)) for f in ref.truth["frames"]]
+    t_meas = [truth_in_box(f, box, px_per_mm=PPM, shape=(H, W)) for f in meas.truth["frames"]]
+    dens_ref = sum(t["n_grains"] for t in t_ref) / sum(t["medium_area_mm2"] for t in t_ref)
+    dens = np.mean([t["n_grains"] / t["medium_area_mm2"] for t in t_meas])
+    assert abs(s["phi_over_phi_o_mean"] / (dens / dens_ref) - 1) <= RATIO_TOL
+    assert s["phi_mean"] == pytest.approx(0.6 * s["phi_over_phi_o_mean"])
+    assert s["plane_mm"] == 5.0
+    series = pd.read_csv(tmp_path / "out" / "grains.csv")
+    assert list(series.columns[: len(G.GRAINS_COLUMNS)]) == G.GRAINS_COLUMNS
+    assert (series["plane_mm"] == 5.0).all()
+    t_af = np.mean([t["area_fraction"] for t in t_meas])
+    assert abs(s["area_fraction_mean"] - t_af) <= AF_TOL
+
+
+def test_reference_roi_and_no_reference(tmp_path):
+    res = _render(0.55, 31, n_frames=2, width=480)
+    frames = res.array()
+    roi = (1.5, 1.5, 19.0, 18.5)
+    ref_roi = (20.0, 1.5, 38.5, 18.5)
+    s = run_grains(frames, tmp_path / "a", px_per_mm=PPM, fps=50.0, roi=roi,
+                   reference_roi=ref_roi, figures=False)  # fmt: skip
+    shape = frames.shape[1:]
+    tr = [truth_in_box(f, roi, px_per_mm=PPM, shape=shape) for f in res.truth["frames"]]
+    tq = [truth_in_box(f, ref_roi, px_per_mm=PPM, shape=shape) for f in res.truth["frames"]]
+    d_ref = sum(t["n_grains"] for t in tq) / sum(t["medium_area_mm2"] for t in tq)
+    d = np.mean([t["n_grains"] / t["medium_area_mm2"] for t in tr])
+    assert abs(s["phi_over_phi_o_mean"] / (d / d_ref) - 1) <= RATIO_TOL
+    s2 = run_grains(frames, tmp_path / "b", px_per_mm=PPM, fps=50.0, roi=roi, figures=False)
+    assert math.isnan(s2["phi_over_phi_o_mean"])
+    series = pd.read_csv(tmp_path / "b" / "grains.csv")
+    assert series["phi_over_phi_o"].isna().all() and series["phi"].isna().all()
+    assert series["t_s"].tolist() == pytest.approx([0.0, 0.02])
+
+
+def _track_from_truth(truth):
+    rows = []
+    for f in truth["frames"]:
+        pts = np.asarray(f["robot"]["centerline_mm"])
+        rows.append({"frame": f["frame"], "t_s": f["t_s"], "head_x_mm": pts[0, 0],
+                     "head_y_mm": pts[0, 1], "tail_x_mm": pts[-1, 0], "tail_y_mm": pts[-1, 1]})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def test_robot_found_in_laser_frame():
+    res = render_grains(n_frames=6, phi=0.6, px_per_mm=PPM, width=480, height=220, seed=5)
+    frames = res.array()
+    model = {"length_mm": 32.0, "head_length_mm": 2.0, "neck_length_mm": 4.0,
+             "head_half_width_mm": 1.5, "neck_half_width_mm": 1.63}  # fmt: skip
+    prev = None
+    for frame, truth in zip(frames, res.truth["frames"]):
+        seg = G.segment_grains(frame, px_per_mm=PPM, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        rob = G.find_robot(seg, px_per_mm=PPM, body_half_width_mm=0.815, min_area_mm2=13.0,
+                           model=model, previous=prev)  # fmt: skip
+        assert rob is not None
+        prev = rob
+        hx, hy = truth["robot"]["head_mm"]
+        assert math.hypot(rob.head_mm[0] - hx, rob.head_mm[1] - hy) <= HEAD_TOL_MM
+        assert abs(math.degrees(rob.heading_rad)) <= HEADING_TOL_DEG
+        true_mask = robot_mask(truth["robot"], frame.shape, PPM)
+        overlap = (rob.mask & true_mask).sum() / true_mask.sum()
+        assert overlap > 0.85
+        assert (rob.mask & ~true_mask).sum() < 0.45 * true_mask.sum()
+
+
+def test_moving_box_follows_track(tmp_path):
+    res = render_grains(n_frames=8, phi=0.6, px_per_mm=PPM, width=480, height=220, seed=6,
+                        burrow={"depth": 0.7})  # fmt: skip
+    frames = res.array()
+    track = _track_from_truth(res.truth)
+    track.to_csv(tmp_path / "frames.csv", index=False)
+    follow = (10.0, 8.0, 8.0)
+    s = run_grains(frames, tmp_path / "out", px_per_mm=PPM, fps=100.0, follow=follow,
+                   follow_track=tmp_path / "frames.csv", figures=False)  # fmt: skip
+    series = pd.read_csv(tmp_path / "out" / "grains.csv")
+    n_true = n_det = 0
+    for (_, row), truth in zip(series.iterrows(), res.truth["frames"]):
+        hx, hy = truth["robot"]["centerline_mm"][0]
+        heading = math.atan2(hy - track["tail_y_mm"][row.frame], hx - track["tail_x_mm"][row.frame])
+        box = G.Box(hx - 10 * math.cos(heading), hy - 10 * math.sin(heading), 8, 8, heading)
+        d = np.asarray(truth["discs"])
+        n_true += int(box.contains(d[:, 0], d[:, 1]).sum())
+        n_det += row.n_grains
+        assert row.head_x_mm == pytest.approx(hx)
+        # medium area: the box less the robot's true silhouette
+        m_true = box.pixel_mask(frames.shape[1:], PPM) & ~robot_mask(
+            truth["robot"], frames.shape[1:], PPM
+        )
+        assert abs(row.medium_area_mm2 / (m_true.sum() / PPM**2) - 1) <= MEDIUM_TOL
+    assert abs(n_det - n_true) / n_true <= COUNT_TOL
+    assert s["map_frame"] == "robot"
+    assert s["robot_speed_mm_s"] == pytest.approx(20.0, rel=0.01)  # from the track
+    pmap = pd.read_csv(tmp_path / "out" / "phi_map.csv")
+    assert list(pmap.columns[: len(G.MAP_COLUMNS)]) == G.MAP_COLUMNS
+    # the burrow: lower area fraction just behind the head than far ahead of it
+    near = pmap[(pmap.x_mm < 0) & (pmap.x_mm > -8) & (pmap.y_mm.abs() < 4)]
+    ahead = pmap[(pmap.x_mm > 4) & (pmap.y_mm.abs() < 8)]
+    w_near = np.average(near.area_fraction, weights=near.medium_area_mm2)
+    w_ahead = np.average(ahead.area_fraction, weights=ahead.medium_area_mm2)
+    assert w_near < 0.8 * w_ahead
+
+
+def test_invert_dark_grains_on_bright_field(tmp_path):
+    res = _render(0.5, 41)
+    frame = next(iter(res.frames()))
+    dark = (255 - frame).astype(np.uint8)
+    _, m_bright = _measure(frame, _inset_box())
+    _, m_dark = _measure(dark, _inset_box(), invert=True)
+    assert abs(m_dark["n_grains"] - m_bright["n_grains"]) <= COUNT_TOL * m_bright["n_grains"]
+    assert abs(m_dark["area_fraction"] - m_bright["area_fraction"]) <= AF_TOL
+    with pytest.raises(RobotrackError, match="--invert"):
+        run_grains(dark[None], tmp_path / "x", px_per_mm=PPM, fps=10.0, figures=False)
+    s = run_grains(dark[None], tmp_path / "y", px_per_mm=PPM, fps=10.0, invert=True,
+                   figures=False)  # fmt: skip
+    assert s["n_grains_mean"] > 0
+
+
+def test_bad_input_messages(tmp_path):
+    rng = np.random.default_rng(3)
+    blank = (20 + 2 * rng.standard_normal((2, H, W))).clip(0, 255).astype(np.uint8)
+    with pytest.raises(RobotrackError, match="no grains"):
+        run_grains(blank, tmp_path / "a", px_per_mm=PPM, fps=10.0, figures=False)
+    frames = _render(0.5, 51).array()
+    with pytest.raises(RobotrackError, match="outside the frame"):
+        run_grains(frames, tmp_path / "b", px_per_mm=PPM, fps=10.0, roi=(1, 1, 80, 5),
+                   figures=False)  # fmt: skip
+    with pytest.raises(RobotrackError, match="not both"):
+        run_grains(frames, tmp_path / "c", px_per_mm=PPM, fps=10.0, roi=(1, 1, 5, 5),
+                   follow=(5, 5, 5), figures=False)  # fmt: skip
+    with pytest.raises(RobotrackError, match="frame rate"):
+        run_grains(frames, tmp_path / "d", px_per_mm=PPM, figures=False)
+    with pytest.raises(RobotrackError, match="min radius"):
+        G.segment_grains(frames[0], px_per_mm=PPM, min_radius_mm=1.0, max_radius_mm=0.5)
+    with pytest.raises(RobotrackError, match="method"):
+        G.segment_grains(frames[0], px_per_mm=PPM, min_radius_mm=0.1, max_radius_mm=1.0,
+                         method="hough")  # fmt: skip
+
+
+def test_cli_end_to_end(tmp_path, capsys):
+    from click.testing import CliRunner
+
+    from robotrack.cli import cli, main
+
+    res = render_grains(n_frames=4, phi=0.6, px_per_mm=PPM, width=360, height=200, seed=61)
+    write_synth(res, tmp_path / "laser.tif")
+    out = tmp_path / "out"
+    r = CliRunner().invoke(
+        cli,
+        ["grains", str(tmp_path / "laser.tif"), "--out", str(out), "--px-per-mm", "12",
+         "--follow", "8", "8", "6", "--reference-roi", "1.5", "1.5", "9", "6",
+         "--plane-mm", "0"],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    for name in ("grains.csv", "detections.csv", "phi_map.csv", "summary.csv", "run.json"):
+        assert (out / name).is_file()
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figs == ["fig4_frame_detections.png", "fig4_phi_map.png", "fig4_phi_time.png",
+                    "fig4_time_average.png"]  # fmt: skip
+    det = pd.read_csv(out / "detections.csv")
+    assert list(det.columns) == G.DETECTION_COLUMNS and set(det.frame) == {0, 1, 2, 3}
+    summ = pd.read_csv(out / "summary.csv")
+    assert list(summ.columns[: len(G.SUMMARY_COLUMNS)]) == G.SUMMARY_COLUMNS
+    assert summ.n_frames[0] == 4 and summ.phi_over_phi_o_mean.notna()[0]
+    with pytest.raises(SystemExit) as exc:
+        main(["grains", str(tmp_path / "laser.tif"), "--out", str(tmp_path / "o2"),
+              "--px-per-mm", "12", "--roi", "0", "0", "999", "5"])  # fmt: skip
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "outside the frame" in err and "Traceback" not in err
+
+
+def test_real_orbeez_slice(realdata, tmp_path):
+    path = realdata / "hydrogel_lasersheet_orbeez" / "raw" / "orbeez_slice.tif"
+    import tifffile
+
+    img = tifffile.imread(path)
+    # beads about 25 px across: take them as the config's largest (2 mm): 12 px/mm
+    seg = G.segment_grains(img, px_per_mm=12.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    n = len(seg.grains)
+    # about 110-120 discs are visible by eye (some cut by the edges, some dim)
+    assert 95 <= n <= 140
+    assert G.polarity_score(seg) >= 0.88
+    r_mm = seg.grains["r_px"] / 12.0
+    assert 0.6 < r_mm.median() < 1.0
+    frac = seg.grain_mask.mean()
+    assert 0.5 < frac < 0.75
+    s = run_grains(path, tmp_path / "real", px_per_mm=12.0, fps=1.0, figures=False)
+    assert s["n_frames"] == 1 and s["n_grains_mean"] > 60
+    with pytest.raises(RobotrackError, match="--invert"):
+        run_grains(path, tmp_path / "inv", px_per_mm=12.0, fps=1.0, invert=True, figures=False)
