@@ -595,7 +595,7 @@ def _run_parameters(run: Run, config: Mapping[str, Any], figures: bool) -> dict[
     if run.kind == "laser":
         params.update(roi_mm=run.roi_mm, plane_mm=run.plane_mm, reference=run.reference)
     else:
-        params.update(background=run.reference)
+        params.update(background=run.reference, f_nominal_Hz=run.f_Hz)
     return params
 
 
@@ -736,6 +736,15 @@ def _resolve(runner: str | Callable[..., Any]) -> Callable[..., Any]:
     return getattr(importlib.import_module(module), name)
 
 
+def _accepts(func: Callable[..., Any], name: str) -> bool:
+    """Whether ``func`` takes the keyword ``name`` (explicitly or through ``**options``)."""
+    try:
+        params = inspect.signature(func).parameters
+    except (TypeError, ValueError):
+        return False
+    return name in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+
+
 def _plain(value: Any) -> Any:
     if isinstance(value, np.generic):
         value = value.item()
@@ -822,6 +831,7 @@ def execute_run(task: Mapping[str, Any]) -> dict[str, Any]:
         runner = _resolve(task["runner"])
         cfg = task["config"]
         if run.kind == "backlit":
+            extra = {"f_nominal": run.f_Hz} if _accepts(runner, "f_nominal") else {}
             row = runner(
                 run.path,
                 run_dir,
@@ -830,6 +840,7 @@ def execute_run(task: Mapping[str, Any]) -> dict[str, Any]:
                 config=cfg,
                 background=run.reference,
                 figures=task["figures"],
+                **extra,
             )
         else:
             px = run.px_per_mm if run.px_per_mm is not None else cfg["camera"].get("px_per_mm")

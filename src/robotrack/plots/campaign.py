@@ -88,6 +88,10 @@ def plot_condition_metric(
             markersize=5,
             label=f"{_bed(h_b)}, {name} = {value:g} {unit}",
         )
+    if groups and not sweeps:
+        ax.set_title(
+            f"no sweep of {'B' if x == 'B_mT' else 'f'}: every condition shown", fontsize=8
+        )
     ax.set_xlabel(_LABELS.get(x, x))
     ax.set_ylabel(_LABELS.get(metric, metric))
     if len(df):
