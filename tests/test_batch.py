@@ -429,7 +429,12 @@ def test_campaign_figures_and_report(tmp_path, rng, cfg):
     ]
     fit = pd.read_csv(out / "fit" / "fit.csv")
     assert sorted(fit["h_b_cm"]) == [0.0, 1.0]
-    assert "fit/fit.csv" in (out / "report.html").read_text()
+    html_text = (out / "report.html").read_text()
+    assert "fit/fit.csv" in html_text
+    import html as html_module
+
+    for note in json.loads((out / "fit" / "run.json").read_text())["results"]["notes"]:
+        assert html_module.escape(note) in html_text
     html = (out / "report.html").read_text()
     for name in names:
         assert f"src='figures/{name}'" in html

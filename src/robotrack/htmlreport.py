@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
-from .report import atomic_write_text
+from .report import atomic_write_text, read_json
 
 __all__ = ["render_report", "write_report"]
 
@@ -108,6 +108,7 @@ def render_report(
     figure_errors: Sequence[str] = (),
     n_skipped: int = 0,
     source: str | None = None,
+    fit_notes: Sequence[str] = (),
 ) -> str:
     """The report page as a string (pure).
 
@@ -125,6 +126,8 @@ def render_report(
         Runs skipped because they were complete.
     source : str, optional
         The manifest or folder the campaign came from.
+    fit_notes : sequence of str
+        The fit's notes (rows skipped, beds not fitted), shown under its table.
 
     Returns
     -------
@@ -162,6 +165,7 @@ def render_report(
     ]
     if fit is not None:
         parts += ["<h2>Force-model fit</h2>", "<p class='meta'>fit/fit.csv</p>", _table(fit)]
+        parts += [f"<p class='warn'>{html.escape(str(n))}</p>" for n in fit_notes]
     if planes is not None and not planes.empty:
         parts += [
             "<h2>Volume fraction (laser runs, mean and std over trials)</h2>",
@@ -204,7 +208,15 @@ def write_report(
             fit = pd.read_csv(fit_csv)
         except (OSError, ValueError):
             fit = None
+    notes: list[str] = []
+    fit_json = out / "fit" / "run.json"
+    if fit is not None and fit_json.is_file():
+        try:
+            notes = [str(n) for n in read_json(fit_json).get("results", {}).get("notes", [])]
+        except (OSError, ValueError, AttributeError):
+            notes = []
     text = render_report(
+        fit_notes=notes,
         summary=summary,
         conditions=conditions,
         planes=planes,
