@@ -13,10 +13,11 @@ water and phi = 0.53 in the bed (the paper's fitted value), so that fitting the 
 gives back phi ≈ 0.53. Trials differ by seed and by a few per cent in amplitude.
 
 Laser-sheet clips (f = 6 Hz, h_b = 1): the robot's plane (plane_mm = 0, robot and burrow in
-the sheet) and 5 mm above (plane_mm = 5, a shallower burrow, no robot), and a settled-bed
-reference recording named in the ``reference`` column. The renderer draws a burrow only
-behind a robot in the sheet, so the upper plane is a uniformly loosened bed (phi = 0.52). The ``roi_mm`` box lies just behind
-the robot's head.
+the sheet) and 5 mm above (plane_mm = 5, no robot), and a settled-bed reference recording
+named in the ``reference`` column. The renderer draws a burrow only behind a robot in the
+sheet, so the upper plane is a uniformly, slightly loosened bed (phi = 0.56, phi/phi_o ≈
+0.93: less fluidised than the robot's own plane). The ``roi_mm`` box lies just behind the
+robot's head.
 """
 
 from __future__ import annotations
@@ -202,7 +203,7 @@ def campaign_plan(*, seed: int = 0, config: dict | None = None) -> list[dict[str
     for j, (plane, extra) in enumerate(
         [
             (0.0, {"robot": robot, "burrow": {"depth": 0.6}}),
-            (5.0, {"robot": False, "burrow": False, "phi": 0.52}),
+            (5.0, {"robot": False, "burrow": False, "phi": 0.56}),
         ]
     ):
         plan.append(
