@@ -810,3 +810,62 @@ def test_cine_interpolated_colour_becomes_gray(tmp_path, rng):
         assert rec.frame_shape == SHAPE and rec.dtype == np.uint8
         assert rec.metadata["pixel_format"] == "bgr24"
         np.testing.assert_array_equal(rec[1], cv2.cvtColor(bgr[1], cv2.COLOR_BGR2GRAY))
+
+
+def test_imagej_stack_behind_one_ifd_is_memory_mapped(tmp_path, rng):
+    """ImageJ writes stacks beyond 4 GB as one IFD followed by all frames."""
+    import struct
+
+    data = rng.integers(0, 255, (5, *SHAPE), dtype=np.uint8)
+    full = tmp_path / "ij.tif"
+    tifffile.imwrite(full, data, imagej=True, metadata={"axes": "TYX", "finterval": 0.01})
+    raw = bytearray(full.read_bytes())
+    with tifffile.TiffFile(full) as tif:
+        first_ifd = tif.pages[0].offset
+    n_tags = struct.unpack_from("<H", raw, first_ifd)[0]
+    struct.pack_into("<I", raw, first_ifd + 2 + 12 * n_tags, 0)  # end the IFD chain
+    one = tmp_path / "one_ifd.tif"
+    one.write_bytes(bytes(raw))
+    with open_recording(one) as rec:
+        assert rec.metadata["pages"] == 1 and len(rec) == 5
+        assert rec.fps == pytest.approx(100.0)  # from ImageJ finterval
+        np.testing.assert_array_equal(np.stack(list(rec)), data)
+        np.testing.assert_array_equal(rec[-2], data[3])
+
+
+def _mutate(data: bytes, rng: np.random.Generator, header_bytes: int) -> bytes:
+    d = bytearray(data)
+    mode = rng.integers(0, 3)
+    if mode == 0:  # random bytes in the header region
+        for _ in range(rng.integers(1, 8)):
+            d[rng.integers(0, min(len(d), header_bytes))] = rng.integers(0, 256)
+    elif mode == 1:  # cut anywhere
+        d = d[: rng.integers(0, len(d))]
+    else:  # a random 8-byte word (offsets, sizes, counts)
+        p = rng.integers(0, min(len(d), header_bytes))
+        d[p : p + 8] = rng.integers(0, 256, 8, dtype=np.uint8).tobytes()
+    return bytes(d)
+
+
+@pytest.mark.parametrize("ext", [".cine", ".tif", ".npy"])
+def test_broken_files_give_robotrack_errors_only(tmp_path, ext):
+    """Seeded corruption of written files: either readable or a RobotrackError, never
+    another exception (which the CLI would report as an internal error)."""
+    rng = np.random.default_rng(7)
+    frames = _noise_frames(rng, np.uint16, 4096)
+    src = write_recording(tmp_path / f"src{ext}", frames, fps=FPS, bit_depth=12)
+    data = src.read_bytes()
+    header = {".cine": 12000, ".tif": 400, ".npy": 128}[ext]
+    outcomes = {"ok": 0, "refused": 0}
+    for k in range(120):
+        p = tmp_path / f"broken{k}{ext}"
+        p.write_bytes(_mutate(data, rng, header))
+        try:
+            with open_recording(p) as rec:
+                for frame in rec:
+                    assert frame.shape == rec.frame_shape
+            outcomes["ok"] += 1
+        except RobotrackError as exc:
+            assert "\n" not in str(exc)
+            outcomes["refused"] += 1
+    assert outcomes["refused"] > 10  # the corruption is real

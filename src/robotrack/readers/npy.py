@@ -28,8 +28,9 @@ class NpyRecording(Recording):
         path = Path(path)
         try:
             arr = np.load(path, mmap_mode="r", allow_pickle=False)
-        except (ValueError, OSError, EOFError) as exc:
-            raise RobotrackError(f"not a readable .npy array ({exc})", path=path) from None
+        except Exception as exc:  # numpy raises several types on a corrupt header
+            text = " ".join(str(exc).split())[:120]
+            raise RobotrackError(f"not a readable .npy array ({text})", path=path) from None
         if not isinstance(arr, np.ndarray):
             raise RobotrackError("a .npz archive is not a recording; use .npy", path=path)
         if arr.ndim == 2:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -39,56 +38,49 @@ def _tiff_timing(tif: tifffile.TiffFile) -> tuple[float | None, int | None]:
     return fps, (int(bits) if isinstance(bits, int) and bits > 0 else None)
 
 
+_MAX_SIDE = 1 << 16  # pixels; larger pages are treated as corrupt
+
+
 class TiffRecording(Recording):
-    """A multi-page TIFF; each page (or each plane of the first series) is a frame."""
+    """A multi-page TIFF: each page is a frame, read on demand with tifffile.
+
+    A stack stored as one contiguous block behind a single page (ImageJ files beyond 4 GB,
+    tifffile "shaped" volumes) is memory-mapped instead. Pages tifffile cannot decode
+    (compressions that need the optional imagecodecs package) are read with OpenCV.
+    """
 
     format = "tiff"
 
     def __init__(self, path: str | os.PathLike, *, fps: float | None = None) -> None:
         path = Path(path)
         self._tif = None
+        self._volume = None
         try:
             tif = tifffile.TiffFile(path)
-        except (tifffile.TiffFileError, ValueError, OSError, struct.error) as exc:
-            raise RobotrackError(f"not a readable TIFF file ({exc})", path=path) from None
+        except Exception as exc:  # tifffile raises many types on corrupt input
+            raise RobotrackError(f"not a readable TIFF file ({_short(exc)})", path=path) from None
         self._tif = tif
         try:
-            pages = tif.pages
-            pages.cache = False  # never hold decoded pages
-            n = len(pages)
-            if n == 0:
-                raise RobotrackError("the TIFF file has no images", path=path)
-            page0 = pages[0]
-            shape = page0.shape
-            if len(shape) == 3 and shape[-1] not in (1, 3, 4) and shape[0] > 1 and n == 1:
-                # a single page holding a volume: frames along the first axis
-                self._planes = shape[0]
-            else:
-                self._planes = 0
-            if self._planes:
-                n, h, w = shape[0], shape[1], shape[2]
-            else:
-                h, w = shape[0], shape[1]
-            dtype = page0.dtype
+            n, h, w, dtype, bits, page0 = self._layout(tif, path)
             file_fps, stated_bits = _tiff_timing(tif)
-            bits = int(page0.bitspersample)
             if stated_bits is not None and stated_bits <= bits:
                 bits = stated_bits
+            compression = getattr(page0.compression, "name", str(page0.compression)).lower()
+            metadata = {
+                "pages": len(tif.pages),
+                "software": page0.software or None,
+                "compression": compression,
+            }
+            if tif.imagej_metadata:
+                metadata["imagej"] = {
+                    k: v for k, v in tif.imagej_metadata.items() if isinstance(v, int | float | str)
+                }
         except RobotrackError:
-            tif.close()
+            self._close_source()
             raise
         except Exception as exc:  # corrupt IFDs and the like
-            tif.close()
-            raise RobotrackError(f"corrupt TIFF file ({exc})", path=path) from None
-        metadata = {
-            "pages": len(tif.pages),
-            "software": page0.software or None,
-            "compression": page0.compression.name.lower(),
-        }
-        if tif.imagej_metadata:
-            metadata["imagej"] = {
-                k: v for k, v in tif.imagej_metadata.items() if isinstance(v, int | float | str)
-            }
+            self._close_source()
+            raise RobotrackError(f"corrupt TIFF file ({_short(exc)})", path=path) from None
         super().__init__(
             path,
             n_frames=n,
@@ -99,10 +91,53 @@ class TiffRecording(Recording):
             metadata=metadata,
         )
 
+    def _layout(self, tif: tifffile.TiffFile, path: Path):
+        pages = tif.pages
+        pages.cache = False  # never hold decoded pages
+        n_pages = len(pages)
+        if n_pages == 0:
+            raise RobotrackError("the TIFF file has no images", path=path)
+        page0 = pages[0]
+        shape = tuple(page0.shape)
+        colour = len(shape) == 3 and shape[-1] in (3, 4) and page0.samplesperpixel > 1
+        h, w = (shape[-3], shape[-2]) if colour else (shape[-2], shape[-1])
+        if not (0 < h <= _MAX_SIDE and 0 < w <= _MAX_SIDE):
+            raise RobotrackError(f"corrupt TIFF file: implausible image size {w}x{h}", path=path)
+        n = n_pages
+        series = tif.series[0] if tif.series else None
+        lead = series.shape[: -3 if colour else -2] if series is not None else ()
+        if series is not None and len(series.pages) < int(np.prod(lead)):
+            # one contiguous block behind fewer pages than frames: memory-map the series
+            try:
+                mm = tifffile.memmap(path, series=0, mode="r")
+            except Exception:  # compressed: decode once (small files only do this)
+                mm = series.asarray()
+            self._volume = mm.reshape(-1, *mm.shape[-3:] if colour else mm.shape[-2:])
+            n = self._volume.shape[0]
+        elif len(shape) == 3 and not colour:  # a single page holding a volume
+            self._volume = None
+            raise RobotrackError(
+                f"TIFF page of shape {shape} is a volume, not an image stack", path=path
+            )
+        return n, h, w, np.dtype(page0.dtype), int(page0.bitspersample), page0
+
     def _page(self, index: int) -> np.ndarray:
         try:
-            return self._tif.pages[index].asarray()
-        except (ValueError, ImportError, NotImplementedError) as exc:
+            page = self._tif.pages[index]
+            shape = tuple(page.shape)
+        except Exception as exc:
+            raise RobotrackError(
+                f"corrupt TIFF file: page {index} ({_short(exc)})", path=self.path
+            ) from None
+        if tuple(shape[:2]) != self.frame_shape and tuple(shape[-2:]) != self.frame_shape:
+            raise RobotrackError(
+                f"page {index} has shape {shape}, the first page is "
+                f"{self.frame_shape[1]}x{self.frame_shape[0]} pixels",
+                path=self.path,
+            )
+        try:
+            return page.asarray()
+        except Exception as exc:
             # compressions tifffile cannot decode without imagecodecs (e.g. LZW): OpenCV
             import cv2
 
@@ -111,7 +146,7 @@ class TiffRecording(Recording):
             )
             if not ok or not imgs:
                 raise RobotrackError(
-                    f"cannot decode page {index} ({exc})", path=self.path
+                    f"cannot decode page {index} ({_short(exc)})", path=self.path
                 ) from None
             img = imgs[0]
             if img.ndim == 3:  # OpenCV gives BGR
@@ -119,20 +154,23 @@ class TiffRecording(Recording):
             return img
 
     def _read(self, index: int) -> np.ndarray:
-        if self._planes:
-            arr = self._page(0)[index]
-        else:
-            arr = self._page(index)
-            if tuple(arr.shape[:2]) != self.frame_shape:
-                raise RobotrackError(
-                    f"page {index} is {arr.shape[1]}x{arr.shape[0]} pixels, the first page is "
-                    f"{self.frame_shape[1]}x{self.frame_shape[0]}",
-                    path=self.path,
-                )
+        arr = np.asarray(self._volume[index]) if self._volume is not None else self._page(index)
+        if arr.ndim not in (2, 3) or tuple(arr.shape[:2]) != self.frame_shape:
+            raise RobotrackError(
+                f"page {index} has shape {arr.shape}, the first page is "
+                f"{self.frame_shape[1]}x{self.frame_shape[0]} pixels",
+                path=self.path,
+            )
         arr = to_gray(arr, order="rgb")
-        return np.ascontiguousarray(arr, dtype=self.dtype)
+        return np.array(arr, dtype=self.dtype, copy=True)
 
     def _close_source(self) -> None:
+        self._volume = None
         if getattr(self, "_tif", None) is not None:
             self._tif.close()
             self._tif = None
+
+
+def _short(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return (text[:120] + "...") if len(text) > 120 else (text or type(exc).__name__)
