@@ -190,11 +190,11 @@ def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> np.ndarray:
     top = small - floor
     env = cv2.dilate(top, _ellipse(max(1, math.ceil(2.5 * r_max_px / k))))
     env = cv2.GaussianBlur(env, (0, 0), max(1.0, 1.5 * rad))
+    good = env[env > 0]
+    eps = max(float(np.median(good)) * 0.2 if good.size else 1.0, 1e-6)
     if k > 1:
         floor = cv2.resize(floor, (w, h), interpolation=cv2.INTER_LINEAR)
         env = cv2.resize(env, (w, h), interpolation=cv2.INTER_LINEAR)
-    good = env[env > 0]
-    eps = max(float(np.percentile(good, 50)) * 0.2 if good.size else 1.0, 1e-6)
     env = np.maximum(env, eps)
     out = (s - floor) / env
     return out.astype(np.float32, copy=False), env
@@ -207,7 +207,7 @@ _MIN_CONTRAST = 4.0
 def _noise_sigma(frame: np.ndarray) -> float:
     """Pixel noise sigma (grey levels) from the median absolute neighbour difference."""
     f = np.asarray(frame)
-    sub = f[:: max(1, f.shape[0] // 256), :].astype(np.float32)
+    sub = f[:: max(1, f.shape[0] // 64), :].astype(np.float32)
     d = np.abs(np.diff(sub, axis=1))
     return max(float(np.median(d)) * 1.4826 / math.sqrt(2.0), 1e-6)
 
@@ -279,10 +279,26 @@ def _merge_peaks(
 _METHODS = {"seeded", "watershed"}
 
 
+def _box_means(img: np.ndarray, xi: np.ndarray, yi: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Mean of ``img`` over a square at each point: 5 px across (3 px for grains of inscribed
+    radius < 5 px, 1 px below 3 px), clipped at the frame's edge."""
+    h, w = img.shape
+    half = np.where(d >= 5.0, 2, np.where(d >= 3.0, 1, 0))
+    off = np.arange(-2, 3)
+    oy, ox = np.meshgrid(off, off, indexing="ij")
+    oy, ox = oy.ravel(), ox.ravel()
+    use = (np.abs(oy)[None, :] <= half[:, None]) & (np.abs(ox)[None, :] <= half[:, None])
+    yy = np.clip(yi[:, None] + oy[None, :], 0, h - 1)
+    xx = np.clip(xi[:, None] + ox[None, :], 0, w - 1)
+    vals = img[yy, xx]
+    return (vals * use).sum(axis=1) / use.sum(axis=1)
+
+
 def _apollonius_labels(
-    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, d: np.ndarray, extent: np.ndarray
+    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, d: np.ndarray, where: np.ndarray
 ) -> np.ndarray:
-    """Divide the extent mask among grains by the nearest seed disc (OpenCV, one pass).
+    """Divide the extent mask (flat indices ``where``) among grains by the nearest seed disc
+    (OpenCV, one pass); returns the label of each pixel in ``where`` (0: none).
 
     Each grain's seed is a disc at its marker, of its inscribed radius less a constant; a
     pixel goes to the seed whose edge is nearest. With a constant offset the boundary
@@ -298,22 +314,41 @@ def _apollonius_labels(
     ri = np.rint(np.maximum(np.asarray(d) - offset, 0.0) * 16).astype(int).tolist()
     for k, (cx, cy, rr) in enumerate(zip(xi, yi, ri)):
         cv2.circle(ids, (cx, cy), rr, k + 1, -1, lineType=cv2.LINE_8, shift=4)
-    seeds = np.where(ids == 0, np.uint8(255), np.uint8(0))
-    zero = ids.ravel() != 0
-    if not np.any(zero):
-        return np.zeros(shape, np.int32)
+    # a one-pixel gap wherever two seeds touch, so each seed is its own component
+    gap = np.zeros(shape, bool)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = ids[: shape[0] - dy, max(0, -dx) : shape[1] - max(0, dx)]
+        b = ids[dy:, max(0, dx) : shape[1] - max(0, -dx) or None]
+        touch = (a != b) & (a != 0) & (b != 0)
+        gap[dy:, max(0, dx) : shape[1] - max(0, -dx) or None] |= touch
+    seeds = ((ids == 0) | gap).view(np.uint8)  # 0 on the seeds
+    if len(x) == 0:
+        return np.zeros(where.size, np.int32)
+    # seeds are disjoint discs (shrunk by the offset): one connected component each, found
+    # through its marker's pixel; seeds that touch (flattened soft grains) need the slower
+    # per-pixel labelling
+    xi0 = np.clip(np.rint(np.asarray(x)).astype(np.intp), 0, shape[1] - 1)
+    yi0 = np.clip(np.rint(np.asarray(y)).astype(np.intp), 0, shape[0] - 1)
     dist, lab = cv2.distanceTransformWithLabels(
-        seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+        seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP
     )
-    lut = np.concatenate([[0], ids.ravel()[zero]]).astype(np.int32)
+    comp = lab[yi0, xi0]
+    ok_seed = (ids[yi0, xi0] == np.arange(1, len(x) + 1)) & (seeds[yi0, xi0] == 0)
+    if ok_seed.all() and np.unique(comp).size == comp.size:
+        lut = np.zeros(int(lab.max()) + 1, np.int32)
+        lut[comp] = np.arange(1, len(x) + 1, dtype=np.int32)
+    else:
+        zero = np.flatnonzero(ids)  # the seeds' pixels in raster order: the label numbers
+        dist, lab = cv2.distanceTransformWithLabels(
+            seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+        )
+        lut = np.empty(zero.size + 1, np.int32)
+        lut[0] = 0
+        lut[1:] = ids.ravel()[zero]
     reach = np.concatenate([[0.0], offset + 3.0 + 0.25 * np.asarray(d)]).astype(np.float32)
-    where = np.flatnonzero(extent.ravel())
     lw = lut[lab.ravel()[where]]
     lw[dist.ravel()[where] > reach[lw]] = 0
-    labels = np.zeros(extent.size, np.int32)
-    labels[where] = lw
-    labels = labels.reshape(shape)
-    return labels
+    return lw
 
 
 def segment_grains(
@@ -363,7 +398,7 @@ def segment_grains(
     sample = n[:: max(1, n.shape[0] // 256), :: max(1, n.shape[1] // 256)]
     thr = float(np.clip(_otsu(sample), 0.2, 0.6))
     low = 0.5 * thr
-    core = (n > thr).astype(np.uint8)
+    core = (n > thr).view(np.uint8)
     extent = n > low
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
     m = max(2, round(0.5 * r_min_px))
@@ -388,6 +423,7 @@ def segment_grains(
     keep = _merge_peaks(cents, vals, dist, r_max_px)
     nl = len(keep)
     kx, ky, kd = cents[keep, 0], cents[keep, 1], vals[keep]
+    where = np.flatnonzero(extent.ravel())
     if method == "watershed":
         from skimage.segmentation import watershed
 
@@ -396,33 +432,37 @@ def segment_grains(
         markers[~extent] = 0  # markers must lie in the extent mask
         dist_ext = cv2.distanceTransform(extent.astype(np.uint8), cv2.DIST_L2, 5)
         labels = watershed(-dist_ext, markers, mask=extent)
+        lw = labels.ravel()[where]
     else:
-        labels = _apollonius_labels(n.shape, kx, ky, kd, extent)
+        lw = _apollonius_labels(n.shape, kx, ky, kd, where)
     # per-grain sums over the labelled pixels only (compressed arrays: fast)
-    flat = np.flatnonzero(labels.ravel())
-    lab = labels.ravel()[flat]
+    sel = lw > 0
+    flat = where[sel]
+    lab = lw[sel]
     nv = n.ravel()[flat]
     dmax_l = np.zeros(nl + 1)
     dmax_l[1:] = kd
-    # core of each grain: pixels at least half its inscribed radius inside
-    is_core = dist.ravel()[flat] >= 0.5 * dmax_l[lab]
-    lc = lab[is_core]
-    cnt_core = np.bincount(lc, minlength=nl + 1).astype(float)
-    sum_core = np.bincount(lc, weights=nv[is_core], minlength=nl + 1)
-    level = np.where(cnt_core > 0, sum_core / np.maximum(cnt_core, 1), 0.0)
+    # each grain's plateau level and raw brightness: box means (3 or 5 px, never wider than
+    # the grain) at its marker, so striations and texture average out
+    kxi = np.clip(np.rint(kx).astype(np.intp), 0, n.shape[1] - 1)
+    kyi = np.clip(np.rint(ky).astype(np.intp), 0, n.shape[0] - 1)
+    raw = np.asarray(frame, np.float32)
+    if invert:
+        raw = float(raw.max()) - raw
+    lv = _box_means(n, kxi, kyi, kd)
+    br = _box_means(raw, kxi, kyi, kd)
+    level = np.concatenate([[0.0], lv]).astype(np.float32)
+    bright = np.concatenate([[0.0], br])
     half = nv >= 0.5 * level[lab]
     lh = lab[half]
     fh = flat[half]
     area = np.bincount(lh, minlength=nl + 1).astype(float)
-    rows, cols = np.divmod(fh, n.shape[1])
+    rows, cols = np.divmod(fh.astype(np.int32), np.int32(n.shape[1]))
     sx = np.bincount(lh, weights=cols, minlength=nl + 1)
     sy = np.bincount(lh, weights=rows, minlength=nl + 1)
-    fr = np.asarray(frame).ravel()[flat[is_core]].astype(np.float64)
-    sb = np.bincount(lc, weights=fr, minlength=nl + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         x = sx / area
         y = sy / area
-        bright = sb / np.maximum(cnt_core, 1)
     r = np.sqrt(area / np.pi)
     # contrast of each grain above the dark floor, grey levels: pure noise makes "grains"
     # of a few noise sigmas at most
@@ -454,7 +494,7 @@ def segment_grains(
         dark_mask=~extent,
         normalised=n,
         threshold=thr,
-        extra={"labels": labels, "core_area": cnt_core, "dmax": dmax_l, "accepted": accepted},
+        extra={"half_pixels": fh, "half_labels": lh, "dmax": dmax_l, "accepted": accepted},
     )
 
 
@@ -469,9 +509,12 @@ def polarity_score(seg: Segmentation) -> float:
 
     if len(seg.grains) == 0:
         return 0.0
-    labels = seg.extra["labels"]
     accepted = seg.extra["accepted"]
-    lab = np.where(seg.grain_mask, labels, 0)
+    fh, lh = seg.extra["half_pixels"], seg.extra["half_labels"]
+    keep = accepted[lh]
+    lab = np.zeros(seg.grain_mask.size, np.int32)
+    lab[fh[keep]] = lh[keep]
+    lab = lab.reshape(seg.grain_mask.shape)
     sol = [p.solidity for p in regionprops(lab) if accepted[p.label] and p.area >= 12]
     return float(np.median(sol)) if sol else 0.0
 
