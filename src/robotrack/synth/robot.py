@@ -67,6 +67,7 @@ _TRUTH_SAMPLES_PER_CYCLE = 128  # time resolution of the truth metrics
 _GRID_PX = 0.25  # centerline sample spacing used for rendering, pixels
 _TRUTH_GRID = 513  # arc-length samples of the shapes used for the truth metrics
 _BLOCK_ELEMENTS = 400_000  # time x grid samples evaluated at once (memory bound)
+_BLUR_STEP_PX = 1.0  # largest tail displacement between motion-blur sub-frames, pixels
 _DEFAULT_EXPOSURE_S = 0.002  # longest default exposure (high-speed camera, bright LED)
 
 
@@ -589,7 +590,11 @@ def render_robot(
     exposure = min(0.5 / fps, _DEFAULT_EXPOSURE_S) if exposure_s is None else float(exposure_s)
     v_max = 2.0 * np.pi * f_hz * amplitude_mm + abs(speed_mm_s) + abs(math.radians(turn_deg_s)) * L
     blur_px = v_max * exposure * k
-    n_sub = int(np.clip(math.ceil(blur_px / 0.5), 1, 8)) if motion_blur and exposure > 0 else 1
+    n_sub = (
+        int(np.clip(math.ceil(blur_px / _BLUR_STEP_PX), 1, 8))
+        if motion_blur and exposure > 0
+        else 1
+    )
     offsets = exposure_offsets(exposure, n_sub)
     jostle_px = float(jostle_mm) * k if bead_texture > 0 else 0.0
     decay_px = 1.0 * k
@@ -634,22 +639,19 @@ def render_robot(
         frame = base.copy()
         if c0 < c1 and r0 < r1:
             shape = (r1 - r0, c1 - c0)
-            # candidate pixels: a thick polyline around every sub-frame's centerline
-            band = np.zeros(shape, np.uint8)
             thick = int(math.ceil(2.0 * (r_body_max + 2.0)))
             step = max(1, int(round(1.0 / _GRID_PX)))
+            deficit = np.zeros(shape, np.float64)  # sum over sub-frames of (transmission - 1)
             for j in range(len(t)):
+                # candidate pixels of this sub-frame: a thick polyline around its centerline
+                band = np.zeros(shape, np.uint8)
                 poly = np.rint(pts_px[j, ::step] - (c0, r0)).astype(np.int32)
                 poly = np.vstack([poly, np.rint(pts_px[j, -1] - (c0, r0)).astype(np.int32)])
                 cv2.polylines(band, [poly], False, 255, thickness=thick)
-            rr, cc = np.nonzero(band)
-            q = np.column_stack([cc + c0, rr + r0]).astype(np.float64)
-            trans = np.zeros(len(q))
-            for j in range(len(t)):
-                trans += transmission(pts_px[j], s[j], q, idx_cut)
-            trans /= len(t)
-            roi_trans = np.ones(shape, np.float32)
-            roi_trans[rr, cc] = trans
+                rr, cc = np.nonzero(band)
+                q = np.column_stack([cc + c0, rr + r0]).astype(np.float64)
+                deficit[rr, cc] += transmission(pts_px[j], s[j], q, idx_cut) - 1.0
+            roi_trans = (1.0 + deficit / len(t)).astype(np.float32)
             if jostle_px > 0:
                 roi_tex = _jostled_texture(
                     texture, pts_px[len(t) // 2], s[len(t) // 2], (r0, r1, c0, c1),
