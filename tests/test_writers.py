@@ -227,9 +227,11 @@ def test_cine_8_bit(tmp_path, rng):
     _, hdr, bmi, setup, _ = _parse_cine(path)
     assert bmi["biBitCount"] == 8 and setup["RealBPP"] == 8
     assert F.time64_to_iso(hdr["TriggerTime"]) is None  # no trigger time given
+    assert F.time64_to_seconds(hdr["TriggerTime"]) < F.UNSET_TIME_BEFORE_S
     with open_recording(path) as rec:
         assert rec.metadata["trigger_time"] is None and rec.metadata["exposure_s"] is None
-        assert rec.frame_times_s is None  # and so no per-frame time stamps
+        # the per-image time stamps still count from the (nominal) trigger
+        np.testing.assert_allclose(rec.frame_times_s, (np.arange(4) - 3) / FPS, atol=TIME_TOL_S)
         np.testing.assert_array_equal(rec[2], frames[2])
 
 
@@ -285,3 +287,37 @@ def test_error_unknown_extension_and_codec(tmp_path, rng):
         write_recording(tmp_path / "f", _frames(rng, 2), fps=FPS, image_format="gif")
     with pytest.raises(RobotrackError, match="needs uint16"):
         write_recording(tmp_path / "a.cine", _frames(rng, 2, np.uint8, 256), fps=FPS, packing="12")
+
+
+@pytest.mark.parametrize(
+    ("opts", "dtype", "high"),
+    [
+        ({}, np.uint8, 256),
+        ({"bit_depth": 12}, np.uint16, 4096),
+        ({"packing": "12"}, np.uint16, 4096),
+    ],
+)
+def test_cine_written_is_read_by_pims(tmp_path, rng, opts, dtype, high):
+    """An independent reader (pims, optional) sees the same frames, size and rate."""
+    pims = pytest.importorskip("pims")
+    frames = [rng.integers(0, high, (36, 52), dtype=dtype) for _ in range(4)]
+    path = write_recording(tmp_path / "a.cine", frames, fps=FPS, exposure_s=1e-4, **opts)
+    seq = pims.Cine(str(path))
+    try:
+        assert len(seq) == 4 and seq.frame_rate == FPS
+        for i, f in enumerate(frames):
+            np.testing.assert_array_equal(np.asarray(seq[i]), f)
+    finally:
+        seq.close()
+
+
+def test_packed10_codes_read_by_pims(tmp_path, rng):
+    pims = pytest.importorskip("pims")
+    codes = rng.integers(0, 1024, (36, 52))
+    path = write_recording(tmp_path / "p.cine", [LUT10_TO_12[codes]], fps=FPS, packing="10")
+    seq = pims.Cine(str(path))
+    try:
+        with open_recording(path) as rec:
+            np.testing.assert_array_equal(np.asarray(seq[0]), rec.read_codes(0))
+    finally:
+        seq.close()

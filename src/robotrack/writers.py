@@ -34,6 +34,7 @@ __all__ = ["VIDEO_CODECS", "WRITABLE_EXTENSIONS", "write_recording"]
 VIDEO_CODECS = {".avi": "MJPG", ".mp4": "mp4v", ".mov": "mp4v", ".mkv": "FFV1"}
 WRITABLE_EXTENSIONS = (*VIDEO_CODECS, ".tif", ".tiff", ".cine", ".npy")
 _CINE_PACKINGS = ("none", "10", "12")
+_SETUP_SOFTWARE_VERSION = 781
 _FOLDER_IMAGE_FORMATS = ("png", "tif")
 _FRAME_NAME = re.compile(r"^frame_\d+\.(png|tif)$")
 
@@ -532,17 +533,19 @@ def _write_cine(
         size_bmi = F.table_size(F.BITMAPINFOHEADER)
         size_setup = F.table_size(F.SETUP)
         off_setup = size_hdr + size_bmi
-        blocks = []
-        if trig:  # per-image time stamps only when the trigger time is known
-            trig_s = F.time64_to_seconds(trig)
-            times = np.array(
-                [F.seconds_to_time64(max(trig_s + (first_no + i) / fps, 0.0)) for i in range(n)],
-                dtype="<u8",
-            )
-            blocks.append(_tag_block(F.TAG_TIME_ONLY, times.tobytes()))
-        if exposure_s is not None:
-            exp = np.full(n, min(int(round(float(exposure_s) * 2**32)), 2**32 - 1), dtype="<u4")
-            blocks.append(_tag_block(F.TAG_EXPOSURE_ONLY, exp.tobytes()))
+        if not trig:
+            # no trigger time: the time stamps count from a nominal trigger just after
+            # 1 Jan 1970 (read back as "no trigger time"), late enough that none is negative
+            trig = F.seconds_to_time64(float(np.ceil(max(0.0, -first_no / fps))))
+        trig_s = F.time64_to_seconds(trig)
+        times = np.array(
+            [F.seconds_to_time64(max(trig_s + (first_no + i) / fps, 0.0)) for i in range(n)],
+            dtype="<u8",
+        )
+        blocks = [_tag_block(F.TAG_TIME_ONLY, times.tobytes())]
+        # per-image exposure (s * 2**32); zeros when unknown, as every Phantom file has one
+        exp_units = 0 if exposure_s is None else min(int(round(exposure_s * 2**32)), 2**32 - 1)
+        blocks.append(_tag_block(F.TAG_EXPOSURE_ONLY, np.full(n, exp_units, "<u4").tobytes()))
         tags = b"".join(blocks)
         off_table = off_setup + size_setup + len(tags)
         first_image = off_table + 8 * n
@@ -591,6 +594,10 @@ def _write_cine(
                 "ImWidth": w,
                 "ImHeight": h,
                 "Serial": serial,
+                # the SETUP layout written here (10412 bytes, up to SensorMode) is the one
+                # of Phantom software 781 (PCC 3.3.781, like pims' cine_781.cine); readers
+                # such as pims use this version to know where SETUP ends
+                "SoftwareVersion": _SETUP_SOFTWARE_VERSION,
                 "FrameRate": int(round(fps)),
                 "Shutter": shutter_ns // 1000,
                 "CFA": cfa,

@@ -323,9 +323,14 @@ def seconds_to_time64(seconds: float) -> int:
     return (whole << 32) | frac
 
 
+#: TIME64 values before this (1 Jan 1971) mean "no trigger time": a nominal trigger near
+#: the epoch that time stamps count from (robotrack writes one when none is given).
+UNSET_TIME_BEFORE_S = 365 * 86400
+
+
 def time64_to_iso(value: int) -> str | None:
-    """TIME64 -> ISO 8601 string in UTC (microsecond resolution); None if zero."""
-    if value == 0:
+    """TIME64 -> ISO 8601 string in UTC (microsecond resolution); None if not set."""
+    if time64_to_seconds(value) < UNSET_TIME_BEFORE_S:
         return None
     dt = datetime.fromtimestamp(time64_to_seconds(value), tz=UTC)
     return dt.isoformat()

@@ -384,7 +384,7 @@ class CineRecording(Recording):
                     md[key] = int(LUT10_TO_12[v])
         if self._times is not None and len(self._times) > 1:
             md["frame_interval_s_timestamps"] = float(np.median(np.diff(self._times)))
-        if self._exposures is not None:
+        if self._exposures is not None and np.any(self._exposures > 0):
             md["exposure_s_measured"] = float(np.median(self._exposures))
         return md
 
