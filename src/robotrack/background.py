@@ -99,19 +99,31 @@ def estimate_background(
     k = stack.shape[0]
     # Per-pixel high percentile (np.partition: linear time).
     q = int(np.clip(round(percentile / 100.0 * (k - 1)), 0, k - 1))
-    temporal = np.partition(stack, q, axis=0)[q] if k > 1 else stack[0].copy()
-    temporal = np.ascontiguousarray(temporal, dtype=np.float32)
+    if k > 2:
+        q50 = (k - 1) // 2
+        part = np.partition(stack, sorted({q50, q}), axis=0)
+        temporal = np.ascontiguousarray(part[q], dtype=np.float32)
+        # a high percentile of noisy frames is biased up by ~z_q sigma: remove the typical
+        # (median over pixels) ratio of the percentile to the per-pixel median
+        ratio = float(np.median(temporal[::2, ::2] / np.maximum(part[q50][::2, ::2], 1e-3)))
+        if np.isfinite(ratio) and 1.0 <= ratio < 1.5:
+            temporal /= np.float32(ratio)
+    else:
+        temporal = np.ascontiguousarray(stack[-1] if k == 1 else stack.max(axis=0), np.float32)
     if method == "temporal":
         return np.maximum(temporal, 1e-3)
     size = int(fill_size_px) | 1
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    closed = cv2.morphologyEx(temporal, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_REFLECT)
-    # Closing takes the local maximum of noise: smooth it a little to stay unbiased.
-    closed = cv2.GaussianBlur(closed, (0, 0), sigmaX=size / 8.0)
-    closed = np.maximum(closed, temporal)
+    # closing of a lightly smoothed image (a local maximum of raw noise would be biased up);
+    # replicated borders keep a ramp towards the edge (vignetting) from becoming a valley
+    smooth = cv2.GaussianBlur(temporal, (0, 0), sigmaX=1.5, borderType=cv2.BORDER_REPLICATE)
+    closed = cv2.morphologyEx(smooth, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_REPLICATE)
     if method == "spatial":
         return np.maximum(closed, 1e-3)
-    dark = temporal < closed * (1.0 - dark_fraction)
+    # covered by a static body: darker than both the local (closing) and the smooth global
+    # (low-order polynomial: vignetting, gradients) estimates of the back-light
+    surface = _poly_surface(smooth)
+    dark = (smooth < closed * (1.0 - dark_fraction)) & (smooth < surface * (1.0 - dark_fraction))
     if not dark.any():
         return np.maximum(temporal, 1e-3)
     grow = max(3, size // 8) | 1
@@ -121,6 +133,32 @@ def estimate_background(
     out = temporal.copy()
     out[dark] = closed[dark]
     return np.maximum(out, 1e-3)
+
+
+def _poly_surface(img: np.ndarray, *, degree: int = 4, n_iter: int = 4) -> np.ndarray:
+    """Robust least-squares polynomial surface of an image (dark outliers excluded)."""
+    h, w = img.shape
+    gh, gw = max(8, min(h, 48)), max(8, min(w, 96))
+    small = cv2.resize(img, (gw, gh), interpolation=cv2.INTER_AREA).astype(np.float64)
+    yy, xx = np.mgrid[0:gh, 0:gw]
+    u = (xx + 0.5) / gw * 2 - 1
+    v = (yy + 0.5) / gh * 2 - 1
+    terms = [(i, j) for i in range(degree + 1) for j in range(degree + 1 - i)]
+    design = np.column_stack([(u**i * v**j).ravel() for i, j in terms])
+    z = small.ravel()
+    keep = np.ones(z.size, bool)
+    for _ in range(n_iter):
+        coef, *_ = np.linalg.lstsq(design[keep], z[keep], rcond=None)
+        fit = design @ coef
+        keep = z > fit * 0.97
+        if keep.sum() < len(terms) * 3:
+            break
+    uf = ((np.arange(w) + 0.5) / w * 2 - 1)[None, :]
+    vf = ((np.arange(h) + 0.5) / h * 2 - 1)[:, None]
+    out = np.zeros((h, w), np.float64)
+    for c, (i, j) in zip(coef, terms):
+        out += c * (uf**i * vf**j)
+    return out.astype(np.float32)
 
 
 def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 8) -> float:
@@ -152,6 +190,7 @@ def darkness(
     background: np.ndarray,
     *,
     gain: float = 1.0,
+    reciprocal: bool = False,
 ) -> np.ndarray:
     """Background-normalised darkness ``1 - frame / (gain * background)``.
 
@@ -163,6 +202,8 @@ def darkness(
         Background grey levels (float32).
     gain : float
         Flicker gain from :func:`frame_gain` (dimensionless).
+    reciprocal : bool
+        ``background`` holds ``1 / background`` instead (faster: a multiplication).
 
     Returns
     -------
@@ -170,6 +211,9 @@ def darkness(
         0 on the bare back-light, towards 1 on an opaque body (dimensionless).
     """
     f = frame.astype(np.float32, copy=False)
-    d = cv2.divide(f, background, scale=1.0 / gain, dtype=cv2.CV_32F)
+    if reciprocal:
+        d = cv2.multiply(f, background, scale=1.0 / gain, dtype=cv2.CV_32F)
+    else:
+        d = cv2.divide(f, background, scale=1.0 / gain, dtype=cv2.CV_32F)
     np.subtract(np.float32(1.0), d, out=d)
     return d

@@ -83,11 +83,25 @@ def _bend_rms(points: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(lam_min, 0.0))
 
 
-def _design(t: np.ndarray, f: float, n_harm: int, *, trend: bool) -> np.ndarray:
+def _centroid_harmonics(f: float, fps: float, span: float, n_max: int = 3) -> list[int]:
+    """Harmonics of f whose aliases (sampled at fps) are distinct from 0 and each other."""
+    res = 1.5 / max(span, 1e-9)
+    used = [0.0]
+    ks = []
+    for k in range(1, n_max + 1):
+        a = abs((k * f + 0.5 * fps) % fps - 0.5 * fps)
+        if all(abs(a - u) > res for u in used):
+            ks.append(k)
+            used.append(a)
+    return ks or [1]
+
+
+def _design(t: np.ndarray, f: float, n_harm, *, trend: bool) -> np.ndarray:
     cols = [np.ones_like(t)]
     if trend:
         cols.append(t)
-    for k in range(1, n_harm + 1):
+    ks = range(1, n_harm + 1) if isinstance(n_harm, int) else n_harm
+    for k in ks:
         w = 2 * np.pi * k * f * t
         cols += [np.cos(w), np.sin(w)]
     return np.column_stack(cols)
@@ -139,7 +153,7 @@ def dominant_frequency(
         return float("nan")
     n_grid = int(np.clip(10 * (f_hi - f_lo) * span, 200, 20000))
     freqs = np.linspace(f_lo, f_hi, n_grid)
-    power = lombscargle(tc, yd, 2 * np.pi * freqs, precenter=True)
+    power = lombscargle(tc, yd - yd.mean(), 2 * np.pi * freqs)
     j = int(np.argmax(power))
     step = freqs[1] - freqs[0]
     lo, hi = max(freqs[j] - 2 * step, f_lo), min(freqs[j] + 2 * step, f_hi)
@@ -260,7 +274,8 @@ def run_kinematics(
     # advancing? (net centroid displacement with the oscillation fitted out)
     nh = _n_harm(fps, f, n_harmonics) if np.isfinite(f) else 0
     tc = tv - tv.mean()
-    x = _design(tc, f, nh, trend=True) if nh else _design(tc, 1.0, 0, trend=True)
+    ks_c = _centroid_harmonics(f, fps, span) if nh else []
+    x = _design(tc, f, ks_c, trend=True) if nh else _design(tc, 1.0, 0, trend=True)
     coef, *_ = np.linalg.lstsq(x, com_v, rcond=None)
     v_glob = coef[1]
     advancing = bool(np.hypot(*v_glob) * span > min_advance_mm)
@@ -294,7 +309,7 @@ def run_kinematics(
         tb = tv[sel] - 0.5 * (a + e)
         Pb = P[sel]
         cb = com_v[sel]
-        xb = _design(tb, f, nh, trend=True)
+        xb = _design(tb, f, ks_c if len(tb) > 2 * len(ks_c) + 4 else nh, trend=True)
         cf, *_ = np.linalg.lstsq(xb, cb, rcond=None)
         V = cf[1]
         if advancing:
@@ -331,7 +346,11 @@ def run_kinematics(
 
     summary["A_r_mm"], summary["A_r_mm_err"] = _mean_err(per["A_r"])
     _, summary["A_b_mm_err"] = _mean_err(per["A_b"])
-    summary["U_r_mm_s"], summary["U_r_mm_s_err"] = _mean_err(per["U"])
+    # U_r over the whole run (the longest span of whole cycles: least sensitive to the
+    # stroke's own oscillation); the spread comes from the blocks
+    axis_g = _unit(v_glob) if advancing else o_mean
+    summary["U_r_mm_s"] = float(v_glob @ axis_g)
+    _, summary["U_r_mm_s_err"] = _mean_err(per["U"])
     lam, lam_err = _mean_err(per["lam"])
     summary["wavelength_mm"], summary["wavelength_mm_err"] = lam, lam_err
     summary["v_phi_mm_s"] = f * lam

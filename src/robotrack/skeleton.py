@@ -22,11 +22,12 @@ points equidistant in arc length:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
-from scipy.ndimage import map_coordinates, maximum_filter1d
-from scipy.signal import savgol_filter
+from scipy.ndimage import convolve1d, maximum_filter1d
+from scipy.signal import savgol_coeffs
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from skimage.morphology import skeletonize
@@ -166,9 +167,23 @@ def longest_path(skel: np.ndarray) -> np.ndarray:
 
 def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear samples of ``img`` at (x=col, y=row); 0 outside."""
-    return map_coordinates(img, [y.ravel(), x.ravel()], order=1, mode="constant", cval=0.0).reshape(
-        np.shape(x)
-    )
+    shape = np.shape(x)
+    mx = np.asarray(x, np.float32).reshape(1, -1)
+    my = np.asarray(y, np.float32).reshape(1, -1)
+    src = img if img.dtype == np.float32 else img.astype(np.float32)
+    out = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.reshape(shape).astype(float)
+
+
+@lru_cache(maxsize=64)
+def _savgol_parts(window: int, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Savitzky-Golay interior kernel and the hat matrix of the polynomial fit to a window
+    (used for the half-windows at both ends, like ``mode="interp"``)."""
+    kernel = savgol_coeffs(window, order, use="conv")
+    u = np.arange(window, dtype=float) - (window - 1) / 2
+    v = np.vander(u, order + 1)
+    hat = v @ np.linalg.pinv(v)
+    return kernel, hat
 
 
 def _arc(points: np.ndarray) -> np.ndarray:
@@ -217,11 +232,17 @@ def _extend_end(
 
 
 def _smooth(points: np.ndarray, window: int) -> np.ndarray:
+    """Cubic Savitzky-Golay smoothing along a polyline (ends fitted, as ``mode="interp"``)."""
     m = len(points)
     win = min(window | 1, m - 1 if (m - 1) % 2 == 1 else m - 2)
     if win < 5:
         return points
-    return savgol_filter(points, win, 3, axis=0, mode="interp")
+    kernel, hat = _savgol_parts(win, 3)
+    out = convolve1d(points, kernel[::-1], axis=0, mode="nearest")
+    h = win // 2
+    out[:h] = hat[:h] @ points[:win]
+    out[-h:] = hat[-h:] @ points[-win:]
+    return out
 
 
 def extract_centerline(
@@ -320,6 +341,10 @@ def extract_centerline(
         ends.append(_extend_end(dark, seg_pts, reach, level, back=3.0 * r_e + 2.0))
     curve = np.vstack([ends[0][::-1], pts, ends[1]])
     out = resample_curve(curve, n_points)
+    if refine:
+        contrast = float(np.median(ridge))
+        r_ends = (float(np.median(rad[:k])), float(np.median(rad[-k:])))
+        out = _refine_ends(dark, out, r_ends, max(contrast, 1e-3))
     length = float(_arc(out)[-1])
     radius = _sample(dt, out[:, 0] - c0 + 1, out[:, 1] - r0 + 1)
     peak = _sample(dark, out[:, 0], out[:, 1])
@@ -327,6 +352,39 @@ def extract_centerline(
     s0 = float(np.mean(radius[:ke]) * np.mean(peak[:ke]))
     s1 = float(np.mean(radius[-ke:]) * np.mean(peak[-ke:]))
     return Centerline(out, length, radius, (s0, s1))
+
+
+def _refine_ends(
+    dark: np.ndarray, pts: np.ndarray, r_ends: tuple[float, float], contrast: float
+) -> np.ndarray:
+    """Move each extrapolated end sideways onto the middle of the silhouette near the tip.
+
+    The cross-profile is taken 0.6 radius inside the tip, perpendicular to the end's
+    tangent; the points within about two radii of the tip are shifted by the measured
+    offset, tapering to zero.
+    """
+    out = pts.copy()
+    s = _arc(pts)
+    total = s[-1]
+    for end, r_e in ((0, r_ends[0]), (1, r_ends[1])):
+        r_e = max(r_e, 1.0)
+        p = pts if end == 1 else pts[::-1]
+        dist_from_tip = total - s if end == 1 else s
+        dist_from_tip = dist_from_tip if end == 1 else dist_from_tip
+        tip = p[-1]
+        u = p[-1] - p[-2]
+        u /= max(np.hypot(*u), 1e-9)
+        nrm = np.array([-u[1], u[0]])
+        station = tip - u * 0.6 * r_e
+        offs = np.linspace(-1.6 * r_e - 2, 1.6 * r_e + 2, 41)
+        prof = _sample(dark, station[0] + nrm[0] * offs, station[1] + nrm[1] * offs)
+        wts = np.clip((prof - 0.3 * contrast) / (0.4 * contrast), 0.0, 1.0)
+        if wts.sum() <= 0:
+            continue
+        shift = float(np.clip((wts * offs).sum() / wts.sum(), -r_e, r_e))
+        taper = np.clip(1.0 - dist_from_tip / (2.0 * r_e), 0.0, 1.0)
+        out += taper[:, None] * nrm[None, :] * shift
+    return out
 
 
 def _refine(

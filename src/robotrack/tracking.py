@@ -151,6 +151,7 @@ class _Tracker:
                  head_diameter_mm, roi_margin_mm, n_points, head) -> None:  # fmt: skip
         self.H, self.W = shape
         self.bg = background
+        self.inv_bg = (1.0 / background).astype(np.float32)
         k = float(px_per_mm)
         self.k = k
         self.d_px = body_diameter_mm * k
@@ -173,7 +174,7 @@ class _Tracker:
     # ------------------------------------------------------------------------------------
     def _dark(self, frame: np.ndarray, gain: float, box: tuple[int, int, int, int]):
         r0, c0, r1, c1 = box
-        d = _bg.darkness(frame[r0:r1, c0:c1], self.bg[r0:r1, c0:c1], gain=gain)
+        d = _bg.darkness(frame[r0:r1, c0:c1], self.inv_bg[r0:r1, c0:c1], gain=gain, reciprocal=True)
         return _gauss(d, self.sigma)
 
     def _roi(self) -> tuple[int, int, int, int]:

@@ -1,0 +1,229 @@
+"""Accuracy and speed of ``robotrack track`` (tracking issue's bounds), measured in one run.
+
+Accuracy: a sweep of renders (f 1-20 Hz, A_r 1-8 mm, U 0-40 mm/s, headings all round,
+6-12 px/mm, 50-200 fps, noise up to 8 grey levels, vignetting, bead texture, .mp4 and MJPG
+compression, slow turns) tracked and compared with the renderer's ground truth. Printed per
+case: relative errors of f, A_r, A_b, v_phi, U_r (absolute for U = 0), centerline RMS error
+in body diameters (mean and worst frame), head/tail flips and failed frames.
+
+Speed: a 1024x512, 1500-frame render written as MJPG .avi and as uncompressed TIFF;
+``run_track`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the TIFF
+(goal >= 1000 on 2 cores).
+
+Usage::
+
+    python benchmarks/bench_track.py            # sweep + speed
+    python benchmarks/bench_track.py --quick    # fewer sweep cases, 300-frame speed test
+    python benchmarks/bench_track.py --no-speed
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+BOUNDS = {"f_Hz": 0.02, "A_r_mm": 0.02, "v_phi_mm_s": 0.02, "U_r_mm_s": 0.02, "A_b_mm": 0.05}
+U_ZERO_ABS = 0.2  # mm/s
+RMS_BOUND_D = 0.1  # body diameters
+
+# name, render parameters, container
+CASES = [
+    ("f1 A8 U0 slow", dict(f_hz=1.0, amplitude_mm=8.0, speed_mm_s=0.0, heading_deg=45,
+                           px_per_mm=6, fps=50, noise=4, wavelength_mm=60), None),
+    ("f3 A6 U5", dict(f_hz=3.0, amplitude_mm=6.0, speed_mm_s=5.0, heading_deg=135,
+                      px_per_mm=8, fps=100, noise=2, wavelength_mm=50), None),
+    ("f6 A4 U20 beads", dict(f_hz=6.0, amplitude_mm=4.0, speed_mm_s=20.0, heading_deg=0,
+                             px_per_mm=8, fps=100, noise=4, bead_texture=0.05), None),
+    ("f8 A3 U15 mp4", dict(f_hz=8.0, amplitude_mm=3.0, speed_mm_s=15.0, heading_deg=250,
+                           px_per_mm=10, fps=100, noise=3), ".mp4"),
+    ("f10 A2.5 U25 turn", dict(f_hz=10.0, amplitude_mm=2.5, speed_mm_s=25.0, heading_deg=300,
+                               turn_deg_s=8.0, px_per_mm=6, fps=100, noise=4), None),
+    ("f12 A2 U30 s8", dict(f_hz=12.0, amplitude_mm=2.0, speed_mm_s=30.0, heading_deg=180,
+                           px_per_mm=6, fps=200, noise=8, vignetting=0.5), None),
+    ("f15 A1.5 U40 50fps", dict(f_hz=15.0, amplitude_mm=1.5, speed_mm_s=40.0, heading_deg=90,
+                                px_per_mm=6, fps=50, noise=4, wavelength_mm=35), None),
+    ("f20 A1 U10 avi", dict(f_hz=20.0, amplitude_mm=1.0, speed_mm_s=10.0, heading_deg=20,
+                            px_per_mm=12, fps=200, noise=3), ".avi"),
+    ("f5 A5 U0 rigid", dict(f_hz=5.0, amplitude_mm=5.0, speed_mm_s=0.0, heading_deg=210,
+                            rigid_fraction=0.6, px_per_mm=8, fps=100, noise=6), None),
+    ("f4 A7 U12 arc", dict(f_hz=4.0, amplitude_mm=7.0, speed_mm_s=12.0, heading_deg=160,
+                           wave_coordinate="arc", px_per_mm=8, fps=100, noise=4,
+                           wavelength_mm=40), None),
+]  # fmt: skip
+QUICK = [0, 2, 3, 4, 6, 8]
+
+
+def _geometry(p: dict) -> dict:
+    """Frame size and length so the run stays in view with several cycles."""
+    k = p["px_per_mm"]
+    fps = p["fps"]
+    n = int(np.clip(fps * max(5.0 / p["f_hz"], 1.0), 100, 400))
+    dur = n / fps
+    travel = p["speed_mm_s"] * dur
+    h = math.radians(p["heading_deg"])
+    extra = 45.0 + 2 * p["amplitude_mm"]
+    turn = abs(p.get("turn_deg_s", 0.0)) * dur / 90.0 * travel
+    w_mm = abs(math.cos(h)) * travel + extra + turn
+    h_mm = abs(math.sin(h)) * travel + extra + turn
+    return {"n_frames": n, "width": int(w_mm * k) // 2 * 2, "height": int(h_mm * k) // 2 * 2}
+
+
+def _run_case(args):
+    from robotrack import tracking
+    from robotrack.config import load_config
+    from robotrack.kinematics import run_kinematics
+    from robotrack.readers import open_recording
+    from robotrack.synth import render_robot, write_synth
+
+    name, params, container, seed = args
+    params = dict(params)
+    params.update(_geometry(params))
+    res = render_robot(seed=seed, **params)
+    truth = res.truth
+    k = truth["px_per_mm"]
+    cfg = load_config()
+    d = cfg["robot"]["body_diameter_mm"]
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        if container:
+            path = Path(tmp) / f"case{container}"
+            write_synth(res, path)
+            rec = open_recording(path)
+            frames = rec
+        else:
+            rec = None
+            frames = res.array()
+        tr = tracking.track(frames, px_per_mm=k, n_points=truth["n_points"])
+        if rec is not None:
+            rec.close()
+    t_track = time.perf_counter() - t0
+    pts = tr.points_px / k
+    tt = np.arange(len(pts)) / res.fps
+    summ, _ = run_kinematics(pts, tt, fps=res.fps, f_nominal=params["f_hz"])
+    true_cl = np.asarray(truth["centerlines"])
+    ok = np.isfinite(pts).all(axis=(1, 2))
+    rms = np.sqrt(np.mean(np.sum((pts - true_cl) ** 2, axis=-1), axis=-1))
+    d_head = np.hypot(*(pts[:, 0] - true_cl[:, 0]).T)
+    d_swap = np.hypot(*(pts[:, 0] - true_cl[:, -1]).T)
+    flips = int(np.sum(ok & (d_swap < d_head)))
+    m = truth["metrics"]
+    errs = {}
+    for q in ("f_Hz", "A_r_mm", "A_b_mm", "v_phi_mm_s", "U_r_mm_s"):
+        tv, mv = m[q], summ[q]
+        if tv is None or not np.isfinite(mv):
+            errs[q] = float("nan")
+        elif q == "U_r_mm_s" and abs(tv) < 1e-9:
+            errs[q] = abs(mv - tv)  # absolute, mm/s
+        else:
+            errs[q] = (mv - tv) / tv
+    return {
+        "name": name,
+        "size": f"{params['width']}x{params['height']}x{params['n_frames']}",
+        "errs": errs,
+        "U0": abs(m["U_r_mm_s"]) < 1e-9,
+        "rms_d_mean": float(np.nanmean(rms[ok]) / d) if ok.any() else float("nan"),
+        "rms_d_max": float(np.nanmax(rms[ok]) / d) if ok.any() else float("nan"),
+        "flips": flips,
+        "failed": int((~ok).sum()),
+        "n": len(pts),
+        "fps_track": len(pts) / t_track,
+    }
+
+
+def sweep(indices, workers: int) -> list[dict]:
+    jobs = [(CASES[i][0], CASES[i][1], CASES[i][2], 100 + i) for i in indices]
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        return list(ex.map(_run_case, jobs))
+
+
+def print_table(rows: list[dict]) -> bool:
+    head = (f"{'case':20s} {'size':>14s} {'f':>7s} {'A_r':>7s} {'A_b':>7s} {'v_phi':>7s} "
+            f"{'U_r':>9s} {'rms/d':>6s} {'max/d':>6s} {'flip':>4s} {'fail':>4s}")  # fmt: skip
+    print(head)
+    print("-" * len(head))
+    all_ok = True
+    for r in rows:
+        e = r["errs"]
+        cells = []
+        for q in ("f_Hz", "A_r_mm", "A_b_mm", "v_phi_mm_s"):
+            bad = not (abs(e[q]) <= BOUNDS[q])
+            all_ok &= not bad
+            cells.append(f"{100 * e[q]:+6.2f}%" + ("*" if bad else " "))
+        if r["U0"]:
+            bad = not (abs(e["U_r_mm_s"]) <= U_ZERO_ABS)
+            u = f"{e['U_r_mm_s']:.3f}mm/s" + ("*" if bad else " ")
+        else:
+            bad = not (abs(e["U_r_mm_s"]) <= BOUNDS["U_r_mm_s"])
+            u = f"{100 * e['U_r_mm_s']:+8.2f}%" + ("*" if bad else " ")
+        all_ok &= not bad
+        rms_bad = not (r["rms_d_mean"] <= RMS_BOUND_D)
+        all_ok &= not rms_bad and r["flips"] == 0
+        print(f"{r['name']:20s} {r['size']:>14s} " + "".join(c[:8] for c in cells)
+              + f" {u:>10s} {r['rms_d_mean']:6.3f}{'*' if rms_bad else ' '}{r['rms_d_max']:6.3f} "
+              f"{r['flips']:4d} {r['failed']:4d}")  # fmt: skip
+    print("(* = outside the issue's bound: 2 % for f, A_r, v_phi, U_r (0.2 mm/s when U = 0), "
+          "5 % for A_b, mean centerline RMS <= 0.1 d, no flips)")  # fmt: skip
+    return all_ok
+
+
+def speed(n_frames: int) -> None:
+    from robotrack.cli.track_cmd import run_track
+    from robotrack.readers import open_recording
+    from robotrack.synth import render_robot, write_synth
+
+    print(f"\nSpeed: 1024x512, {n_frames} frames, 8 px/mm, 100 fps, f = 10 Hz, U = 4 mm/s")
+    res = render_robot(n_frames=n_frames, fps=100.0, px_per_mm=8.0, width=1024, height=512,
+                       f_hz=10.0, amplitude_mm=3.0, speed_mm_s=4.0, noise=3.0, seed=7,
+                       motion_blur=False)  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        write_synth(res, tmp / "run.avi")  # MJPG
+        write_synth(res, tmp / "run.tif")
+        print(f"  render + write: {time.perf_counter() - t0:.1f} s")
+        for name in ("run.avi", "run.tif"):
+            path = tmp / name
+            t0 = time.perf_counter()
+            with open_recording(path) as rec:
+                acc = 0
+                for frame in rec:
+                    acc += int(frame[0, 0])
+            t_dec = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            row = run_track(path, tmp / f"out_{name}", px_per_mm=8.0, fps=100.0, figures=False)
+            t_trk = time.perf_counter() - t0
+            print(f"  {name}: decode only {t_dec:.2f} s ({n_frames / t_dec:.0f} frames/s); "
+                  f"track {t_trk:.2f} s ({n_frames / t_trk:.0f} frames/s, "
+                  f"{row['n_tracked']}/{n_frames} tracked); ratio track/decode = "
+                  f"{t_trk / t_dec:.2f}")  # fmt: skip
+    print(f"  cores available: {os.cpu_count()}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    if not args.no_sweep:
+        idx = QUICK if args.quick else range(len(CASES))
+        t0 = time.perf_counter()
+        rows = sweep(list(idx), args.workers)
+        ok = print_table(rows)
+        print(
+            f"sweep: {len(rows)} cases in {time.perf_counter() - t0:.0f} s; all within bounds: {ok}"
+        )
+    if not args.no_speed:
+        speed(300 if args.quick else 1500)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+"""Centerline extraction on drawn silhouettes with a known midline."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from robotrack.skeleton import extract_centerline, longest_path, resample_curve, tls_rms
+
+CENTERLINE_RMS_TOL_PX = 0.35
+LENGTH_REL_TOL = 0.015
+
+
+def test_longest_path_ignores_spurs():
+    sk = np.zeros((20, 40), bool)
+    sk[10, 2:38] = True
+    sk[4:10, 20] = True  # spur
+    path = longest_path(sk)
+    assert {tuple(path[0]), tuple(path[-1])} == {(10, 2), (10, 37)}
+    assert len(path) == 36
+    assert longest_path(np.zeros((5, 5), bool)).shape == (0, 2)
+
+
+def test_resample_and_tls():
+    pts = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])
+    out = resample_curve(pts, 8)
+    seg = np.hypot(*np.diff(out, axis=0).T)
+    np.testing.assert_allclose(seg, 1.0, atol=1e-9)
+    line = np.column_stack([np.arange(10.0), 2 * np.arange(10.0) + 1])
+    assert tls_rms(line) == pytest.approx(0.0, abs=1e-9)
+    zig = np.array([[i, (-1) ** i] for i in range(200)], float)
+    assert tls_rms(zig) == pytest.approx(1.0, rel=1e-3)
+
+
+def _draw(h=90, w=170, ss=4, amp=9.0, radius=4.0, head_radius=7.0):
+    """Anti-aliased darkness image of a sine band with a wide dark head at the left."""
+    x = np.linspace(20, 150, 400)
+    y = 45 + amp * np.sin(2 * np.pi * (x - 20) / 110)
+    big = np.zeros((h * ss, w * ss), np.uint8)
+    poly = np.column_stack([(x + 0.5) * ss, (y + 0.5) * ss]).round().astype(np.int32)
+    cv2.polylines(big, [poly], False, 255, thickness=int(2 * radius * ss))
+    cv2.circle(big, tuple(poly[0]), int(radius * ss), 255, -1)
+    cv2.circle(big, tuple(poly[-1]), int(radius * ss), 255, -1)
+    head = np.zeros_like(big)
+    cv2.circle(head, tuple(poly[0] + [int(3 * ss), 0]), int(head_radius * ss), 255, -1)
+    body = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA) / 255.0
+    hd = cv2.resize(head, (w, h), interpolation=cv2.INTER_AREA) / 255.0
+    dark = np.maximum(0.5 * body, 0.9 * hd).astype(np.float32)
+    # true midline: from the left edge of the head disc to the right cap
+    mid = np.column_stack([x, y])
+    return dark, mid, head_radius
+
+
+def test_extract_centerline_subpixel(rng):
+    dark, mid, _ = _draw()
+    noisy = dark + rng.normal(0, 0.02, dark.shape).astype(np.float32)
+    noisy = cv2.GaussianBlur(noisy, (0, 0), 0.8)
+    mask = noisy > 0.2
+    cl = extract_centerline(mask, noisy, n_points=50)
+    assert cl is not None
+    pts = cl.points if cl.end_scores[0] > cl.end_scores[1] else cl.points[::-1]
+    # head scored as the wide dark end (left)
+    assert pts[0, 0] < pts[-1, 0]
+    # interior points lie on the true midline (distance to the polyline)
+    inner = pts[8:-3]
+    dist = np.min(np.hypot(inner[:, None, 0] - mid[None, :, 0],
+                           inner[:, None, 1] - mid[None, :, 1]), axis=1)  # fmt: skip
+    assert np.sqrt(np.mean(dist**2)) < CENTERLINE_RMS_TOL_PX
+    # tail tip at the rounded cap: radius 4 beyond the last midline point
+    tail_tip = mid[-1] + [4.0, 0.0]
+    assert np.hypot(*(pts[-1] - tail_tip)) < 1.5
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    assert np.ptp(seg) < 0.05 * seg.mean()
+    assert cl.length_px == pytest.approx(seg.sum(), rel=1e-9)
+    # length: the midline, the head disc reaching 4 px before it, the 4 px tail cap
+    true_len = np.hypot(*np.diff(mid, axis=0).T).sum() + 4.0 + 4.0
+    assert cl.length_px == pytest.approx(true_len, rel=LENGTH_REL_TOL)
+
+
+def test_extract_centerline_offset_and_empty():
+    dark, _, _ = _draw()
+    mask = dark > 0.25
+    rows, cols = np.nonzero(mask)
+    r0, c0 = rows.min(), cols.min()
+    sub = mask[r0 : rows.max() + 1, c0 : cols.max() + 1]
+    a = extract_centerline(mask, dark)
+    b = extract_centerline(sub, dark, offset=(r0, c0))
+    np.testing.assert_allclose(a.points, b.points, atol=1e-4)
+    tiny = np.zeros((5, 5), bool)
+    tiny[2, 2] = True
+    assert extract_centerline(tiny, np.zeros((5, 5), np.float32)) is None

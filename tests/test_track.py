@@ -1,0 +1,236 @@
+"""Tracking end to end on small non-square renders with ground truth, the CLI, and the
+real zebrafish / C. elegans clips."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from robotrack import RobotrackError, tracking
+from robotrack.cli import main
+from robotrack.cli.track_cmd import CENTERLINE_COLUMNS, FRAME_COLUMNS, SUMMARY_COLUMNS, run_track
+from robotrack.config import load_config
+from robotrack.kinematics import run_kinematics
+from robotrack.synth import render_robot, write_synth
+
+# The tracking issue's bounds, one tolerance per quantity.
+REL_TOL = {"f_Hz": 0.02, "A_r_mm": 0.02, "v_phi_mm_s": 0.02, "U_r_mm_s": 0.02, "A_b_mm": 0.05}
+U_ZERO_ABS_MM_S = 0.2
+CENTERLINE_RMS_D = 0.1  # body diameters
+D_MM = load_config()["robot"]["body_diameter_mm"]
+
+CASES = {
+    "f6_oblique_blur": dict(n_frames=70, fps=100.0, px_per_mm=6.0, width=300, height=200,
+                            f_hz=6.0, amplitude_mm=4.0, speed_mm_s=12.0, heading_deg=30.0,
+                            noise=4.0, seed=11),
+    "f15_undersampled_noisy": dict(n_frames=100, fps=50.0, px_per_mm=6.0, width=440, height=150,
+                                   f_hz=15.0, amplitude_mm=1.5, speed_mm_s=20.0,
+                                   heading_deg=195.0, noise=8.0, motion_blur=False, seed=12),
+    "f3_in_place": dict(n_frames=90, fps=60.0, px_per_mm=6.0, width=130, height=250, f_hz=3.0,
+                        amplitude_mm=5.0, speed_mm_s=0.0, heading_deg=100.0, noise=4.0,
+                        motion_blur=False, seed=13),
+}  # fmt: skip
+
+
+def _track(kw):
+    res = render_robot(**kw)
+    frames = res.array()
+    tr = tracking.track(frames, px_per_mm=kw["px_per_mm"])
+    pts = tr.points_px / kw["px_per_mm"]
+    t = np.arange(len(frames)) / res.fps
+    summary, per_frame = run_kinematics(pts, t, fps=res.fps, f_nominal=kw["f_hz"])
+    return res, frames, tr, pts, summary
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def case(request):
+    return request.param, CASES[request.param], *_track(CASES[request.param])
+
+
+def test_accuracy_bounds(case):
+    name, kw, res, _, tr, pts, summary = case
+    truth = res.truth["metrics"]
+    assert all(f == "ok" for f in tr.flags), name
+    for q, tol in REL_TOL.items():
+        if q == "U_r_mm_s" and abs(truth[q]) < 1e-9:
+            assert abs(summary[q]) <= U_ZERO_ABS_MM_S, name
+            continue
+        assert summary[q] == pytest.approx(truth[q], rel=tol), (name, q)
+    true_cl = np.asarray(res.truth["centerlines"])
+    rms = np.sqrt(np.mean(np.sum((pts - true_cl) ** 2, axis=-1), axis=-1))
+    assert np.mean(rms) <= CENTERLINE_RMS_D * D_MM, name
+    assert summary["f_check"] == "ok"
+    d = (summary["heading_deg"] - truth["heading_deg"] + 180) % 360 - 180
+    assert abs(d) < 2.0
+
+
+def test_head_tail_consistent(case):
+    name, kw, res, _, tr, pts, _ = case
+    true_cl = np.asarray(res.truth["centerlines"])
+    d_head = np.hypot(*(pts[:, 0] - true_cl[:, 0]).T)
+    d_swap = np.hypot(*(pts[:, 0] - true_cl[:, -1]).T)
+    assert np.all(d_head < d_swap), name
+    assert np.all(d_head < 2 * D_MM), name
+
+
+def _empty_frame(kw):
+    """A frame with the same back-light and texture but no robot in view."""
+    far = dict(kw, n_frames=1, start_mm=(-500.0, -500.0), speed_mm_s=0.0)
+    return render_robot(**far).array()[0]
+
+
+def test_missing_robot_frames_are_flagged_and_short_gaps_interpolated():
+    kw = CASES["f3_in_place"]
+    res = render_robot(**dict(kw, n_frames=40))
+    frames = res.array()
+    blank = _empty_frame(kw)
+    frames[10] = blank
+    frames[20:26] = blank
+    tr = tracking.track(frames, px_per_mm=kw["px_per_mm"], max_interpolated_frames=3)
+    assert tr.flags[10] == "interpolated:no_robot"
+    assert not tr.tracked[10] and np.isfinite(tr.points_px[10]).all()
+    assert all(tr.flags[i] == "no_robot" for i in range(20, 26))
+    assert np.isnan(tr.points_px[20:26]).all()
+    assert tr.tracked[:10].all() and tr.tracked[26:].all()
+    # the head stays the head after the gap
+    true_cl = np.asarray(res.truth["centerlines"]) * kw["px_per_mm"]
+    ok = tr.valid
+    assert np.all(
+        np.hypot(*(tr.points_px[ok, 0] - true_cl[ok, 0]).T)
+        < np.hypot(*(tr.points_px[ok, 0] - true_cl[ok, -1]).T)
+    )
+
+
+def test_robot_leaving_the_frame_is_flagged():
+    kw = dict(n_frames=30, fps=100.0, px_per_mm=6.0, width=260, height=120, f_hz=5.0,
+              amplitude_mm=3.0, speed_mm_s=400.0, heading_deg=0.0, start_mm=(36.0, 10.0),
+              noise=3.0, motion_blur=False, seed=3)  # fmt: skip
+    frames = render_robot(**kw).array()
+    tr = tracking.track(frames, px_per_mm=6.0)
+    assert tr.tracked[:2].all()
+    assert "touches_border" in tr.flags
+    assert tr.flags[-1] == "no_robot"
+    pts = tr.points_px / 6.0
+    summary, _ = run_kinematics(pts, np.arange(30) / 100.0, fps=100.0)
+    assert set(summary) >= {"f_Hz", "U_r_mm_s"}
+
+
+@pytest.fixture(scope="module")
+def tiny_avi(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("avi")
+    kw = dict(n_frames=40, fps=100.0, px_per_mm=6.0, width=280, height=130, f_hz=8.0,
+              amplitude_mm=3.0, speed_mm_s=10.0, heading_deg=175.0, noise=3.0,
+              motion_blur=False, seed=5)  # fmt: skip
+    res = render_robot(**kw)
+    path = folder / "tiny.avi"
+    write_synth(res, path)
+    return path, res
+
+
+def test_cli_end_to_end(tiny_avi, tmp_path):
+    path, res = tiny_avi
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        main(["track", str(path), "--out", str(out), "--px-per-mm", "6", "--f-nominal", "8"])
+    assert exc.value.code == 0
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(summary.columns)[: len(SUMMARY_COLUMNS)] == list(SUMMARY_COLUMNS)
+    assert summary.loc[0, "n_frames"] == 40 and summary.loc[0, "n_tracked"] == 40
+    assert summary.loc[0, "fps"] == pytest.approx(100.0)
+    assert summary.loc[0, "f_Hz"] == pytest.approx(8.0, rel=REL_TOL["f_Hz"])
+    frames = pd.read_csv(out / "frames.csv")
+    assert list(frames.columns) == list(FRAME_COLUMNS)
+    assert len(frames) == 40
+    cl = pd.read_csv(out / "centerlines.csv")
+    assert list(cl.columns) == list(CENTERLINE_COLUMNS)
+    assert len(cl) == 40 * 50 and cl["i"].max() == 49
+    # head of frame 0 where the truth has it (mm, image coordinates)
+    head = cl[(cl.frame == 0) & (cl.i == 0)][["x_mm", "y_mm"]].to_numpy()[0]
+    assert np.hypot(*(head - np.asarray(res.truth["head_mm"][0]))) < D_MM
+    run = json.loads((out / "run.json").read_text())
+    assert run["command"] == "track" and run["inputs"][0]["checksum"].startswith("sha256:")
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figs == ["contact_sheet.png", "curtain.png", "cycle_shapes.png", "shapes.png",
+                    "tail_lateral.png"]  # fmt: skip
+
+
+def test_run_track_auto_scale(tiny_avi, tmp_path):
+    path, _ = tiny_avi
+    row = run_track(path, tmp_path / "auto", px_per_mm="auto", figures=False)
+    assert row["px_per_mm"] == pytest.approx(6.0, rel=0.01)
+    assert row["length_mm"] == pytest.approx(32.0, rel=0.01)
+
+
+def test_missing_calibration_message(tmp_path, capsys):
+    frames = render_robot(n_frames=5, width=120, height=60, px_per_mm=2.0, seed=1).array()
+    path = tmp_path / "frames.npy"
+    np.save(path, frames)
+    with pytest.raises(SystemExit) as exc:
+        main(["track", str(path), "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "missing calibration" in err and "--px-per-mm" in err and "--fps" in err
+    assert "Traceback" not in err
+
+
+def test_no_robot_anywhere(tmp_path):
+    kw = dict(n_frames=8, fps=50.0, px_per_mm=6.0, width=150, height=90, seed=2,
+              motion_blur=False)  # fmt: skip
+    frames = np.stack([_empty_frame(kw)] * 8)
+    path = tmp_path / "empty.npy"
+    np.save(path, frames)
+    with pytest.raises(RobotrackError, match="no robot was tracked"):
+        run_track(path, tmp_path / "o", px_per_mm=6.0, fps=50.0)
+    flags = pd.read_csv(tmp_path / "o" / "frames.csv")["flag"]
+    assert (flags == "no_robot").all() and len(flags) == 8
+
+
+def _silhouette_checks(frames, tr, min_tracked):
+    assert tr.tracked.mean() >= min_tracked
+    lengths = tr.length_px[tr.tracked]
+    assert np.std(lengths) / np.mean(lengths) < 0.08
+    bg = tr.background
+    for i in np.flatnonzero(tr.tracked)[::5]:
+        d = 1.0 - frames[i].astype(float) / bg
+        p = tr.points_px[i]
+        vals = d[np.clip(p[:, 1].round().astype(int), 0, d.shape[0] - 1),
+                 np.clip(p[:, 0].round().astype(int), 0, d.shape[1] - 1)]  # fmt: skip
+        assert np.mean(vals > 0.1) > 0.9  # on the dark body
+        n, lab, stats, _ = cv2.connectedComponentsWithStats((d > 0.25).astype(np.uint8))
+        big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        extent = max(stats[big, cv2.CC_STAT_WIDTH], stats[big, cv2.CC_STAT_HEIGHT])
+        assert tr.length_px[i] > 0.8 * extent
+    return lengths
+
+
+def test_real_celegans(realdata):
+    import tifffile
+
+    frames = tifffile.imread(realdata / "worm_celegans_splinebox" / "celegans.tif")
+    k = tracking.estimate_scale(frames, length_mm=1.0)  # px per worm length
+    tr = tracking.track(frames, px_per_mm=k, length_mm=1.0, body_diameter_mm=0.08,
+                        head_diameter_mm=0.08, roi_margin_mm=0.3, head="right")  # fmt: skip
+    lengths = _silhouette_checks(frames, tr, min_tracked=0.9)
+    assert 70 < np.median(lengths) < 150  # about half the 187-px-wide crop, plus its waves
+    # --head right: the head leads (the worm crawls to the right)
+    ok = tr.tracked
+    assert np.mean(tr.points_px[ok, 0, 0] > tr.points_px[ok, -1, 0]) > 0.9
+
+
+def test_real_zebrafish_restrained(realdata):
+    import tifffile
+
+    frames = tifffile.imread(realdata / "zebrafish_stytra" / "fish_restrained_200fps.tif")[:60]
+    k = tracking.estimate_scale(frames, length_mm=4.0)
+    tr = tracking.track(frames, px_per_mm=k, length_mm=4.0, body_diameter_mm=0.3,
+                        head_diameter_mm=0.8, roi_margin_mm=1.0)  # fmt: skip
+    _silhouette_checks(frames, tr, min_tracked=0.9)
+    ok = tr.tracked
+    # automatic head: the wide dark end with the eyes, on the right of the image
+    assert np.all(tr.points_px[ok, 0, 0] > tr.points_px[ok, -1, 0])
+    assert math.isfinite(k)
