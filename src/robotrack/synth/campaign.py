@@ -54,7 +54,7 @@ _B_MT = 4.0
 _MAX_TRAVEL_MM = 36.0  # keep the run in the 80 x 40 mm field of view
 #: (h_b_cm, f_Hz) -> tail amplitude A_r (mm), phase velocity (mm/s), rigid share
 _STROKES = {
-    (0, 1.0): (6.0, 60.0, 0.6),
+    (0, 1.0): (6.0, 120.0, 0.3),  # a larger rigid share makes the axial phase ill-conditioned
     (0, 3.0): (5.5, 170.0, 0.3),
     (0, 6.0): (4.5, 200.0, 0.1),
     (0, 12.0): (3.0, 250.0, 0.0),
