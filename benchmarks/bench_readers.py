@@ -3,7 +3,8 @@
 Writes one recording per format with :func:`robotrack.writers.write_recording` (larger
 frames than the unit tests), then times in this one run:
 
-* ``iter``   - ``for frame in rec`` (the sequential fast path),
+* ``iter``   - ``for frame in rec`` (the sequential fast path; best of 3 passes after a
+  warm-up pass),
 * ``random`` - ``rec[i]`` for a shuffled list of indices (seeks),
 * ``MB/s``   - decoded bytes per second for ``iter``.
 
@@ -40,16 +41,20 @@ def _frames(n: int, h: int, w: int, dtype, high: int, seed: int = 0):
         yield np.clip(base + noise - blob, 0, high - 1).astype(dtype)
 
 
+def _best_pass(frames_iterable_factory, repeats: int = 3) -> tuple[float, int]:
+    """Fastest of ``repeats`` timed passes (after one warm-up pass): (seconds, bytes)."""
+    best, nbytes = float("inf"), 0
+    for k in range(repeats + 1):
+        t0 = time.perf_counter()
+        nbytes = sum(np.asarray(f).nbytes for f in frames_iterable_factory())
+        if k:  # pass 0 warms the OS file cache
+            best = min(best, time.perf_counter() - t0)
+    return best, nbytes
+
+
 def _time(rec, order) -> tuple[float, float, float]:
-    t0 = time.perf_counter()
-    nbytes = 0
-    for f in rec:
-        nbytes += f.nbytes
-    t_iter = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for i in order:
-        rec[int(i)]
-    t_rand = time.perf_counter() - t0
+    t_iter, nbytes = _best_pass(lambda: rec)
+    t_rand, _ = _best_pass(lambda: (rec[int(i)] for i in order), repeats=1)
     return len(rec) / t_iter, len(order) / t_rand, nbytes / t_iter / 1e6
 
 
@@ -106,10 +111,9 @@ def main() -> None:
 
                 try:
                     seq = pims.Cine(str(path))
-                    t0 = time.perf_counter()
-                    for f in seq:
-                        np.asarray(f)
-                    line += f"   pims {len(seq) / (time.perf_counter() - t0):>8.0f}"
+                    t_pims, _ = _best_pass(lambda seq=seq: (seq[i] for i in range(len(seq))))
+                    line += f"   pims {len(seq) / t_pims:>8.0f}"
+                    seq.close()
                 except Exception as exc:  # pims cannot read some files (packed_10)
                     line += f"   pims fails: {type(exc).__name__}"
             print(line)
