@@ -6,8 +6,8 @@ Back-lit runs (480 x 240 px at 6 px/mm): f = 3, 6, 12 Hz in water (h_b = 0) and 
 1-cm bed (h_b = 1), two trials at 6 Hz in each, and a below-onset run at 1 Hz that
 oscillates without advancing; B_o = 4 mT throughout. Strokes follow the paper's trends:
 the tail amplitude falls with f (6 -> 3 mm in water, lower in the bed), the phase velocity
-is nearly independent of f (about 120-250 mm/s), the rigid share of the stroke is large at
-low f. The speed of each run is the force-balance model's
+is nearly independent of f (about 120-250 mm/s), the rigid share of the stroke grows towards
+low f (at most 0.3, see the README caveat on λ). The speed of each run is the force-balance model's
 (:func:`robotrack.model.model_speed`) for the run's *truth* A_r and v_phi, with phi = 0 in
 water and phi = 0.53 in the bed (the paper's fitted value), so that fitting the campaign
 gives back phi ≈ 0.53. Trials differ by seed and by a few per cent in amplitude.
