@@ -245,6 +245,28 @@ def test_error_parent_is_a_file(tmp_path, rng, name):
     assert "\n" not in str(exc.value) and str(blocker) in str(exc.value)
 
 
+@pytest.mark.parametrize("name", ["a.avi", "a.cine", "frames"])
+def test_error_unwritable_folder(tmp_path, rng, monkeypatch, name):
+    import os
+
+    real_access = os.access
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    target = locked / name
+
+    def access(path, mode, *args, **kwargs):  # as for a user without write permission
+        if os.fspath(path) in (os.fspath(locked), os.fspath(target)) and mode & os.W_OK:
+            return False
+        return real_access(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(os, "access", access)
+    if name == "frames":
+        target.mkdir()
+    with pytest.raises(RobotrackError, match="not writable") as exc:
+        write_recording(target, _frames(rng, 2, np.uint8, 256), fps=FPS)
+    assert "\n" not in str(exc.value)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "frames", "words"),
     [

@@ -142,6 +142,8 @@ def write_recording(
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise RobotrackError(f"cannot create the folder ({exc.strerror})", path=parent) from None
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RobotrackError("the folder is not writable", path=parent)
     if ext in VIDEO_CODECS:
         _write_video(p, stream, fps=fps, bit_depth=bit_depth, codec=codec or VIDEO_CODECS[ext])
     elif ext in (".tif", ".tiff"):
