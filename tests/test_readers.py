@@ -657,6 +657,17 @@ def test_error_raw_colour_cine_refused(tmp_path, rng):
     assert "colour" in msg and "Bayer" in msg and "not supported" in msg
 
 
+def test_error_uninterpolated_colour_header_refused(tmp_path, rng):
+    import struct
+
+    p = _cine(tmp_path, rng)
+    data = bytearray(p.read_bytes())
+    struct.pack_into("<H", data, 4, 2)  # CINEFILEHEADER.Compression = 2 (raw colour)
+    p.write_bytes(bytes(data))
+    with pytest.raises(RobotrackError, match="Bayer, header Compression 2"):
+        open_recording(p)
+
+
 def test_error_folder_mixed_sizes(tmp_path):
     cv2.imwrite(str(tmp_path / "f1.png"), np.zeros(SHAPE, np.uint8))
     cv2.imwrite(str(tmp_path / "f2.png"), np.zeros(SHAPE, np.uint8))

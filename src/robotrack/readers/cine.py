@@ -165,9 +165,11 @@ class CineRecording(Recording):
                 f"{compression}); supported: 8/16-bit, packed 10/12-bit, 24/48-bit colour",
                 path=path,
             )
-        if ((cfa & 0xFF) != 0 and stored_bits in (8, 10, 12, 16)) or int(hdr["Compression"]) == 2:
+        raw_colour = (cfa & 0xFF) != 0 and stored_bits in (8, 10, 12, 16)
+        if raw_colour or int(hdr["Compression"]) == 2:
+            why = f"CFA code {cfa & 0xFF}" if raw_colour else "header Compression 2"
             raise RobotrackError(
-                f"raw colour (Bayer, CFA code {cfa & 0xFF}) cine files are not supported: "
+                f"raw colour (Bayer, {why}) cine files are not supported: "
                 "export the recording as grayscale or as interpolated colour from Phantom PCC",
                 path=path,
             )
