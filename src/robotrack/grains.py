@@ -279,6 +279,61 @@ def _merge_peaks(
 _METHODS = {"seeded", "watershed"}
 
 
+#: A region whose core is this many times its inscribed disc is taken as fused grains.
+_FUSED_RATIO = 1.3
+#: Largest grain radius (pixels) for which fused regions are split into LoG blobs.
+_FUSED_MAX_PX = 7.0
+
+
+def _log_blobs(
+    n: np.ndarray, region: np.ndarray, dist: np.ndarray, r_min_px: float, r_max_px: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bright blobs in ``region``: maxima over space and scale of the scale-normalised
+    Laplacian of Gaussian (sigma = r / sqrt(2) for radii r from ``r_min_px`` to
+    ``r_max_px``). Returns x, y (pixels), a radius for the seeds and the blob's scale
+    radius (pixels)."""
+    radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
+    best = np.full(n.shape, -np.inf, np.float32)
+    scale = np.zeros(n.shape, np.float32)
+    # only around the fused regions (crops with a margin of three sigmas)
+    ncomp, _, stats, _ = cv2.connectedComponentsWithStats(region.view(np.uint8), connectivity=8)
+    pad = int(math.ceil(3 * radii[-1] / math.sqrt(2.0)))
+    h, w = n.shape
+    for x0, y0, bw, bh, _ in stats[1:]:
+        xa, ya = max(0, x0 - pad), max(0, y0 - pad)
+        xb, yb = min(w, x0 + bw + pad), min(h, y0 + bh + pad)
+        crop = n[ya:yb, xa:xb]
+        bcrop = best[ya:yb, xa:xb]
+        scrop = scale[ya:yb, xa:xb]
+        for r in radii:
+            sig = r / math.sqrt(2.0)
+            resp = -(sig**2) * cv2.Laplacian(cv2.GaussianBlur(crop, (0, 0), sig), cv2.CV_32F)
+            better = resp > bcrop
+            bcrop[better] = resp[better]
+            scrop[better] = r
+    peak = (best >= cv2.dilate(best, _ellipse(2))) & region & (best > 0.15)
+    py, px = np.nonzero(peak)
+    if len(px) == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+    rr = scale[py, px].astype(float)
+    strength = best[py, px].astype(float)
+    order = np.argsort(-strength)
+    px, py, rr = px[order], py[order], rr[order]
+    keep = np.ones(len(px), bool)
+    tree = cKDTree(np.column_stack([px, py]))
+    rmax_found = float(rr.max())
+    for i in range(len(px)):
+        if not keep[i]:
+            continue
+        for j in tree.query_ball_point((px[i], py[i]), 0.8 * (rr[i] + rmax_found)):
+            # two grains' centres are at least the sum of their radii apart
+            if j > i and math.hypot(px[j] - px[i], py[j] - py[i]) < 0.8 * (rr[i] + rr[j]):
+                keep[j] = False
+    px, py, rr = px[keep], py[keep], rr[keep]
+    d = np.minimum(rr, dist[py, px].astype(float))
+    return px.astype(float), py.astype(float), d, rr
+
+
 def _box_means(img: np.ndarray, xi: np.ndarray, yi: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Mean of ``img`` over a square at each point: 5 px across (3 px for grains of inscribed
     radius < 5 px, 1 px below 3 px), clipped at the frame's edge."""
@@ -418,23 +473,61 @@ def segment_grains(
     if npk <= 1:
         return empty
     cents = np.column_stack([px_, py_]).astype(float)
-    ix, iy = px_, py_
     vals = dist[py_, px_].astype(float)
     keep = _merge_peaks(cents, vals, dist, r_max_px)
-    nl = len(keep)
     kx, ky, kd = cents[keep, 0], cents[keep, 1], vals[keep]
     where = np.flatnonzero(extent.ravel())
-    if method == "watershed":
-        from skimage.segmentation import watershed
+    core_w = core.ravel()[where].astype(bool)
 
-        markers = np.zeros(n.shape, np.int32)
-        markers[iy[keep], ix[keep]] = np.arange(1, nl + 1)
-        markers[~extent] = 0  # markers must lie in the extent mask
-        dist_ext = cv2.distanceTransform(extent.astype(np.uint8), cv2.DIST_L2, 5)
-        labels = watershed(-dist_ext, markers, mask=extent)
-        lw = labels.ravel()[where]
-    else:
-        lw = _apollonius_labels(n.shape, kx, ky, kd, where)
+    def label(kx, ky, kd):
+        if method == "watershed":
+            from skimage.segmentation import watershed
+
+            markers = np.zeros(n.shape, np.int32)
+            mx = np.clip(np.rint(kx).astype(np.intp), 0, n.shape[1] - 1)
+            my = np.clip(np.rint(ky).astype(np.intp), 0, n.shape[0] - 1)
+            markers[my, mx] = np.arange(1, len(kx) + 1)
+            markers[~extent] = 0  # markers must lie in the extent mask
+            dist_ext = cv2.distanceTransform(extent.view(np.uint8), cv2.DIST_L2, 5)
+            return watershed(-dist_ext, markers, mask=extent).ravel()[where]
+        return _apollonius_labels(n.shape, kx, ky, kd, where)
+
+    lw = label(kx, ky, kd)
+    # regions far larger than their inscribed disc are touching grains fused by the blur
+    # (small grains in a dense bed): find their grains as scale-space (LoG) blobs instead
+    core_area = np.bincount(lw[core_w], minlength=len(kx) + 1)[1:]
+    # (the inscribed radius here is that of the core with thin dark streaks closed, so
+    # that striations across a grain do not make it look fused)
+    closed = cv2.morphologyEx(core, cv2.MORPH_CLOSE, _ellipse(1))
+    dclosed = cv2.distanceTransform(closed, cv2.DIST_L2, 5)
+    mxi = np.clip(np.rint(kx).astype(np.intp), 0, n.shape[1] - 1)
+    myi = np.clip(np.rint(ky).astype(np.intp), 0, n.shape[0] - 1)
+    dk = np.maximum(kd, cv2.dilate(dclosed, _ellipse(1))[myi, mxi])
+    fused = core_area > _FUSED_RATIO * np.pi * np.maximum(dk, 1.0) ** 2
+    if np.any(fused):
+        fused_ids = np.concatenate([[False], fused])
+        fused_px = np.zeros(n.size, bool)
+        fused_px[where[fused_ids[lw]]] = True
+        fused_px = fused_px.reshape(n.shape)
+        bx, by, bd, br_ = _log_blobs(n, fused_px, dist, r_min_px, float(kd.max()))
+        # blur fuses touching grains only when they are a few pixels across; larger blobs
+        # inside a region are its texture or striations, not grains
+        small_blob = br_ <= _FUSED_MAX_PX
+        bx, by, bd = bx[small_blob], by[small_blob], bd[small_blob]
+        lab_full = np.zeros(n.size, np.int32)
+        lab_full[where] = lw
+        owner = lab_full.reshape(n.shape)[by.astype(np.intp), bx.astype(np.intp)]
+        per = np.bincount(owner, minlength=len(kx) + 1)
+        split = np.zeros(len(kx) + 1, bool)
+        split[1:] = fused & (per[1:] >= 2)  # replace a region's marker only by 2+ blobs
+        if split.any():
+            use = split[owner]
+            keep_old = ~split[1:]
+            kx = np.concatenate([kx[keep_old], bx[use]])
+            ky = np.concatenate([ky[keep_old], by[use]])
+            kd = np.concatenate([kd[keep_old], bd[use]])
+            lw = label(kx, ky, kd)
+    nl = len(kx)
     # per-grain sums over the labelled pixels only (compressed arrays: fast)
     sel = lw > 0
     flat = where[sel]
