@@ -880,3 +880,31 @@ def test_broken_files_give_robotrack_errors_only(tmp_path, ext):
             assert "\n" not in str(exc)
             outcomes["refused"] += 1
     assert outcomes["refused"] > 10  # the corruption is real
+
+
+@pytest.mark.parametrize("name", ["r.cine", "p.cine", "r.tif", "r.npy", "frames", "r.avi"])
+def test_iteration_memory_does_not_grow_with_length(tmp_path, name):
+    """Reading frame by frame never holds the recording: the peak of traced (numpy)
+    allocations while iterating stays a few frames, far below the file size."""
+    import tracemalloc
+
+    n, shape = 60, (96, 128)
+    rng = np.random.default_rng(3)
+    dtype = np.uint8 if name.endswith(".avi") else np.uint16
+    high = 256 if dtype == np.uint8 else 4096
+    opts = {"codec": "FFV1"} if name.endswith(".avi") else {}
+    if name == "p.cine":
+        opts = {"packing": "12"}
+    frames = (rng.integers(0, high, shape, dtype=dtype) for _ in range(n))
+    path = write_recording(tmp_path / name, frames, fps=FPS, **opts)
+    frame_bytes = shape[0] * shape[1] * np.dtype(dtype).itemsize
+    with open_recording(path) as rec:
+        tracemalloc.start()
+        try:
+            total = 0
+            for frame in rec:
+                total += int(frame[0, 0])
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+    assert peak < 12 * frame_bytes < n * frame_bytes / 4
