@@ -242,6 +242,12 @@ def test_contract_close_and_context_manager(written):
     with pytest.raises(RobotrackError, match="closed"):
         next(iter(view))
     rec.close()  # closing twice is fine
+    with open_recording(path) as rec2:
+        it = iter(rec2)
+        next(it)
+        rec2.close()  # closed in the middle of an iteration
+        with pytest.raises(RobotrackError, match="closed"):
+            next(it)
 
 
 def test_contract_fps_override(written):

@@ -112,10 +112,12 @@ class Recording:
     def __iter__(self) -> Iterator[np.ndarray]:
         self._check_open()
         if self._indices.step < 0:
-            for i in self._indices:
-                yield self._read(i)
-            return
-        yield from self._iter_indices(self._indices)
+            frames = (self._read(i) for i in self._indices)
+        else:
+            frames = self._iter_indices(self._indices)
+        for frame in frames:
+            yield frame
+            self._check_open()  # closed while iterating: stop with a clear error
 
     @property
     def n_frames(self) -> int:
