@@ -121,6 +121,30 @@ def pack12(values: np.ndarray) -> bytes:
     return out.tobytes()[: (12 * n + 7) // 8]
 
 
+def _finite_positive(value: object) -> float | None:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) and v > 0 else None
+
+
+def _recorded_rate(setup: dict) -> float | None:
+    """Recording frame rate (Hz): ``dFrameRate`` (newer files), else ``FrameRate``, else the
+    16-bit ``FrameRate16`` of the oldest files."""
+    for key in ("dFrameRate", "FrameRate", "FrameRate16"):
+        rate = _finite_positive(setup.get(key))
+        if rate is not None and rate < 1e9:
+            return rate
+    return None
+
+
+def _save_decimation(setup: dict) -> float:
+    """Every n-th recorded image was saved (``fDecimation``; 1 when absent or implausible)."""
+    d = _finite_positive(setup.get("fDecimation"))
+    return d if d is not None and 1 <= d <= 1e6 else 1.0
+
+
 class CineRecording(Recording):
     """A Phantom .cine file opened lazily; see :func:`robotrack.readers.open_recording`."""
 
@@ -341,19 +365,19 @@ class CineRecording(Recording):
 
     @staticmethod
     def _header_fps(setup: dict) -> float | None:
-        rate = setup.get("dFrameRate") or setup.get("FrameRate") or setup.get("FrameRate16")
-        if not rate:
+        """Frames per second of the images in the file (Hz)."""
+        rate = _recorded_rate(setup)
+        if rate is None:
             return None
-        decimation = setup.get("fDecimation") or 1.0
         # saved with decimation: only every n-th recorded image is in the file
-        return float(rate) / float(decimation) if decimation > 1 else float(rate)
+        return rate / _save_decimation(setup)
 
     def _metadata(self, hdr: dict, setup: dict, real_bpp: int) -> dict:
         shutter_ns = setup.get("ShutterNs") or 0
         shutter_us = setup.get("Shutter") or 0
         exposure_s = shutter_ns * 1e-9 if shutter_ns else (shutter_us * 1e-6 or None)
         model = F.decode_text(setup.get("CameraModel"))
-        recorded = setup.get("dFrameRate") or setup.get("FrameRate") or setup.get("FrameRate16")
+        recorded = _recorded_rate(setup)
         md: dict = {
             "camera_model": model or f"Phantom (CameraVersion {setup.get('CameraVersion')})",
             "camera_version": setup.get("CameraVersion"),
@@ -364,8 +388,8 @@ class CineRecording(Recording):
             "exposure_s": exposure_s,
             "first_image_number": int(hdr["FirstImageNo"]),
             "total_image_count": int(hdr["TotalImageCount"]),
-            "frame_rate_recorded_hz": float(recorded) if recorded else None,
-            "save_decimation": float(setup.get("fDecimation") or 1.0),
+            "frame_rate_recorded_hz": recorded,
+            "save_decimation": _save_decimation(setup),
             "real_bpp_header": real_bpp or None,
             "pixel_format": self._pixel_format,
             "bit_count": int(self._bitmap["biBitCount"]),
