@@ -250,6 +250,20 @@ def test_contract_close_and_context_manager(written):
             next(it)
 
 
+def test_contract_pickles_by_path(written):
+    import pickle
+
+    _, path, *_ = written
+    with open_recording(path) as rec:
+        view = rec[1:6:2]
+        copy = pickle.loads(pickle.dumps(view))
+        try:
+            assert type(copy) is type(rec) and len(copy) == 3 and copy.fps == rec.fps
+            np.testing.assert_array_equal(copy[1], rec[3])
+        finally:
+            copy.close()
+
+
 def test_contract_fps_override(written):
     _, path, *_ = written
     with open_recording(path, fps=77.0) as rec:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -96,7 +95,8 @@ class Recording:
 
     def __getitem__(self, key: int | slice) -> np.ndarray | Recording:
         if isinstance(key, slice):
-            view = copy.copy(self)
+            view = object.__new__(type(self))  # shares the open file (not a reopen)
+            view.__dict__.update(self.__dict__)
             view._indices = self._indices[key]
             view.metadata = dict(self.metadata)
             return view
@@ -141,6 +141,10 @@ class Recording:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def __reduce__(self):
+        """Pickle by path (for process pools): the copy reopens the file, same view."""
+        return (_reopen, (type(self), str(self.path), self.fps, self._indices))
+
     def __repr__(self) -> str:
         h, w = self.frame_shape
         fps = "unknown" if self.fps is None else f"{self.fps:g}"
@@ -148,6 +152,12 @@ class Recording:
             f"<{type(self).__name__} {self.path.name!s} format={self.format} "
             f"frames={len(self)} {w}x{h} {self.dtype} {self.bit_depth}-bit fps={fps}>"
         )
+
+
+def _reopen(cls: type, path: str, fps: float | None, indices: range) -> Recording:
+    rec = cls(path, fps=fps)
+    rec._indices = indices
+    return rec
 
 
 def to_gray(frame: np.ndarray, *, order: str = "rgb") -> np.ndarray:
