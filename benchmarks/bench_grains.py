@@ -143,6 +143,33 @@ def accuracy_and_peer() -> None:
               f"{dtt / dt:.1f}x |")  # fmt: skip
 
 
+def resolution_sweep() -> None:
+    """Count and area-fraction errors at lower scales (smaller grains in pixels)."""
+    print("\n## Resolution: count / area-fraction error against px/mm (phi 0.4 and 0.6, "
+          "2 renders each, 800x480 px)")  # fmt: skip
+    print("| px/mm | grain radius px | phi | n true | n found | count err % | af err |")
+    print("|---|---|---|---|---|---|---|")
+    for ppm in (8.0, 10.0, 12.0, 16.0):
+        for phi in (0.4, 0.6):
+            nt = nd = 0
+            aerr = 0.0
+            for seed in SEEDS:
+                res = render_grains(n_frames=1, phi=phi, px_per_mm=ppm, width=W, height=H,
+                                    seed=seed, robot=False, burrow=False)  # fmt: skip
+                frame = next(iter(res.frames()))
+                box = (INSET, INSET, W / ppm - INSET, H / ppm - INSET)
+                t = truth_in_box(res.truth["frames"][0], box, px_per_mm=ppm, shape=(H, W))
+                seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN,
+                                       max_radius_mm=RMAX)  # fmt: skip
+                b = G.Box.from_corners(*box)
+                m = G.box_measure(seg, b.pixel_mask(frame.shape, ppm), b, px_per_mm=ppm)
+                nt += t["n_grains"]
+                nd += m["n_grains"]
+                aerr = max(aerr, abs(m["area_fraction"] - t["area_fraction"]))
+            print(f"| {ppm:g} | {0.15 * ppm:.1f}-{1.0 * ppm:.1f} | {phi} | {nt} | {nd} | "
+                  f"{100 * (nd - nt) / nt:+.2f} | {aerr:.4f} |")  # fmt: skip
+
+
 _SPEED_FRAMES = None
 
 
@@ -210,4 +237,5 @@ def speed() -> None:
 
 if __name__ == "__main__":
     accuracy_and_peer()
+    resolution_sweep()
     speed()
