@@ -197,12 +197,15 @@ def speed(n_frames: int) -> None:
                     acc += int(frame[0, 0])
             t_dec = time.perf_counter() - t0
             t0 = time.perf_counter()
-            row = run_track(path, tmp / f"out_{name}", px_per_mm=8.0, fps=100.0, figures=False)
-            t_trk = time.perf_counter() - t0
-            print(f"  {name}: decode only {t_dec:.2f} s ({n_frames / t_dec:.0f} frames/s); "
-                  f"track {t_trk:.2f} s ({n_frames / t_trk:.0f} frames/s, "
-                  f"{row['n_tracked']}/{n_frames} tracked); ratio track/decode = "
-                  f"{t_trk / t_dec:.2f}")  # fmt: skip
+            for workers in (1, 2):
+                t0 = time.perf_counter()
+                row = run_track(path, tmp / f"out_{name}_{workers}", px_per_mm=8.0, fps=100.0,
+                                figures=False, workers=workers)  # fmt: skip
+                t_trk = time.perf_counter() - t0
+                print(f"  {name}: decode only {t_dec:.2f} s ({n_frames / t_dec:.0f} frames/s); "
+                      f"track with {workers} worker(s) {t_trk:.2f} s "
+                      f"({n_frames / t_trk:.0f} frames/s, {row['n_tracked']}/{n_frames} "
+                      f"tracked); ratio track/decode = {t_trk / t_dec:.2f}")  # fmt: skip
     print(f"  cores available: {os.cpu_count()}")
 
 
@@ -212,6 +215,7 @@ def main() -> None:
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--speed-frames", type=int, default=None)
     args = ap.parse_args()
     if not args.no_sweep:
         idx = QUICK if args.quick else range(len(CASES))
@@ -222,7 +226,7 @@ def main() -> None:
             f"sweep: {len(rows)} cases in {time.perf_counter() - t0:.0f} s; all within bounds: {ok}"
         )
     if not args.no_speed:
-        speed(300 if args.quick else 1500)
+        speed(args.speed_frames or (300 if args.quick else 1500))
 
 
 if __name__ == "__main__":

@@ -234,3 +234,15 @@ def test_real_zebrafish_restrained(realdata):
     # automatic head: the wide dark end with the eyes, on the right of the image
     assert np.all(tr.points_px[ok, 0, 0] > tr.points_px[ok, -1, 0])
     assert math.isfinite(k)
+
+
+def test_parallel_chunks_match_the_serial_pass():
+    kw = dict(n_frames=100, fps=100.0, px_per_mm=6.0, width=280, height=140, f_hz=7.0,
+              amplitude_mm=3.0, speed_mm_s=8.0, heading_deg=170.0, noise=3.0,
+              motion_blur=False, seed=21)  # fmt: skip
+    frames = render_robot(**kw).array()
+    serial = tracking.track(frames, px_per_mm=6.0)
+    parallel = tracking.track(frames, px_per_mm=6.0, workers=2)
+    assert parallel.info["workers"] == 2 and serial.info["workers"] == 1
+    np.testing.assert_allclose(parallel.points_px, serial.points_px, atol=1e-3)
+    assert parallel.flags == serial.flags

@@ -165,6 +165,28 @@ def longest_path(skel: np.ndarray) -> np.ndarray:
     return np.column_stack([rr[path], cc[path]])
 
 
+def _simple_path(skel: np.ndarray, nb: np.ndarray) -> np.ndarray | None:
+    """Ordered pixels of a skeleton that is a single open curve (no junction), by tracing
+    its contour (OpenCV) from one end to the other; ``None`` for any other skeleton."""
+    on = skel.view(np.uint8) > 0
+    deg = nb[on]
+    if deg.size < 3 or np.any(deg >= 4) or np.count_nonzero(deg == 2) != 2:
+        return None
+    contours, _ = cv2.findContours(skel.view(np.uint8).copy(), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)  # fmt: skip
+    if len(contours) != 1:
+        return None
+    c = contours[0][:, 0, :]  # (x, y)
+    ends = np.flatnonzero(nb[c[:, 1], c[:, 0]] == 2)
+    if ends.size < 2:
+        return None
+    a, b = int(ends[0]), int(ends[1])
+    seg = c[a : b + 1]
+    if len(seg) != deg.size:
+        return None
+    return np.column_stack([seg[:, 1], seg[:, 0]])
+
+
 def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear samples of ``img`` at (x=col, y=row); 0 outside."""
     shape = np.shape(x)
@@ -281,7 +303,11 @@ def extract_centerline(
     pad = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
     pad[1:-1, 1:-1] = mask
     skel = skeletonize(pad)
-    path_rc = longest_path(skel)
+    # neighbour count (+1) of every skeleton pixel: 2 = end, >= 4 = junction
+    nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32))
+    path_rc = _simple_path(skel, nb)
+    if path_rc is None:
+        path_rc = longest_path(skel)
     if len(path_rc) < 3:
         return None
     dt = cv2.distanceTransform(pad.view(np.uint8), cv2.DIST_L2, 5)
@@ -296,7 +322,6 @@ def extract_centerline(
         return None
     # junctions of the skeleton on the path (a fork near an end: the corners of the
     # magnet, the eyes of a fish): the path is cut back to the junction at each end
-    nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32))
     junction_s = s[nb[path_rc[:, 0], path_rc[:, 1]] >= 4]
     m = max(int(np.ceil(total)) + 1, 8)
     pts = resample_curve(pts, m)

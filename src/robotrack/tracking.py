@@ -305,6 +305,7 @@ def track(
     head: str = "auto",
     n_background: int = 41,
     length_tolerance: float = 0.2,
+    workers: int = 1,
 ) -> TrackResult:
     """Track the robot in every frame of a recording.
 
@@ -333,6 +334,10 @@ def track(
     length_tolerance : float
         Frames whose length differs from the run's median by more than this fraction are
         flagged ``bad_length``.
+    workers : int
+        Processes: the recording is cut into this many contiguous chunks tracked in
+        parallel (each reopens the file, or shares an in-memory array by fork) and joined
+        by continuity; 1 = a single streaming pass.
 
     Returns
     -------
@@ -356,32 +361,22 @@ def track(
             raise ValueError(
                 f"background shape {background.shape} differs from the frames' {shape}"
             )
-    tracker = _Tracker(
-        shape=shape, background=background, px_per_mm=px_per_mm,
-        body_diameter_mm=body_diameter_mm, length_mm=length_mm,
-        head_diameter_mm=head_diameter_mm, roi_margin_mm=roi_margin_mm, n_points=n_points,
-        head=head,
+    tracker_kw = dict(
+        shape=shape, px_per_mm=px_per_mm, body_diameter_mm=body_diameter_mm,
+        length_mm=length_mm, head_diameter_mm=head_diameter_mm, roi_margin_mm=roi_margin_mm,
+        n_points=n_points, head=head,
     )  # fmt: skip
-    pts = np.full((n, n_points, 2), np.nan)
-    lengths = np.full(n, np.nan)
-    flags = [FLAG_OK] * n
-    votes = np.zeros(n, int)
-    chains = np.full(n, -1, int)
-    count = 0
-    for i, frame in enumerate(frames):
-        if i >= n:
-            break
-        res = tracker.step(np.asarray(frame))
-        flags[i] = res["flag"]
-        if res["points"] is not None:
-            pts[i] = res["points"]
-            lengths[i] = res["length"]
-            votes[i] = res["vote"]
-            chains[i] = res["chain"]
-        count += 1
-    if count < n:
-        for i in range(count, n):
-            flags[i] = "no_frame"
+    workers = max(1, int(workers))
+    source = _source(frames)
+    if workers > 1 and n >= 50 * workers and source is not None:
+        pts, lengths, flags, votes, chains, n_chains, thresholds = _track_parallel(
+            frames, source, background, tracker_kw, n, workers
+        )
+    else:
+        tracker = _Tracker(background=background, **tracker_kw)
+        out = _run_chunk(tracker, frames, 0, n)
+        pts, lengths, flags, votes, chains = out
+        n_chains, thresholds = tracker.chain + 1, tracker.thresholds
     tracked = np.isfinite(lengths)
     # Head/tail: turn each chain as a whole when most of its frames disagree.
     turned = 0
@@ -403,18 +398,129 @@ def track(
     else:
         med = float("nan")
     n_interp = _interpolate(pts, lengths, tracked, flags, int(max_interpolated_frames))
-    th = tracker.thresholds
+    th = thresholds
     info = {
         "thresholds": None
         if th is None
         else {"low": th.low, "high": th.high, "noise": th.noise, "body_contrast": th.body_contrast},
-        "n_chains": int(tracker.chain + 1),
+        "n_chains": int(n_chains),
         "chains_turned_by_vote": int(turned),
         "median_length_px": med,
         "n_interpolated": int(n_interp),
-        "blur_sigma_px": tracker.sigma,
+        "blur_sigma_px": _blur_sigma(body_diameter_mm * px_per_mm),
+        "workers": workers if source is not None and n >= 50 * workers else 1,
     }
     return TrackResult(pts, tracked, flags, lengths, background, info)
+
+
+def _run_chunk(tracker: _Tracker, frames, a: int, b: int):
+    """Track frames ``a..b-1`` with ``tracker``; per-frame arrays of the chunk."""
+    m = b - a
+    pts = np.full((m, tracker.n_points, 2), np.nan)
+    lengths = np.full(m, np.nan)
+    flags = ["no_frame"] * m
+    votes = np.zeros(m, int)
+    chains = np.full(m, -1, int)
+    it = iter(frames) if (a == 0 and b == len(frames)) else iter(frames[a:b])
+    for j, frame in enumerate(it):
+        if j >= m:
+            break
+        res = tracker.step(np.asarray(frame))
+        flags[j] = res["flag"]
+        if res["points"] is not None:
+            pts[j] = res["points"]
+            lengths[j] = res["length"]
+            votes[j] = res["vote"]
+            chains[j] = res["chain"]
+    return pts, lengths, flags, votes, chains
+
+
+_SHARED: dict[str, Any] = {}
+
+
+def _source(frames) -> tuple[str, Any] | None:
+    """How a worker process gets the frames: reopen a file, or an array shared by fork."""
+    path = getattr(frames, "path", None)
+    if path is not None and hasattr(frames, "fps"):
+        return ("path", (str(path), getattr(frames, "fps", None)))
+    if isinstance(frames, np.ndarray):
+        import multiprocessing as mp
+
+        if "fork" in mp.get_all_start_methods():
+            return ("shared", None)
+    return None
+
+
+def _chunk_worker(args):
+    source, kind, a, b, background, tracker_kw, thresholds = args
+    cv2.setNumThreads(1)
+    tracker = _Tracker(background=background, **tracker_kw)
+    tracker.thresholds = thresholds
+    if kind == "path":
+        from .readers import open_recording
+
+        path, fps = source
+        with open_recording(path, fps=fps) as rec:
+            out = _run_chunk(tracker, rec, a, b)
+    else:
+        out = _run_chunk(tracker, _SHARED["frames"], a, b)
+    return (*out, tracker.chain + 1)
+
+
+def _track_parallel(frames, source, background, tracker_kw, n, workers):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    kind, src = source
+    # thresholds from the start of the run, shared by all chunks
+    probe = _Tracker(background=background, **tracker_kw)
+    for i in range(min(n, 25)):
+        probe.step(np.asarray(frames[i]))
+        if probe.thresholds is not None:
+            break
+    bounds = np.linspace(0, n, workers + 1).round().astype(int)
+    jobs = [(src, kind, int(bounds[j]), int(bounds[j + 1]), background, tracker_kw,
+             probe.thresholds) for j in range(workers)]  # fmt: skip
+    ctx = mp.get_context("fork") if kind == "shared" else None
+    if kind == "shared":
+        _SHARED["frames"] = frames
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+            parts = list(ex.map(_chunk_worker, jobs))
+    finally:
+        _SHARED.pop("frames", None)
+    pts = np.concatenate([p[0] for p in parts])
+    lengths = np.concatenate([p[1] for p in parts])
+    flags = [f for p in parts for f in p[2]]
+    votes = np.concatenate([p[3] for p in parts])
+    chains = []
+    offset = 0
+    for p in parts:
+        c = p[4].copy()
+        c[c >= 0] += offset
+        chains.append(c)
+        offset += p[5]
+    chains = np.concatenate(chains)
+    # join the chains across the chunk boundaries by continuity (as the serial pass would)
+    for j in range(1, workers):
+        cut = int(bounds[j])
+        before = np.flatnonzero(chains[:cut] >= 0)
+        after = np.flatnonzero(chains[cut:] >= 0)
+        if before.size == 0 or after.size == 0:
+            continue
+        i1, i2 = int(before[-1]), cut + int(after[0])
+        if i2 - i1 > 10:
+            continue
+        c1, c2 = chains[i1], chains[i2]
+        direct = np.mean(np.hypot(*(pts[i2] - pts[i1]).T))
+        rev = np.mean(np.hypot(*(pts[i2][::-1] - pts[i1]).T))
+        sel = chains == c2
+        if rev < direct:
+            pts[sel] = pts[sel][:, ::-1]
+            votes[sel] = -votes[sel]
+        chains[sel] = c1
+    n_chains = len(np.unique(chains[chains >= 0]))
+    return pts, lengths, flags, votes, chains, n_chains, probe.thresholds
 
 
 def _interpolate(pts, lengths, tracked, flags, max_gap: int) -> int:
