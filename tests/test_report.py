@@ -32,6 +32,11 @@ def test_atomic_write_leaves_no_temporary_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]
 
 
+def test_atomic_write_gives_usual_permissions(tmp_path):
+    path = report.atomic_write_text(tmp_path / "x.txt", "hello")
+    assert path.stat().st_mode & 0o777 == 0o666 & ~report._UMASK
+
+
 def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
     target = tmp_path / "x.txt"
     target.write_text("old")
