@@ -71,6 +71,38 @@ ROBOT_CASES = [
                  bead_texture=True, seed=12),
 ]  # fmt: skip
 
+# one factor changed at a time from a failing case, to tell the causes apart
+DIAG_CASES = [
+    xr.RobotCase("d10_U0_s2", 4, 7.0, 0.0, 60, 12, 50, 2, ".mp4", n_cycles=4,
+                 wavenumber_per_L=0.6, rigid_share=0.3, seed=10),
+    xr.RobotCase("d10_U5_s8", 4, 7.0, 5.0, 60, 12, 50, 8, ".mp4", n_cycles=4,
+                 wavenumber_per_L=0.6, rigid_share=0.3, seed=10),
+    xr.RobotCase("d10_U0_s8_tif", 4, 7.0, 0.0, 60, 12, 50, 8, ".tif", n_cycles=4,
+                 wavenumber_per_L=0.6, rigid_share=0.3, seed=10),
+    xr.RobotCase("d04_tau07", 6, 4.0, 15.0, 200, 8, 100, 6, ".mp4", n_cycles=4,
+                 wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.7, seed=4),
+    xr.RobotCase("d04_tau08_s2", 6, 4.0, 15.0, 200, 8, 100, 2, ".mp4", n_cycles=4,
+                 wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.8, seed=4),
+    xr.RobotCase("d04_tau06_s8", 6, 4.0, 15.0, 200, 8, 100, 8, ".mp4", n_cycles=4,
+                 wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.6, seed=4),
+    xr.RobotCase("d09_vig05", 20, 1.0, 40.0, 10, 8, 200, 6, ".mp4", n_cycles=8,
+                 wavenumber_per_L=1.2, rigid_share=0.0, vignette=0.5, seed=9),
+    xr.RobotCase("d09_vig0", 20, 1.0, 40.0, 10, 8, 200, 6, ".mp4", n_cycles=8,
+                 wavenumber_per_L=1.2, rigid_share=0.0, vignette=0.0, seed=9),
+    xr.RobotCase("d07_s2", 12, 2.0, 30.0, 180, 10, 200, 2, ".mp4", n_cycles=6,
+                 wavenumber_per_L=1.0, rigid_share=0.05, seed=7),
+    xr.RobotCase("d01_rigid", 1, 6.0, 0.0, 120, 8, 50, 3, ".avi", n_cycles=3,
+                 wavenumber_per_L=0.5, rigid_share=0.7, seed=13),
+    xr.RobotCase("d07_s2_noblur", 12, 2.0, 30.0, 180, 10, 200, 2, ".tif", n_cycles=6,
+                 wavenumber_per_L=1.0, rigid_share=0.05, exposure_s=0.0, seed=7),
+    xr.RobotCase("d07_s2_noblur_k20", 12, 2.0, 30.0, 180, 20, 200, 2, ".tif", n_cycles=6,
+                 wavenumber_per_L=1.0, rigid_share=0.05, exposure_s=0.0, seed=7),
+    xr.RobotCase("d04_tau075_s2", 6, 4.0, 15.0, 200, 8, 100, 2, ".mp4", n_cycles=4,
+                 wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.75, seed=4),
+    xr.RobotCase("d04_tau08_s2_k12", 6, 4.0, 15.0, 200, 12, 100, 2, ".tif", n_cycles=4,
+                 wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.8, seed=4),
+]  # fmt: skip
+
 GRAIN_CASES = [
     xr.GrainCase(
         f"g_phi{phi:.1f}_k{k}",
@@ -280,7 +312,7 @@ def robot_table(rows: list[dict]) -> str:
 def grain_table(rows: list[dict]) -> str:
     hdr = (
         "| case | phi target | px/mm | n true / meas (err %) | area fraction true / meas (err) "
-        "| phi/phi_o true / meas (err %) |"
+        "| phi/phi_o true / meas (err %) | medium area / box | 'robot' found |"
     )
     lines = [hdr, "|" + "---|" * (hdr.count("|") - 1)]
     for r in rows:
@@ -303,14 +335,14 @@ def grain_table(rows: list[dict]) -> str:
 
 def truth_notes(rows: list[dict]) -> str:
     out = [
-        "| case | A_r frame-sampled mm | v_phi unweighted fit mm/s | phase-fit rms rad "
+        "| case | A_r frame-sampled mm | v_phi amplitude-weighted fit mm/s | phase-fit rms rad "
         "| wavelength mm | length mm | t render s | t track s |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t = r["truth"]
         out.append(
-            f"| {r['case']} | {t['A_r_sampled_mm']:.3f} | {t['v_phi_alt_mm_s']:.1f} "
+            f"| {r['case']} | {t['A_r_sampled_mm']:.3f} | {t['v_phi_weighted_mm_s']:.1f} "
             f"| {t['phase_fit_rms_rad']:.2f} | {t['wavelength_mm']:.1f} "
             f"| {t['length_mm']:.2f} | {r['t_render_s']:.0f} | {r['t_track_s']:.0f} |"
         )
@@ -321,39 +353,42 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", action="store_true")
     ap.add_argument("--grains", action="store_true")
+    ap.add_argument("--diag", action="store_true", help="one-factor variants of failing cases")
     ap.add_argument("-j", type=int, default=2)
     ap.add_argument("--work", default="/tmp/xcheck_runs")
     ap.add_argument("--md", default="/tmp/xcheck_results.md")
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--retable", action="store_true", help="recompute truth, rebuild tables only")
     a = ap.parse_args(argv)
-    if not a.robot and not a.grains:
+    if not a.robot and not a.grains and not a.diag:
         a.robot = a.grains = True
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     md = ["# robotrack cross-check (independent renderer, benchmarks/bench_crosscheck.py)", ""]
-    if a.robot:
-        cases = [c for c in ROBOT_CASES if not a.only or c.name in a.only]
-        with ProcessPoolExecutor(a.j) as ex:
-            rows = list(ex.map(run_robot_case, cases, [work] * len(cases)))
-        (work / "robot_rows.json").write_text(json.dumps(rows, indent=1, default=float))
+    for flag, pool, part in ((a.robot, ROBOT_CASES, "robot"), (a.diag, DIAG_CASES, "diag")):
+        if not flag:
+            continue
+        cases = [c for c in pool if not a.only or c.name in a.only]
+        if a.retable:
+            rows = json.loads((work / f"{part}_rows.json").read_text())
+            by_name = {c.name: c for c in pool}
+            for r in rows:
+                r["truth"] = xr.robot_truth(xr.calibrate(by_name[r["case"]]))
+        else:
+            with ProcessPoolExecutor(a.j) as ex:
+                rows = list(ex.map(run_robot_case, cases, [work] * len(cases)))
+        (work / f"{part}_rows.json").write_text(json.dumps(rows, indent=1, default=float))
         tab = robot_table(rows)
         print(tab)
         print()
         notes = truth_notes(rows)
         print(notes)
-        (work / "robot.md").write_text(
-            "\n".join(
-                [
-                    "## Robot (`robotrack track`): truth / measured (error)",
-                    "",
-                    tab,
-                    "",
-                    "Truth details:",
-                    "",
-                    notes,
-                    "",
-                ]
-            )  # fmt: skip
+        title = {"robot": "Robot sweep", "diag": "Robot, one-factor variants of failing cases"}[
+            part
+        ]
+        head = f"## {title} (`robotrack track`): truth / measured (error)"
+        (work / f"{part}.md").write_text(
+            "\n".join([head, "", tab, "", "Truth details:", "", notes, ""])
         )
     if a.grains:
         refs = {k: run_grain_ref(c, work) for k, c in GRAIN_REFS.items()}
@@ -367,7 +402,7 @@ def main(argv: list[str] | None = None) -> None:
         (work / "grains.md").write_text(
             "\n".join(["## Grains (`robotrack grains --reference <phi=0.6 render>`)", "", tab, ""])
         )
-    for part in ("notes.md", "robot.md", "grains.md"):
+    for part in ("notes.md", "robot.md", "diag.md", "grains.md"):
         if (work / part).exists():
             md.append((work / part).read_text())
     Path(a.md).write_text("\n".join(md) + "\n")

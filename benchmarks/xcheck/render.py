@@ -103,6 +103,7 @@ class RobotCase:
     seed: int = 0
     exposure_s: float = 0.002
     psf_sigma_px: float = 1.0
+    vignette: float = 1.0  # depth scale of the vignetting (1: corner down to ~40 % of centre)
     geometry: RobotGeometry = field(default_factory=RobotGeometry)
     # filled by calibrate(): curvature amplitude (1/mm) and yaw amplitude (rad)
     kappa0: float = 0.0
@@ -227,7 +228,8 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
     """Ground-truth kinematics of ``case`` (issue-3 definitions, computed from exact shapes).
 
     Returns a dict with f_Hz, A_r_mm (continuous in time), A_r_sampled_mm (frame times only),
-    A_b_mm, wavelength_mm, v_phi_mm_s, v_phi_alt_mm_s (unweighted phase fit), phase_fit_rms_rad,
+    A_b_mm, wavelength_mm, v_phi_mm_s, v_phi_weighted_mm_s (amplitude-weighted phase fit),
+    phase_fit_rms_rad (residual of the weighted fit),
     U_r_mm_s, heading_deg (swimming axis, degrees, image coordinates), length_mm.
     """
     f = case.f_Hz
@@ -280,8 +282,11 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
     slope_w, icpt = np.linalg.lstsq(A * sw[:, None], ph_o * sw, rcond=None)[0]
     slope_u = np.linalg.lstsq(A, ph_o, rcond=None)[0][0]
     res = ph_o - (slope_w * ax_o + icpt)
-    lam = 2 * np.pi / abs(slope_w)
-    lam_u = 2 * np.pi / abs(slope_u)
+    # the literal reading of issue 3 (a straight-line fit of phase against axial position, all
+    # points equal) is the reference; the amplitude-weighted fit is reported beside it because
+    # the two differ by 1-2 % (up to ~10 % for rigid-rotation strokes) on the same exact shapes
+    lam = 2 * np.pi / abs(slope_u)
+    lam_w = 2 * np.pi / abs(slope_w)
     length = float(np.mean(np.sum(np.hypot(*np.diff(pf, axis=1).transpose(2, 0, 1)), axis=1)))
     return {
         "f_Hz": f,
@@ -290,7 +295,7 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
         "A_b_mm": A_b,
         "wavelength_mm": float(lam),
         "v_phi_mm_s": float(f * lam),
-        "v_phi_alt_mm_s": float(f * lam_u),
+        "v_phi_weighted_mm_s": float(f * lam_w),
         "phase_fit_rms_rad": float(np.sqrt(np.average(res**2, weights=wts))),
         "U_r_mm_s": U,
         "heading_deg": float(np.rad2deg(np.arctan2(e[1], e[0])) % 360),
@@ -352,7 +357,7 @@ def render_robot(case: RobotCase):
     v = -(xm - cx) * np.sin(rot) + (ym - cy) * np.cos(rot)
     diag = np.hypot(Wm, Hm) / 2
     r2 = (u / (0.9 * diag)) ** 2 + (v / (0.6 * diag)) ** 2
-    vign = 1.0 - 0.22 * r2 - 0.08 * ((xm - cx) ** 2 + (ym - cy) ** 2) / diag**2
+    vign = 1.0 - case.vignette * (0.22 * r2 + 0.08 * ((xm - cx) ** 2 + (ym - cy) ** 2) / diag**2)
     pitch = rng.uniform(5.0, 9.0)  # LED pitch in mm
     ripple = 1.0 + 0.015 * np.cos(2 * np.pi * xm / pitch) * np.cos(2 * np.pi * ym / pitch)
     illum = (rng.uniform(185, 215) * vign * ripple).astype(np.float32)
