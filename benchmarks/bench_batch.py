@@ -124,6 +124,7 @@ def main() -> int:
                 if r.get("pid") is not None:
                     peaks[r["pid"]] = max(peaks.get(r["pid"], 0.0), r["peak_rss_mb"])
             per_run = [r["elapsed_s"] for r in res.results.values()]
+            cpu = [r.get("cpu_s", float("nan")) for r in res.results.values()]
             rows[jobs] = {
                 "wall_s": wall,
                 "runs_per_min": 60.0 * len(runs) / wall,
@@ -132,23 +133,29 @@ def main() -> int:
                 "ok": res.n_ok,
                 "error": res.n_error,
                 "mean_run_s": sum(per_run) / max(1, len(per_run)),
+                "mean_cpu_s": sum(cpu) / max(1, len(cpu)),
             }
             errors = res.summary[res.summary["status"] == "error"]
             for _, e in errors.head(3).iterrows():
                 print(f"  j{jobs} error {e['run_id']}: {e['error']}", file=sys.stderr)
-            print(f"-j {jobs}: {wall:.1f} s", flush=True)
+            load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+            print(f"-j {jobs}: {wall:.1f} s (load average {load})", flush=True)
 
     print()
+    print(
+        f"load average (1, 5, 15 min) at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())}"
+    )
     print(
         f"campaign: {len(runs)} recordings of {width}x{height} x {frames} frames ({args.ext}), "
         f"{os.cpu_count()} cores, figures {'on' if args.figures else 'off'}"
     )
-    print(f"{'jobs':>4} {'wall s':>8} {'runs/min':>9} {'s/run':>7} {'peak MB/worker':>15} "
-          f"{'workers':>8} {'ok':>4} {'err':>4}")  # fmt: skip
+    print(f"{'jobs':>4} {'wall s':>8} {'runs/min':>9} {'s/run':>7} {'cpu s/run':>10} "
+          f"{'peak MB/worker':>15} {'workers':>8} {'ok':>4} {'err':>4}")  # fmt: skip
     for jobs, r in rows.items():
         print(
             f"{jobs:>4} {r['wall_s']:>8.1f} {r['runs_per_min']:>9.2f} {r['mean_run_s']:>7.1f} "
-            f"{r['peak_mb']:>15.0f} {r['workers']:>8d} {r['ok']:>4d} {r['error']:>4d}"
+            f"{r['mean_cpu_s']:>10.1f} {r['peak_mb']:>15.0f} {r['workers']:>8d} {r['ok']:>4d} "
+            f"{r['error']:>4d}"
         )
     speedup = rows[1]["wall_s"] / rows[2]["wall_s"]
     peak = max(r["peak_mb"] for r in rows.values())

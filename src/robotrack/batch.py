@@ -799,10 +799,12 @@ def execute_run(task: Mapping[str, Any]) -> dict[str, Any]:
     -------
     dict
         ``run_id``, ``status`` (ok | error), ``error`` (the reason, one line), ``row`` (the
-        stage's summary row), ``elapsed_s`` (s), ``peak_rss_mb`` (peak resident memory of the
-        worker process so far, MB), ``pid``, ``skipped`` (False).
+        stage's summary row), ``elapsed_s`` (wall, s), ``cpu_s`` (CPU time of the worker
+        process's threads, s), ``peak_rss_mb`` (peak resident memory of the worker process
+        so far, MB), ``pid``, ``skipped`` (False).
     """
     t0 = time.perf_counter()
+    c0 = time.process_time()
     run = Run(**_run_kwargs(task["run"]))
     run_dir = Path(task["run_dir"])
     result: dict[str, Any] = {
@@ -896,6 +898,7 @@ def execute_run(task: Mapping[str, Any]) -> dict[str, Any]:
             sys.modules["matplotlib.pyplot"].close("all")
         gc.collect()
     result["elapsed_s"] = time.perf_counter() - t0
+    result["cpu_s"] = time.process_time() - c0
     result["peak_rss_mb"] = _peak_rss_mb()
     return result
 
