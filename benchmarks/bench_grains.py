@@ -47,11 +47,11 @@ def _render(phi, seed, **kw):
 
 
 def _robotrack(frame, method="seeded"):
-    t = time.perf_counter()
+    t = time.process_time()
     seg = G.segment_grains(
         frame, px_per_mm=PPM, min_radius_mm=RMIN, max_radius_mm=RMAX, method=method
     )
-    dt = time.perf_counter() - t
+    dt = time.process_time() - t
     box = G.Box.from_corners(*_box())
     m = G.box_measure(seg, box.pixel_mask(frame.shape, PPM), box, px_per_mm=PPM)
     return m, dt
@@ -60,11 +60,11 @@ def _robotrack(frame, method="seeded"):
 def _trackpy_count(frame, diameter):
     import trackpy as tp
 
-    t = time.perf_counter()
+    t = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         f = tp.locate(frame, diameter, invert=False)
-    dt = time.perf_counter() - t
+    dt = time.process_time() - t
     x, y = f["x"].to_numpy() / PPM, f["y"].to_numpy() / PPM
     x0, y0, x1, y1 = _box()
     n = int(((x >= x0) & (x < x1) & (y >= y0) & (y < y1)).sum())
@@ -135,7 +135,7 @@ def accuracy_and_peer() -> None:
     print("\n## Peer: robotrack vs trackpy.locate (same renders; trackpy's diameter is the best "
           "of 7..17 px chosen with the truth)")  # fmt: skip
     print("| phi | n true | robotrack | err % | trackpy | err % | tp diameter px | "
-          "robotrack frames/s | trackpy frames/s | speed ratio |")  # fmt: skip
+          "robotrack frames/s (CPU) | trackpy frames/s (CPU) | speed ratio |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     for phi, nt, nd, ntp, diam, dt, dtt in peer_rows:
         print(f"| {phi:.2f} | {nt} | {nd} | {100 * (nd - nt) / nt:+.2f} | {ntp} | "
@@ -183,8 +183,9 @@ def _init_worker(frames):
 
 def _work(i):
     f = _SPEED_FRAMES[i % len(_SPEED_FRAMES)]
-    seg = G.segment_grains(f, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
-    return len(seg.grains)
+    t = time.process_time()
+    G.segment_grains(f, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    return time.process_time() - t
 
 
 def speed() -> None:
@@ -193,10 +194,13 @@ def speed() -> None:
     res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512, seed=9)
     frames = res.array()
     n_true = res.truth["frames"][0]["n_grains"]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"\n## Speed: 1024x512 frames, {n_true} grains per frame (10 px/mm), "
-          f"{os.cpu_count()} CPUs")  # fmt: skip
-    print("| setting | ms/frame | frames/s |")
-    print("|---|---|---|")
+          f"{os.cpu_count()} CPUs, load average {load:.1f} at the start")  # fmt: skip
+    print("(wall: elapsed time; CPU: this process's CPU time, what the frame costs on an idle "
+          "core; on a loaded machine wall >> CPU)")  # fmt: skip
+    print("| setting | wall ms/frame | wall frames/s | CPU ms/frame | frames/s on idle cores |")
+    print("|---|---|---|---|---|")
     for method in ("seeded", "watershed"):
         for threads in (1, 2):
             cv2.setNumThreads(threads)
@@ -204,22 +208,25 @@ def speed() -> None:
                              max_radius_mm=RMAX, method=method)  # fmt: skip
             n = 12 if method == "seeded" else 4
             t = time.perf_counter()
+            c = time.process_time()
             for i in range(n):
                 G.segment_grains(frames[i % 4], px_per_mm=10.0, min_radius_mm=RMIN,
                                  max_radius_mm=RMAX, method=method)  # fmt: skip
             dt = (time.perf_counter() - t) / n
+            dc = (time.process_time() - c) / n
             print(f"| {method}, 1 process, OpenCV threads {threads} | {1000 * dt:.1f} | "
-                  f"{1 / dt:.1f} |")  # fmt: skip
+                  f"{1 / dt:.1f} | {1000 * dc:.1f} | {1 / dc:.1f} (1 core) |")  # fmt: skip
     cv2.setNumThreads(-1)
     n = 40
-    ctx = mp.get_context("fork")
+    ctx = mp.get_context("spawn")  # fork after OpenCV has started threads can deadlock
     with ctx.Pool(2, initializer=_init_worker, initargs=(frames,)) as pool:
         pool.map(_work, range(4))
         t = time.perf_counter()
-        pool.map(_work, range(n), chunksize=2)
+        cpu = pool.map(_work, range(n), chunksize=2)
         dt = (time.perf_counter() - t) / n
-    print(f"| seeded, 2 processes (1 thread each) | {1000 * dt:.1f} (wall per frame) | "
-          f"{1 / dt:.1f} |")  # fmt: skip
+    dc = float(np.mean(cpu))
+    print(f"| seeded, 2 processes (1 thread each) | {1000 * dt:.1f} | {1 / dt:.1f} | "
+          f"{1000 * dc:.1f} | {2 / dc:.1f} (2 cores) |")  # fmt: skip
     try:
         import trackpy as tp
 
@@ -227,10 +234,13 @@ def speed() -> None:
             warnings.simplefilter("ignore")
             tp.locate(frames[0], 11)
             t = time.perf_counter()
+            c = time.process_time()
             for i in range(4):
                 tp.locate(frames[i], 11)
             dtt = (time.perf_counter() - t) / 4
-        print(f"| trackpy.locate(diameter=11), 1 process | {1000 * dtt:.1f} | {1 / dtt:.1f} |")
+            dct = (time.process_time() - c) / 4
+        print(f"| trackpy.locate(diameter=11), 1 process | {1000 * dtt:.1f} | {1 / dtt:.1f} | "
+              f"{1000 * dct:.1f} | {1 / dct:.1f} (1 core) |")  # fmt: skip
     except ImportError:
         pass
 
