@@ -592,3 +592,34 @@ def test_real_stages_end_to_end(tmp_path):
     cond = pd.read_csv(out / "conditions.csv")
     assert cond["n_trials"].tolist() == [2] and cond["n_failed"].tolist() == [1]
     assert (out / "fit" / "fit.csv").is_file() and (out / "report.html").is_file()
+
+
+def test_progress_shows_counts_and_eta():
+    import io
+
+    from robotrack.cli.batch_cmd import _Progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    def result(rid, status="ok", skipped=False):
+        return {"run_id": rid, "status": status, "error": "bad file" if status == "error" else "",
+                "skipped": skipped, "elapsed_s": 1.0, "peak_rss_mb": 100.0}  # fmt: skip
+
+    for stream, verbosity in ((Tty(), 0), (io.StringIO(), 0), (io.StringIO(), -1)):
+        bar = _Progress(3, verbosity=verbosity, stream=stream)
+        bar(result("a", skipped=True), 1, 3)
+        bar(result("b"), 2, 3)
+        bar(result("c", "error"), 3, 3)
+        bar.close()
+        text = stream.getvalue()
+        if verbosity < 0:
+            assert text == ""
+            continue
+        assert "FAILED c: bad file" in text
+        assert "ETA" in text and "3/3" in text
+        if isinstance(stream, Tty):
+            assert "\r" in text and "ok 1  failed 1  reused 1" in text
+        else:
+            assert "\r" not in text and "done b" in text and "reused 1" in text
