@@ -56,8 +56,16 @@ CASES = [
     ("f4 A7 U12 arc", dict(f_hz=4.0, amplitude_mm=7.0, speed_mm_s=12.0, heading_deg=160,
                            wave_coordinate="arc", px_per_mm=8, fps=100, noise=4,
                            wavelength_mm=40), None),
+    ("f6 A4 U10 faint body", dict(f_hz=6.0, amplitude_mm=4.0, speed_mm_s=10.0, heading_deg=60,
+                                  body_transmission=0.8, px_per_mm=8, fps=100, noise=6), None),
+    ("f2 A5 U8 12px s8 mp4", dict(f_hz=2.0, amplitude_mm=5.0, speed_mm_s=8.0, heading_deg=330,
+                                  px_per_mm=12, fps=50, noise=8, bead_texture=0.05,
+                                  vignetting=0.5), ".mp4"),
+    ("f9 A3 U20 12bit", dict(f_hz=9.0, amplitude_mm=3.0, speed_mm_s=20.0, heading_deg=120,
+                             px_per_mm=7, fps=150, noise=5, bit_depth=12, flicker=0.05,
+                             light_level=140), None),
 ]  # fmt: skip
-QUICK = [0, 2, 3, 4, 6, 8]
+QUICK = [0, 2, 3, 4, 6, 8, 10]
 
 
 def _geometry(p: dict) -> dict:

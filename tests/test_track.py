@@ -227,8 +227,12 @@ def test_real_zebrafish_restrained(realdata):
 
     frames = tifffile.imread(realdata / "zebrafish_stytra" / "fish_restrained_200fps.tif")[:60]
     k = tracking.estimate_scale(frames, length_mm=4.0)
-    tr = tracking.track(frames, px_per_mm=k, length_mm=4.0, body_diameter_mm=0.3,
-                        head_diameter_mm=0.8, roi_margin_mm=1.0)  # fmt: skip
+    opts = dict(px_per_mm=k, length_mm=4.0, body_diameter_mm=0.3, head_diameter_mm=0.8,
+                roi_margin_mm=1.0)  # fmt: skip
+    # the snout of the restrained larva reaches the right edge of the frame: flagged ...
+    assert set(tracking.track(frames[:5], **opts).flags) == {"touches_border"}
+    # ... and measured when asked to
+    tr = tracking.track(frames, allow_border=True, **opts)
     _silhouette_checks(frames, tr, min_tracked=0.9)
     ok = tr.tracked
     # automatic head: the wide dark end with the eyes, on the right of the image
@@ -246,3 +250,33 @@ def test_parallel_chunks_match_the_serial_pass():
     assert parallel.info["workers"] == 2 and serial.info["workers"] == 1
     np.testing.assert_allclose(parallel.points_px, serial.points_px, atol=1e-3)
     assert parallel.flags == serial.flags
+
+
+def test_background_file(tiny_avi, tmp_path):
+    path, res = tiny_avi
+    kw = dict(res.truth["parameters"])
+    kw = {k: kw[k] for k in ("fps", "px_per_mm", "width", "height", "noise", "seed")}
+    blank = _empty_frame(dict(kw, motion_blur=False))
+    bg_path = tmp_path / "bg.png"
+    cv2.imwrite(str(bg_path), blank)
+    row = run_track(path, tmp_path / "o", px_per_mm=6.0, background=bg_path, figures=False)
+    assert row["n_tracked"] == 40
+    assert row["f_Hz"] == pytest.approx(8.0, rel=REL_TOL["f_Hz"])
+    run = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert run["parameters"]["background"] == str(bg_path) and len(run["inputs"]) == 2
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), blank[:20, :20])
+    with pytest.raises(RobotrackError, match="background is 20x20 px"):
+        run_track(path, tmp_path / "o2", px_per_mm=6.0, background=small, figures=False)
+
+
+def test_self_contact_is_flagged(rng):
+    frames = np.full((12, 100, 160), 200.0) + rng.normal(0, 2.0, (12, 100, 160))
+    ring = np.zeros((100, 160), np.uint8)
+    cv2.circle(ring, (80, 50), 25, 1, 8)
+    frames[:, ring > 0] *= 0.4
+    tr = tracking.track(
+        frames.astype(np.uint8), px_per_mm=2.0, background=np.full((100, 160), 200.0)
+    )
+    assert set(tr.flags) == {"self_contact"}
+    assert not tr.tracked.any()

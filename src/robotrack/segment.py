@@ -6,7 +6,8 @@ Pure functions over numpy arrays (OpenCV does the pixel work):
   threshold outlines the silhouette, the high one certifies that a component is a real dark
   body and not noise. Both sit well above the noise (a robust MAD estimate) and, because the
   body of the robot is translucent and fainter than the magnet, are set relative to the
-  *body* contrast (the median darkness of the Otsu foreground), not the magnet's.
+  *body* contrast (the median darkness of everything clearly above the noise, which is
+  mostly body), not the magnet's.
 * :func:`segment` labels the low mask (8-connected), discards components too small or never
   reaching the high threshold (noise, debris, bead texture), and chooses the robot by size
   and by continuity with the previous position. Holes in the chosen silhouette are filled;
@@ -112,10 +113,14 @@ def auto_thresholds(
     """
     sigma = max(noise_sigma(dark), 1e-4)
     v = dark[::2, ::2].ravel()
-    t_otsu = _otsu(np.clip(v, -1.0, 1.0))
-    t_otsu = max(t_otsu, noise_k_low * sigma, floor)
-    fg = v[v > t_otsu]
-    body = float(np.median(fg)) if fg.size else t_otsu
+    # Everything clearly above the noise: robot (mostly body, the magnet is short) and
+    # little else. Its median is the *body* contrast even when the magnet is much darker
+    # (Otsu alone would then split magnet from body and lose the faint body).
+    fg = v[v > max(noise_k_high * sigma, floor)]
+    if fg.size:
+        body = float(np.median(fg))
+    else:
+        body = max(_otsu(np.clip(v, -1.0, 1.0)), noise_k_low * sigma, floor)
     low = max(floor, noise_k_low * sigma, body_fraction * body)
     high = max(low * 1.25, noise_k_high * sigma)
     return Thresholds(low=low, high=high, noise=sigma, body_contrast=body)

@@ -148,7 +148,9 @@ def estimate_scale(
 
 class _Tracker:
     def __init__(self, *, shape, background, px_per_mm, body_diameter_mm, length_mm,
-                 head_diameter_mm, roi_margin_mm, n_points, head) -> None:  # fmt: skip
+                 head_diameter_mm, roi_margin_mm, n_points, head,
+                 allow_border=False) -> None:  # fmt: skip
+        self.allow_border = bool(allow_border)
         self.H, self.W = shape
         self.bg = background
         self.inv_bg = (1.0 / background).astype(np.float32)
@@ -246,7 +248,8 @@ class _Tracker:
         self.prev_area = float(seg.area_px)
         if seg.touches_edge:
             out["flag"] = "touches_border"
-            return out
+            if not self.allow_border:
+                return out
         if seg.hole_area_px > max(4.0, 0.25 * self.d_px**2):
             out["flag"] = "self_contact"
             return out
@@ -306,6 +309,7 @@ def track(
     n_background: int = 41,
     length_tolerance: float = 0.2,
     workers: int = 1,
+    allow_border: bool = False,
 ) -> TrackResult:
     """Track the robot in every frame of a recording.
 
@@ -338,6 +342,10 @@ def track(
         Processes: the recording is cut into this many contiguous chunks tracked in
         parallel (each reopens the file, or shares an in-memory array by fork) and joined
         by continuity; 1 = a single streaming pass.
+    allow_border : bool
+        Measure the centerline even when the silhouette touches the frame's edge (e.g. an
+        animal whose snout is cut by the frame); such frames keep the flag
+        ``touches_border`` but count as tracked. By default they are failures.
 
     Returns
     -------
@@ -364,7 +372,7 @@ def track(
     tracker_kw = dict(
         shape=shape, px_per_mm=px_per_mm, body_diameter_mm=body_diameter_mm,
         length_mm=length_mm, head_diameter_mm=head_diameter_mm, roi_margin_mm=roi_margin_mm,
-        n_points=n_points, head=head,
+        n_points=n_points, head=head, allow_border=allow_border,
     )  # fmt: skip
     workers = max(1, int(workers))
     source = _source(frames)

@@ -186,7 +186,7 @@ def run_track(
     from ..readers import open_recording
 
     allowed = {"f_nominal", "n_points", "head", "max_interpolated_frames", "roi_margin_mm",
-               "n_background", "workers"}  # fmt: skip
+               "n_background", "workers", "allow_border"}  # fmt: skip
     unknown = set(options) - allowed
     if unknown:
         raise RobotrackError(f"unknown track option(s): {', '.join(sorted(unknown))}")
@@ -246,6 +246,7 @@ def run_track(
                 roi_margin_mm=roi_margin, background=bgd, head=head,
                 n_background=int(options.get("n_background") or 41),
                 workers=int(options.get("workers") or 1),
+                allow_border=bool(options.get("allow_border", False)),
             )  # fmt: skip
         except ValueError as exc:
             raise RobotrackError(str(exc), path=path) from None
@@ -280,6 +281,7 @@ def run_track(
             "head": head,
             "f_nominal": f_nominal,
             "workers": int(options.get("workers") or 1),
+            "allow_border": bool(options.get("allow_border", False)),
             "background": None if background is None else os.fspath(background),
             "robot": dict(robot),
             "tracking_info": res.info,
@@ -399,14 +401,18 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
 @click.option("--workers", type=int, default=0, show_default=True,
               help="Processes tracking chunks of the recording in parallel "
               "(0 = one per core, at most 4).")  # fmt: skip
+@click.option("--allow-border", is_flag=True,
+              help="Measure frames whose silhouette touches the frame's edge (still flagged "
+              "touches_border); by default they are failures.")  # fmt: skip
 def command(recording, out_dir, px_per_mm, fps, config, background, no_figures, f_nominal,
-            n_points, head, max_interpolated_frames, workers) -> None:  # fmt: skip
+            n_points, head, max_interpolated_frames, workers, allow_border) -> None:  # fmt: skip
     if workers <= 0:
         workers = max(1, min(os.cpu_count() or 1, 4))
     row = run_track(
         recording, out_dir, px_per_mm=px_per_mm, fps=fps, config=config, background=background,
         figures=not no_figures, f_nominal=f_nominal, n_points=n_points, head=head,
         max_interpolated_frames=max_interpolated_frames, workers=workers,
+        allow_border=allow_border,
     )  # fmt: skip
     keys = ("n_tracked", "f_Hz", "A_r_mm", "A_b_mm", "v_phi_mm_s", "U_r_mm_s", "length_mm")
     click.echo(f"tracked {row['n_tracked']}/{row['n_frames']} frames -> {out_dir}")
