@@ -284,3 +284,26 @@ def test_real_orbeez_slice(realdata, tmp_path):
     assert s["n_frames"] == 1 and s["n_grains_mean"] > 60
     with pytest.raises(RobotrackError, match="--invert"):
         run_grains(path, tmp_path / "inv", px_per_mm=12.0, fps=1.0, invert=True, figures=False)
+
+
+def test_threads_give_the_same_outputs(tmp_path):
+    res = _render(0.5, 41, n_frames=5, height=200)
+    frames = res.array()
+    kw = dict(px_per_mm=PPM, fps=50.0, figures=False)
+    run_grains(frames, tmp_path / "one", workers=1, **kw)
+    run_grains(frames, tmp_path / "two", workers=2, **kw)
+    for name in ("grains.csv", "detections.csv"):
+        a = pd.read_csv(tmp_path / "one" / name)
+        b = pd.read_csv(tmp_path / "two" / name)
+        pd.testing.assert_frame_equal(a, b)
+
+
+def test_warns_when_grains_are_too_small_to_split(tmp_path):
+    coarse = _render(0.5, 42, px_per_mm=5.0, n_frames=1, height=200)
+    fine = _render(0.5, 42, n_frames=1, height=200)
+    s_coarse = run_grains(coarse.array(), tmp_path / "c", px_per_mm=5.0, fps=10.0,
+                          figures=False)  # fmt: skip
+    s_fine = run_grains(fine.array(), tmp_path / "f", px_per_mm=PPM, fps=10.0, figures=False)
+    assert s_coarse["median_radius_px"] < G.MIN_RESOLVED_RADIUS_PX
+    assert "px/mm" in s_coarse["warning"]
+    assert s_fine["warning"] is None

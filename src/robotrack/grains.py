@@ -47,6 +47,7 @@ from .errors import RobotrackError
 
 __all__ = [
     "DETECTION_COLUMNS",
+    "MIN_RESOLVED_RADIUS_PX",
     "GRAINS_COLUMNS",
     "MAP_COLUMNS",
     "SUMMARY_COLUMNS",
@@ -118,6 +119,11 @@ SUMMARY_COLUMNS = [
     "recovery_plateau",
 ]
 
+
+#: Median grain radius (pixels) below which the count is not reliable: touching grains of a
+#: few pixels are fused by the blur (benchmarks: counts 3-9 % low at a median radius of
+#: 5-6 px on textured beads, 8 px/mm on our renders); the stage then warns.
+MIN_RESOLVED_RADIUS_PX = 4.0
 
 #: Smallest equivalent radius that can be measured at all, pixels (a disc of 1.8 px radius
 #: covers about 10 pixels; anything smaller is noise, dust or a glint).
@@ -283,6 +289,14 @@ _METHODS = {"seeded", "watershed"}
 _FUSED_RATIO = 1.3
 #: Largest grain radius (pixels) for which fused regions are split into LoG blobs.
 _FUSED_MAX_PX = 7.0
+#: Least inscribed radius (pixels) of the core around a hole for the hole to be texture.
+_TEXTURE_MIN_PX = 4.0
+#: Least level of a texture hole's darkest pixel, as a fraction of the brightest level at
+#: its edge (gaps between touching blurred grains drop lower).
+_TEXTURE_DEPTH = 0.6
+#: Least LoG scale radius of a blob in a fused region, as a fraction of the region's
+#: inscribed radius.
+_BLOB_MIN_SCALE = 0.5
 
 
 def _log_blobs(
@@ -406,6 +420,43 @@ def _apollonius_labels(
     return lw
 
 
+def _fill_texture_holes(core: np.ndarray, n: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Fill the holes of the core mask that stay above half the level around them.
+
+    Internal texture (speckle, a bright rim around a dimmer centre, striations across a dim
+    grain) leaves holes in the core mask of one grain, whose distance transform then has
+    several maxima. By the half-level definition of a grain's extent, a hole whose darkest
+    pixel is still above half the brightest level at its edge lies inside the grain; a gap
+    between two grains drops below that.
+    """
+    nl, lab, stats, _ = cv2.connectedComponentsWithStats((core == 0).view(np.uint8), connectivity=4)
+    if nl <= 2:
+        return core
+    h, w = core.shape
+    x0, y0, bw, bh, _ = stats.T
+    inner = (x0 > 0) & (y0 > 0) & (x0 + bw < w) & (y0 + bh < h)  # not cut by the frame
+    inner[0] = False
+    big = int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1
+    inner[big] = False  # the fluid
+    if not inner.any():
+        return core
+    sel = inner[lab]
+    lv = lab[sel]
+    hole_min = np.full(nl, np.inf, np.float32)
+    np.minimum.at(hole_min, lv, n[sel])
+    around = cv2.dilate(n, _ellipse(2))
+    edge_max = np.zeros(nl, np.float32)
+    np.maximum.at(edge_max, lv, around[sel])
+    # and only in grains large enough to show texture: below a few pixels of radius the
+    # blur smooths a grain's texture away, and a hole is a gap between grains
+    thick = np.zeros(nl, np.float32)
+    np.maximum.at(thick, lv, cv2.dilate(dist, _ellipse(int(_TEXTURE_MIN_PX)))[sel])
+    fill = inner & (hole_min >= _TEXTURE_DEPTH * edge_max) & (thick >= _TEXTURE_MIN_PX)
+    if not fill.any():
+        return core
+    return (core.astype(bool) | fill[lab]).view(np.uint8)
+
+
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -456,6 +507,10 @@ def segment_grains(
     core = (n > thr).view(np.uint8)
     extent = n > low
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
+    filled = _fill_texture_holes(core, n, dist)
+    if filled is not core:
+        core = filled
+        dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
     m = max(2, round(0.5 * r_min_px))
     dil = cv2.dilate(dist, _ellipse(m))
     peaks = ((dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))).astype(np.uint8)
@@ -512,11 +567,14 @@ def segment_grains(
         bx, by, bd, br_ = _log_blobs(n, fused_px, dist, r_min_px, float(kd.max()))
         # blur fuses touching grains only when they are a few pixels across; larger blobs
         # inside a region are its texture or striations, not grains
-        small_blob = br_ <= _FUSED_MAX_PX
-        bx, by, bd = bx[small_blob], by[small_blob], bd[small_blob]
+        # (and a grain fused with its neighbours is about as large as the region's inscribed
+        # disc, which is one of them: blobs far smaller than that are texture too)
         lab_full = np.zeros(n.size, np.int32)
         lab_full[where] = lw
         owner = lab_full.reshape(n.shape)[by.astype(np.intp), bx.astype(np.intp)]
+        dk_owner = np.concatenate([[0.0], dk])[owner]
+        small_blob = (br_ <= _FUSED_MAX_PX) & (br_ >= _BLOB_MIN_SCALE * dk_owner)
+        bx, by, bd, owner = bx[small_blob], by[small_blob], bd[small_blob], owner[small_blob]
         per = np.bincount(owner, minlength=len(kx) + 1)
         split = np.zeros(len(kx) + 1, bool)
         split[1:] = fused & (per[1:] >= 2)  # replace a region's marker only by 2+ blobs

@@ -127,6 +127,7 @@ def run_grains(
     map_cell_mm: float = 2.0,
     method: str = "seeded",
     robot: bool | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Detect grains in a laser-sheet recording and write the grains stage's outputs.
 
@@ -172,6 +173,9 @@ def run_grains(
         Look for the robot's dark silhouette in the frames (excluded from the medium,
         origin of the map). Default: yes, unless ``plane_mm`` is given and not 0 (the robot
         is only in the sheet in its own plane) or ``follow_track`` gives it.
+    workers : int
+        Frames segmented at once by a thread pool (1: in this thread). The outputs do not
+        depend on it.
 
     Returns
     -------
@@ -264,11 +268,7 @@ def run_grains(
         previous = None
         fixed_box = None
         shape = None
-        for i, frame in enumerate(frames):
-            frame = np.asarray(frame)
-            if frame.ndim != 2:
-                raise RobotrackError(f"frame {i} is not a 2-D grey image", path=rec_path)
-            seg = G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
+        for i, frame, seg in _segmented(frames, ppm, seg_kw, workers, rec_path):
             if i == 0:
                 shape = frame.shape
                 _check_polarity(frame, seg, ppm, seg_kw, invert, rec_path)
@@ -413,6 +413,15 @@ def run_grains(
         )
         summary["fps"] = fps_used
         summary["px_per_mm"] = ppm
+        med_r_px = float(np.median(detections["r_mm"])) * ppm
+        summary["median_radius_px"] = med_r_px
+        summary["warning"] = None
+        if med_r_px < G.MIN_RESOLVED_RADIUS_PX:
+            summary["warning"] = (
+                f"median grain radius {med_r_px:.1f} px is under "
+                f"{G.MIN_RESOLVED_RADIUS_PX:g} px: touching grains are fused by the blur and "
+                "counts are low; record at a higher px/mm"
+            )
 
         write_csv(series, out / "grains.csv", columns=G.GRAINS_COLUMNS)
         write_csv(detections, out / "detections.csv", columns=G.DETECTION_COLUMNS)
@@ -459,6 +468,41 @@ def run_grains(
             results=summary,
         )
         return summary
+
+
+def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
+    """Yield ``(index, frame, segmentation)`` in order; with ``workers > 1`` the frames are
+    segmented by a thread pool (OpenCV and most NumPy work release the GIL) with at most
+    ``2 * workers`` frames in flight, so memory does not grow with the recording."""
+    from .. import grains as G
+
+    def check(i, frame):
+        frame = np.asarray(frame)
+        if frame.ndim != 2:
+            raise RobotrackError(f"frame {i} is not a 2-D grey image", path=path)
+        return frame
+
+    if workers <= 1:
+        for i, frame in enumerate(frames):
+            frame = check(i, frame)
+            yield i, frame, G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
+        return
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        pending: deque = deque()
+        for i, frame in enumerate(frames):
+            frame = check(i, frame)
+            pending.append(
+                (i, frame, pool.submit(G.segment_grains, frame, px_per_mm=ppm, **seg_kw))
+            )
+            if len(pending) >= 2 * workers:
+                j, f, fut = pending.popleft()
+                yield j, f, fut.result()
+        while pending:
+            j, f, fut = pending.popleft()
+            yield j, f, fut.result()
 
 
 def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
@@ -606,6 +650,14 @@ def _floats(n: int):
 )
 @click.option("--config", type=click.Path(), default=None, help="Config file (TOML).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
+@click.option(
+    "-j",
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Frames segmented in parallel (threads).",
+)
 def command(
     recording: str,
     out_dir: str,
@@ -625,6 +677,7 @@ def command(
     robot: bool | None,
     config,
     no_figures: bool,
+    jobs: int,
 ) -> None:
     """Count grains in a box (fixed or following the robot) and compare with a reference."""
     summary = run_grains(
@@ -646,11 +699,14 @@ def command(
         map_cell_mm=map_cell,
         method=method,
         robot=robot,
+        workers=jobs,
     )
 
     def fmt(v):
         return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.3f}"
 
+    if summary.get("warning"):
+        click.echo(f"warning: {summary['warning']}", err=True)
     click.echo(
         f"{summary['n_frames']} frames: {fmt(summary['n_grains_mean'])} grains in the box, "
         f"area fraction {fmt(summary['area_fraction_mean'])}, "
