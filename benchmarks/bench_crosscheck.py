@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -40,6 +42,7 @@ COUNT_BOUND = 0.02
 AREA_FRAC_BOUND = 0.02
 PHI_RATIO_BOUND = 0.03
 GRAIN_ROI_INSET_MM = 1.0
+TIMEOUT_S = 150.0  # a CLI run taking longer is reported as hung
 D_MM = 1.63
 
 # name, f, A_r, U, heading, px/mm, fps, noise, ext, extra
@@ -99,6 +102,10 @@ DIAG_CASES = [
                  wavenumber_per_L=1.0, rigid_share=0.05, exposure_s=0.0, seed=7),
     xr.RobotCase("d04_tau075_s2", 6, 4.0, 15.0, 200, 8, 100, 2, ".mp4", n_cycles=4,
                  wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.75, seed=4),
+    xr.RobotCase("d_turn20", 6, 4.0, 20.0, 45, 8, 100, 4, ".mp4", n_cycles=6,
+                 wavenumber_per_L=0.8, rigid_share=0.15, turn_deg_s=20.0, seed=21),
+    xr.RobotCase("d_turn40", 5, 5.0, 15.0, 250, 10, 100, 4, ".mp4", n_cycles=5,
+                 wavenumber_per_L=0.7, rigid_share=0.2, turn_deg_s=-40.0, seed=22),
     xr.RobotCase("d04_tau08_s2_k12", 6, 4.0, 15.0, 200, 12, 100, 2, ".tif", n_cycles=4,
                  wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.8, seed=4),
 ]  # fmt: skip
@@ -123,10 +130,22 @@ GRAIN_REFS = {
 
 
 # ---------------------------------------------------------------------------------------------
-def _run(cmd: list[str], log: Path) -> int:
-    p = subprocess.run(cmd, capture_output=True, text=True)
-    log.write_text(" ".join(cmd) + "\n--- stdout\n" + p.stdout + "\n--- stderr\n" + p.stderr)
-    return p.returncode
+def _run(cmd: list[str], log: Path, timeout_s: float = TIMEOUT_S) -> int:
+    """Run one CLI command in its own process group; kill that group if it hangs."""
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)  # fmt: skip
+    try:
+        out, err = p.communicate(timeout=timeout_s)
+        rc = p.returncode
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, err = p.communicate()
+        rc = -9
+        err += (
+            f"\nrobotrack: TIMEOUT: no result after {timeout_s:.0f} s (hung), process group killed"
+        )
+    log.write_text(" ".join(cmd) + "\n--- stdout\n" + out + "\n--- stderr\n" + err)
+    return rc
 
 
 def _write(path: Path, frames, fps: float) -> None:
@@ -159,8 +178,14 @@ def run_robot_case(case: xr.RobotCase, work: Path) -> dict:
     cmd = [EXE, "track", str(rec), "--out", str(out), "--px-per-mm", str(case.px_per_mm),
            "--fps", str(case.fps), "--no-figures"]  # fmt: skip
     rc = _run(cmd, work / f"{case.name}_track.log")
+    hung = rc == -9
+    if hung:  # report the hang, then measure accuracy with one worker
+        (work / f"{case.name}_track_hung.log").write_text(
+            (work / f"{case.name}_track.log").read_text()
+        )
+        rc = _run([*cmd, "--workers", "1"], work / f"{case.name}_track.log")
     row = {"case": case.name, "rc": rc, "t_render_s": t_render, "t_track_s": time.time() - t0,
-           "n_frames": case.n_frames, "truth": truth,
+           "n_frames": case.n_frames, "truth": truth, "hung": hung,
            "params": dict(f=case.f_Hz, A_r=case.A_r_target_mm, U=case.U_mm_s,
                           heading=case.heading_deg, k=case.px_per_mm, fps=case.fps,
                           noise=case.noise_sigma, ext=case.ext, tau=case.body_transmission,
@@ -279,17 +304,18 @@ def robot_table(rows: list[dict]) -> str:
     lines = []
     hdr = ("| case | f Hz | A_r mm | U mm/s | head deg | px/mm | fps | sigma | fmt "
            "| tracked | f_Hz | A_r_mm | A_b_mm | v_phi_mm_s | U_r_mm_s | CL rms/d (curve, index) "
-           "| flips |")  # fmt: skip
+           "| flips | heading err deg / length mm |")  # fmt: skip
     lines += [hdr, "|" + "---|" * (hdr.count("|") - 1)]
     for r in rows:
         p = r["params"]
         head = (f"| {r['case']} | {p['f']} | {p['A_r']} | {p['U']} | {p['heading']} | {p['k']} "
                 f"| {p['fps']} | {p['noise']} | {p['ext']}")  # fmt: skip
         if "error" in r:
-            lines.append(head + f" | FAILED rc={r['rc']}: {r['error'][:120]} |" + " |" * 7)
+            lines.append(head + f" | FAILED rc={r['rc']}: {r['error'][:120]} |" + " |" * 8)
             continue
         m, t = r["measured"], r["truth"]
-        cells = [f"{int(m['n_tracked'])}/{r['n_frames']}"]
+        hung = " HUNG, retried --workers 1" if r.get("hung") else ""
+        cells = [f"{int(m['n_tracked'])}/{r['n_frames']}{hung}"]
         for q in ("f_Hz", "A_r_mm", "A_b_mm", "v_phi_mm_s", "U_r_mm_s"):
             tv, mv = float(t[q]), float(m[q])
             if q == "U_r_mm_s" and tv == 0:
@@ -305,6 +331,8 @@ def robot_table(rows: list[dict]) -> str:
         cells.append(f"{c1:.3f}, {c2:.3f}{_mark(ok)}")
         fl = r.get("flips", 0)
         cells.append(f"{fl}{_mark(fl == 0)}")
+        dh = (float(m["heading_deg"]) - float(t["heading_deg"]) + 180) % 360 - 180
+        cells.append(f"{dh:+.1f} / {float(m['length_mm']):.2f}")
         lines.append(head + " | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -335,14 +363,14 @@ def grain_table(rows: list[dict]) -> str:
 
 def truth_notes(rows: list[dict]) -> str:
     out = [
-        "| case | A_r frame-sampled mm | v_phi amplitude-weighted fit mm/s | phase-fit rms rad "
+        "| case | A_r frame-sampled mm | A_b of 50 points mm | v_phi amplitude-weighted fit mm/s | phase-fit rms rad "
         "| wavelength mm | length mm | t render s | t track s |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t = r["truth"]
         out.append(
-            f"| {r['case']} | {t['A_r_sampled_mm']:.3f} | {t['v_phi_weighted_mm_s']:.1f} "
+            f"| {r['case']} | {t['A_r_sampled_mm']:.3f} | {t['A_b_50pt_mm']:.3f} | {t['v_phi_weighted_mm_s']:.1f} "
             f"| {t['phase_fit_rms_rad']:.2f} | {t['wavelength_mm']:.1f} "
             f"| {t['length_mm']:.2f} | {r['t_render_s']:.0f} | {r['t_track_s']:.0f} |"
         )

@@ -103,6 +103,7 @@ class RobotCase:
     seed: int = 0
     exposure_s: float = 0.002
     psf_sigma_px: float = 1.0
+    turn_deg_s: float = 0.0  # slow turn: heading changes at this rate, the path is a circle arc
     vignette: float = 1.0  # depth scale of the vignetting (1: corner down to ~40 % of centre)
     geometry: RobotGeometry = field(default_factory=RobotGeometry)
     # filled by calibrate(): curvature amplitude (1/mm) and yaw amplitude (rad)
@@ -152,7 +153,9 @@ def centerline(case: RobotCase, t: np.ndarray | float, n: int = 400) -> np.ndarr
     )
     theta = theta - theta.mean(axis=1, keepdims=True)
     yaw = case.yaw0 * np.sin(case.phase0 - om * t + 0.6)
-    head = np.deg2rad(case.heading_deg)
+    h0 = np.deg2rad(case.heading_deg)
+    wt = np.deg2rad(case.turn_deg_s)
+    head = (h0 + wt * t)[:, None]
     # body points forward (head first) along the heading: tangent from head to tail is heading+pi
     ang = head + np.pi + theta + yaw[:, None]
     dx = np.cos(ang)
@@ -165,10 +168,15 @@ def centerline(case: RobotCase, t: np.ndarray | float, n: int = 400) -> np.ndarr
     )
     x -= x.mean(axis=1, keepdims=True)
     y -= y.mean(axis=1, keepdims=True)
-    e = np.array([np.cos(head), np.sin(head)])
-    nrm = np.array([-e[1], e[0]])
+    e = np.stack([np.cos(head[:, 0]), np.sin(head[:, 0])], axis=1)  # (nt, 2)
+    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1)
     sway = case.sway_mm * np.sin(case.phase0 - om * t + 1.1)
-    c = case.U_mm_s * t[:, None] * e[None, :] + sway[:, None] * nrm[None, :]
+    if wt == 0:
+        path = case.U_mm_s * t[:, None] * e
+    else:  # circle arc of radius U / turn rate
+        rr = case.U_mm_s / wt
+        path = rr * np.stack([np.sin(h0 + wt * t) - np.sin(h0), np.cos(h0) - np.cos(h0 + wt * t)], 1)
+    c = path + sway[:, None] * nrm
     pts = np.stack([x, y], axis=-1) + c[:, None, :]
     return pts[0] if scalar else pts
 
@@ -228,7 +236,8 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
     """Ground-truth kinematics of ``case`` (issue-3 definitions, computed from exact shapes).
 
     Returns a dict with f_Hz, A_r_mm (continuous in time), A_r_sampled_mm (frame times only),
-    A_b_mm, wavelength_mm, v_phi_mm_s, v_phi_weighted_mm_s (amplitude-weighted phase fit),
+    A_b_mm (continuous curve), A_b_50pt_mm (50 equidistant points), wavelength_mm, v_phi_mm_s,
+    v_phi_weighted_mm_s (amplitude-weighted phase fit),
     phase_fit_rms_rad (residual of the weighted fit),
     U_r_mm_s, heading_deg (swimming axis, degrees, image coordinates), length_mm.
     """
@@ -267,7 +276,10 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
         if len(seg) > 1:
             amps.append(0.5 * (seg.max() - seg.min()))
     A_r_s = float(np.mean(amps)) if amps else np.nan
-    A_b = float(np.mean(_tls_rms(pf)))
+    # A_b of the continuous curve (dense points; N-independent) and of 50 equidistant points
+    # (robotrack's default sampling; the end points weigh 1/50 each, which raises it by 1-3 %)
+    A_b = float(np.mean(_tls_rms(centerline(case, tf, n=2000))))
+    A_b_50 = float(np.mean(_tls_rms(centerline(case, tf, n=50))))
     # phase of the lateral displacement at f against mean axial position (co-moving frame)
     ax = ((p - com[:, None, :]) @ e).mean(axis=0)
     Y = (lat * np.exp(-2j * np.pi * f * tt)[:, None]).mean(axis=0)
@@ -293,6 +305,7 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
         "A_r_mm": A_r,
         "A_r_sampled_mm": A_r_s,
         "A_b_mm": A_b,
+        "A_b_50pt_mm": A_b_50,
         "wavelength_mm": float(lam),
         "v_phi_mm_s": float(f * lam),
         "v_phi_weighted_mm_s": float(f * lam_w),
