@@ -120,10 +120,10 @@ SUMMARY_COLUMNS = [
 ]
 
 
-#: Median grain radius (pixels) below which the count is not reliable: touching grains of a
-#: few pixels are fused by the blur (benchmarks: counts 3-9 % low at a median radius of
-#: 5-6 px on textured beads, 8 px/mm on our renders); the stage then warns.
-MIN_RESOLVED_RADIUS_PX = 4.0
+#: Median grain radius (pixels) below which the count is not reliable and the stage warns:
+#: touching grains of a few pixels are fused by the blur. Benchmarks on two independent
+#: renderers: counts within 2 % at a median radius of 7 px and more, 3-8 % low at 5-6 px.
+MIN_RESOLVED_RADIUS_PX = 6.5
 
 #: Smallest equivalent radius that can be measured at all, pixels (a disc of 1.8 px radius
 #: covers about 10 pixels; anything smaller is noise, dust or a glint).
@@ -309,22 +309,29 @@ def _log_blobs(
     radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
     best = np.full(n.shape, -np.inf, np.float32)
     scale = np.zeros(n.shape, np.float32)
-    # only around the fused regions (crops with a margin of three sigmas)
-    ncomp, _, stats, _ = cv2.connectedComponentsWithStats(region.view(np.uint8), connectivity=8)
+    # only in the bounding box of the fused regions, with a margin of three sigmas; the
+    # scales are blurred incrementally (each blur adds to the previous one: short kernels)
+    rows = np.flatnonzero(region.any(axis=1))
+    cols = np.flatnonzero(region.any(axis=0))
+    if rows.size == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
     pad = int(math.ceil(3 * radii[-1] / math.sqrt(2.0)))
     h, w = n.shape
-    for x0, y0, bw, bh, _ in stats[1:]:
-        xa, ya = max(0, x0 - pad), max(0, y0 - pad)
-        xb, yb = min(w, x0 + bw + pad), min(h, y0 + bh + pad)
-        crop = n[ya:yb, xa:xb]
-        bcrop = best[ya:yb, xa:xb]
-        scrop = scale[ya:yb, xa:xb]
-        for r in radii:
-            sig = r / math.sqrt(2.0)
-            resp = -(sig**2) * cv2.Laplacian(cv2.GaussianBlur(crop, (0, 0), sig), cv2.CV_32F)
-            better = resp > bcrop
-            bcrop[better] = resp[better]
-            scrop[better] = r
+    ya, yb = max(0, rows[0] - pad), min(h, rows[-1] + 1 + pad)
+    xa, xb = max(0, cols[0] - pad), min(w, cols[-1] + 1 + pad)
+    g = np.ascontiguousarray(n[ya:yb, xa:xb])
+    bcrop = best[ya:yb, xa:xb]
+    scrop = scale[ya:yb, xa:xb]
+    sig_prev = 0.0
+    for r in radii:
+        sig = r / math.sqrt(2.0)
+        g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
+        sig_prev = sig
+        resp = cv2.Laplacian(g, cv2.CV_32F)
+        resp *= -(sig**2)
+        better = resp > bcrop
+        np.copyto(bcrop, resp, where=better)
+        np.copyto(scrop, np.float32(r), where=better)
     peak = (best >= cv2.dilate(best, _ellipse(2))) & region & (best > 0.15)
     py, px = np.nonzero(peak)
     if len(px) == 0:
@@ -457,6 +464,57 @@ def _fill_texture_holes(core: np.ndarray, n: np.ndarray, dist: np.ndarray) -> np
     return (core.astype(bool) | fill[lab]).view(np.uint8)
 
 
+def _relabel_split(
+    lw: np.ndarray,
+    where: np.ndarray,
+    width: int,
+    split: np.ndarray,
+    keep_old: np.ndarray,
+    bx: np.ndarray,
+    by: np.ndarray,
+    bd: np.ndarray,
+    bown: np.ndarray,
+) -> np.ndarray:
+    """Labels after replacing the markers of the ``split`` regions by their blobs.
+
+    Regions not split keep their pixels (renumbered in order); the pixels of a split region
+    are divided among that region's own blobs by the nearest seed disc, as in
+    :func:`_apollonius_labels` but vectorised over the region's few blobs instead of a
+    second pass over the frame. Blob ``j`` gets label ``n_keep + 1 + j``.
+    """
+    offset = 2.5
+    newid = np.zeros(split.size, np.int32)
+    newid[1:][keep_old] = np.arange(1, int(keep_old.sum()) + 1, dtype=np.int32)
+    out = newid[lw]
+    sp = np.flatnonzero(split[lw])
+    if sp.size == 0 or bx.size == 0:
+        return out
+    order = np.argsort(bown, kind="stable")
+    own_s = bown[order]
+    regs, first, inv = np.unique(own_s, return_index=True, return_inverse=True)
+    slot = np.arange(own_s.size) - first[inv]
+    table = np.full((regs.size, int(slot.max()) + 1), -1, np.intp)
+    table[inv, slot] = order
+    row = np.searchsorted(regs, lw[sp])
+    row = np.minimum(row, regs.size - 1)
+    cand = table[row]
+    cand[regs[row] != lw[sp]] = -1
+    valid = cand >= 0
+    ci = np.where(valid, cand, 0)
+    py, px = np.divmod(where[sp], width)
+    dd = np.hypot(px[:, None] - bx[ci], py[:, None] - by[ci]) - np.maximum(bd[ci] - offset, 0)
+    dd = np.maximum(dd, 0.0)
+    dd[~valid] = np.inf
+    j = dd.argmin(axis=1)
+    rows = np.arange(sp.size)
+    best = cand[rows, j]
+    dbest = dd[rows, j]
+    reach = offset + 3.0 + 0.25 * bd[np.maximum(best, 0)]
+    n_keep = int(keep_old.sum())
+    out[sp] = np.where((best >= 0) & (dbest <= reach), n_keep + 1 + best, 0)
+    return out
+
+
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -581,10 +639,14 @@ def segment_grains(
         if split.any():
             use = split[owner]
             keep_old = ~split[1:]
-            kx = np.concatenate([kx[keep_old], bx[use]])
-            ky = np.concatenate([ky[keep_old], by[use]])
-            kd = np.concatenate([kd[keep_old], bd[use]])
-            lw = label(kx, ky, kd)
+            bxs, bys, bds, bown = bx[use], by[use], bd[use], owner[use]
+            if method == "seeded":
+                lw = _relabel_split(lw, where, n.shape[1], split, keep_old, bxs, bys, bds, bown)
+            kx = np.concatenate([kx[keep_old], bxs])
+            ky = np.concatenate([ky[keep_old], bys])
+            kd = np.concatenate([kd[keep_old], bds])
+            if method != "seeded":
+                lw = label(kx, ky, kd)
     nl = len(kx)
     # per-grain sums over the labelled pixels only (compressed arrays: fast)
     sel = lw > 0

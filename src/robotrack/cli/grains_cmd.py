@@ -174,8 +174,8 @@ def run_grains(
         origin of the map). Default: yes, unless ``plane_mm`` is given and not 0 (the robot
         is only in the sheet in its own plane) or ``follow_track`` gives it.
     workers : int
-        Frames segmented at once by a thread pool (1: in this thread). The outputs do not
-        depend on it.
+        Frames segmented at once by a pool of worker processes (1: in this process). The
+        outputs do not depend on it.
 
     Returns
     -------
@@ -470,10 +470,21 @@ def run_grains(
         return summary
 
 
+def _segment_slim(frame: np.ndarray, ppm: float, seg_kw: dict[str, Any]):
+    """Segment one frame in a worker process and return what the stage uses (grains and
+    masks; the normalised image and per-pixel extras are not sent back)."""
+    from .. import grains as G
+
+    seg = G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
+    seg.normalised = np.zeros((0, 0), np.float32)
+    seg.extra = {}
+    return seg
+
+
 def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
     """Yield ``(index, frame, segmentation)`` in order; with ``workers > 1`` the frames are
-    segmented by a thread pool (OpenCV and most NumPy work release the GIL) with at most
-    ``2 * workers`` frames in flight, so memory does not grow with the recording."""
+    segmented by a pool of worker processes (spawned: safe with OpenCV's threads), with at
+    most ``2 * workers`` frames in flight, so memory does not grow with the recording."""
     from .. import grains as G
 
     def check(i, frame):
@@ -487,16 +498,20 @@ def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
             frame = check(i, frame)
             yield i, frame, G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
         return
+    import multiprocessing as mp
     from collections import deque
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor
 
-    with ThreadPoolExecutor(max_workers=workers) as pool:
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         pending: deque = deque()
         for i, frame in enumerate(frames):
             frame = check(i, frame)
-            pending.append(
-                (i, frame, pool.submit(G.segment_grains, frame, px_per_mm=ppm, **seg_kw))
-            )
+            if i == 0:  # in this process: the polarity check needs all of it
+                yield i, frame, G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
+                continue
+            fut = pool.submit(_segment_slim, frame, ppm, seg_kw)
+            pending.append((i, frame, fut))
             if len(pending) >= 2 * workers:
                 j, f, fut = pending.popleft()
                 yield j, f, fut.result()
@@ -656,7 +671,7 @@ def _floats(n: int):
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
-    help="Frames segmented in parallel (threads).",
+    help="Frames segmented in parallel (worker processes).",
 )
 def command(
     recording: str,
