@@ -244,7 +244,8 @@ def test_parallel_chunks_match_the_serial_pass():
     kw = dict(n_frames=100, fps=100.0, px_per_mm=6.0, width=280, height=140, f_hz=7.0,
               amplitude_mm=3.0, speed_mm_s=8.0, heading_deg=170.0, noise=3.0,
               motion_blur=False, seed=21)  # fmt: skip
-    frames = render_robot(**kw).array()
+    clip = render_robot(**kw).array()
+    frames = np.concatenate([clip, clip[::-1], clip])  # 300 continuous frames
     serial = tracking.track(frames, px_per_mm=6.0)
     parallel = tracking.track(frames, px_per_mm=6.0, workers=2)
     assert parallel.info["workers"] == 2 and serial.info["workers"] == 1

@@ -340,8 +340,9 @@ def track(
         flagged ``bad_length``.
     workers : int
         Processes: the recording is cut into this many contiguous chunks tracked in
-        parallel (each reopens the file, or shares an in-memory array by fork) and joined
-        by continuity; 1 = a single streaming pass.
+        parallel (spawned processes; each reopens the file, or receives its chunk of an
+        in-memory array) and joined by continuity; 1 = a single streaming pass. Used only
+        when every chunk has at least 150 frames (process start-up is ~1 s).
     allow_border : bool
         Measure the centerline even when the silhouette touches the frame's edge (e.g. an
         animal whose snout is cut by the frame); such frames keep the flag
@@ -376,7 +377,7 @@ def track(
     )  # fmt: skip
     workers = max(1, int(workers))
     source = _source(frames)
-    if workers > 1 and n >= 50 * workers and source is not None:
+    if workers > 1 and n >= 150 * workers and source is not None:
         pts, lengths, flags, votes, chains, n_chains, thresholds = _track_parallel(
             frames, source, background, tracker_kw, n, workers
         )
@@ -416,7 +417,7 @@ def track(
         "median_length_px": med,
         "n_interpolated": int(n_interp),
         "blur_sigma_px": _blur_sigma(body_diameter_mm * px_per_mm),
-        "workers": workers if source is not None and n >= 50 * workers else 1,
+        "workers": workers if source is not None and n >= 150 * workers else 1,
     }
     return TrackResult(pts, tracked, flags, lengths, background, info)
 
@@ -443,19 +444,13 @@ def _run_chunk(tracker: _Tracker, frames, a: int, b: int):
     return pts, lengths, flags, votes, chains
 
 
-_SHARED: dict[str, Any] = {}
-
-
 def _source(frames) -> tuple[str, Any] | None:
-    """How a worker process gets the frames: reopen a file, or an array shared by fork."""
+    """How a worker process gets the frames: reopen the file, or a pickled array chunk."""
     path = getattr(frames, "path", None)
     if path is not None and hasattr(frames, "fps"):
         return ("path", (str(path), getattr(frames, "fps", None)))
     if isinstance(frames, np.ndarray):
-        import multiprocessing as mp
-
-        if "fork" in mp.get_all_start_methods():
-            return ("shared", None)
+        return ("array", None)
     return None
 
 
@@ -470,8 +465,8 @@ def _chunk_worker(args):
         path, fps = source
         with open_recording(path, fps=fps) as rec:
             out = _run_chunk(tracker, rec, a, b)
-    else:
-        out = _run_chunk(tracker, _SHARED["frames"], a, b)
+    else:  # the chunk itself was sent
+        out = _run_chunk(tracker, source, 0, len(source))
     return (*out, tracker.chain + 1)
 
 
@@ -487,16 +482,15 @@ def _track_parallel(frames, source, background, tracker_kw, n, workers):
         if probe.thresholds is not None:
             break
     bounds = np.linspace(0, n, workers + 1).round().astype(int)
-    jobs = [(src, kind, int(bounds[j]), int(bounds[j + 1]), background, tracker_kw,
-             probe.thresholds) for j in range(workers)]  # fmt: skip
-    ctx = mp.get_context("fork") if kind == "shared" else None
-    if kind == "shared":
-        _SHARED["frames"] = frames
-    try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-            parts = list(ex.map(_chunk_worker, jobs))
-    finally:
-        _SHARED.pop("frames", None)
+    jobs = []
+    for j in range(workers):
+        a, b = int(bounds[j]), int(bounds[j + 1])
+        chunk = src if kind == "path" else np.asarray(frames[a:b])
+        jobs.append((chunk, kind, a, b, background, tracker_kw, probe.thresholds))
+    # "spawn": forking a process that runs OpenCV / reader threads can deadlock
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        parts = list(ex.map(_chunk_worker, jobs))
     pts = np.concatenate([p[0] for p in parts])
     lengths = np.concatenate([p[1] for p in parts])
     flags = [f for p in parts for f in p[2]]

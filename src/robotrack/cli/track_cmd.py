@@ -398,7 +398,7 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
               "end nearer that side of the image.")  # fmt: skip
 @click.option("--max-interpolated-frames", type=int, default=None,
               help="Longest gap of failed frames filled by interpolation.")  # fmt: skip
-@click.option("--workers", type=int, default=0, show_default=True,
+@click.option("--workers", type=int, default=1, show_default=True,
               help="Processes tracking chunks of the recording in parallel "
               "(0 = one per core, at most 4).")  # fmt: skip
 @click.option("--allow-border", is_flag=True,
