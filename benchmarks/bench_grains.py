@@ -7,7 +7,11 @@ Prints three tables:
    reference render), against the bounds of issue 4;
 2. peer: robotrack against ``trackpy.locate`` on the same renders, counts and frames/s side
    by side (trackpy gets the best of several feature diameters, chosen with the truth);
-3. speed on 1024 x 512 frames with about 2000 grains, one process and two processes.
+3. accuracy against px/mm (8, 10, 12, 20) on our renderer and on the cross-check
+   engineer's independent renderer (``benchmarks/xcheck/render.py``: textured beads with
+   bright rims and dim edges, angled striations; imported, not edited);
+4. speed on 1024 x 512 frames with about 2000 grains, one process and two processes, and the
+   whole stage with one and two worker processes.
 
 Run: ``.venv/bin/python benchmarks/bench_grains.py`` (needs the ``bench`` extra for trackpy).
 """
@@ -143,31 +147,82 @@ def accuracy_and_peer() -> None:
               f"{dtt / dt:.1f}x |")  # fmt: skip
 
 
-def resolution_sweep() -> None:
-    """Count and area-fraction errors at lower scales (smaller grains in pixels)."""
-    print("\n## Resolution: count / area-fraction error against px/mm (phi 0.4 and 0.6, "
-          "2 renders each, 800x480 px)")  # fmt: skip
-    print("| px/mm | grain radius px | phi | n true | n found | count err % | af err |")
-    print("|---|---|---|---|---|---|---|")
-    for ppm in (8.0, 10.0, 12.0, 16.0):
-        for phi in (0.4, 0.6):
-            nt = nd = 0
-            aerr = 0.0
-            for seed in SEEDS:
-                res = render_grains(n_frames=1, phi=phi, px_per_mm=ppm, width=W, height=H,
-                                    seed=seed, robot=False, burrow=False)  # fmt: skip
-                frame = next(iter(res.frames()))
-                box = (INSET, INSET, W / ppm - INSET, H / ppm - INSET)
-                t = truth_in_box(res.truth["frames"][0], box, px_per_mm=ppm, shape=(H, W))
-                seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN,
-                                       max_radius_mm=RMAX)  # fmt: skip
-                b = G.Box.from_corners(*box)
-                m = G.box_measure(seg, b.pixel_mask(frame.shape, ppm), b, px_per_mm=ppm)
-                nt += t["n_grains"]
-                nd += m["n_grains"]
-                aerr = max(aerr, abs(m["area_fraction"] - t["area_fraction"]))
-            print(f"| {ppm:g} | {0.15 * ppm:.1f}-{1.0 * ppm:.1f} | {phi} | {nt} | {nd} | "
-                  f"{100 * (nd - nt) / nt:+.2f} | {aerr:.4f} |")  # fmt: skip
+def _xcheck():
+    """The cross-check engineer's independent renderer (benchmarks/xcheck/render.py), used
+    as it is (not edited here)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from xcheck import render as xr
+
+    return xr
+
+
+def _ours_case(phi, ppm, seed, n_frames=2):
+    w, h = min(1024, int(66.7 * ppm)), min(512, int(40 * ppm))
+    res = render_grains(n_frames=n_frames, phi=phi, px_per_mm=ppm, width=w, height=h,
+                        seed=seed, robot=False, burrow=False)  # fmt: skip
+    box = (1.0, 1.0, w / ppm - 1.0, h / ppm - 1.0)
+    tr = [truth_in_box(res.truth["frames"][i], box, px_per_mm=ppm, shape=(h, w))
+          for i in range(n_frames)]  # fmt: skip
+    truth = [(t["n_grains"], t["medium_area_mm2"], t["area_fraction"]) for t in tr]
+    return list(res.array()), truth, box
+
+
+def _xcheck_case(phi, ppm, seed, n_frames=3):
+    xr = _xcheck()
+    case = xr.GrainCase(f"b{phi}_{ppm}", phi=phi, px_per_mm=ppm, seed=seed,
+                        width=int(51.2 * ppm), height=int(38.4 * ppm), n_frames=n_frames)  # fmt: skip
+    frames, discs = xr.render_grains(case)
+    w_mm, h_mm = case.width / ppm, case.height / ppm
+    box = (1.0, 1.0, w_mm - 1.0, h_mm - 1.0)  # as bench_crosscheck.py: frame inset by 1 mm
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    tr = [xr.grain_truth(d, w_mm, h_mm, roi=box) for d in discs]
+    return frames, [(t["n_grains"], area, t["area_fraction"]) for t in tr], box
+
+
+def _measure_frames(frames, ppm, box):
+    b = G.Box.from_corners(*box)
+    out = []
+    for f in frames:
+        seg = G.segment_grains(f, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        out.append((G.box_measure(seg, b.pixel_mask(f.shape, ppm), b, px_per_mm=ppm), seg))
+    return out
+
+
+def renderer_sweep(name: str, make, scales, phis=(0.2, 0.4, 0.6)) -> None:
+    """Count, area-fraction and phi/phi_o errors against px/mm on one renderer; the
+    reference is a separate phi = 0.6 render at the same scale."""
+    print(f"\n## Accuracy on the {name} renderer: count / area fraction / phi/phi_o against "
+          "px/mm (box = frame inset by 1 mm; reference: a separate phi=0.6 render)")  # fmt: skip
+    print("| px/mm | phi | median r px | warned | n true | n found | count err % | af true | "
+          "af found | af err | phi/phi_o true | found | ratio err % | bounds |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for ppm in scales:
+        rf, rt, rbox = make(0.6, ppm, 900 + ppm)
+        rm = _measure_frames(rf, ppm, rbox)
+        d_ref_det = G.reference_density([m for m, _ in rm])[0]
+        d_ref_true = sum(t[0] for t in rt) / sum(t[1] for t in rt)
+        for phi in phis:
+            frames, truth, box = make(phi, ppm, int(100 + 10 * phi + ppm))
+            ms = _measure_frames(frames, ppm, box)
+            nt = sum(t[0] for t in truth)
+            nd = sum(m["n_grains"] for m, _ in ms)
+            at = sum(t[1] for t in truth)
+            ad = sum(m["medium_area_mm2"] for m, _ in ms)
+            af_t = np.mean([t[2] for t in truth])
+            af_d = np.mean([m["area_fraction"] for m, _ in ms])
+            aerr = max(abs(m["area_fraction"] - t[2]) for (m, _), t in zip(ms, truth))
+            rt_ = (nt / at) / d_ref_true
+            rd = (nd / ad) / d_ref_det
+            cerr, rerr = (nd - nt) / nt, rd / rt_ - 1
+            ok = abs(cerr) <= COUNT_BOUND and aerr <= AF_BOUND and abs(rerr) <= RATIO_BOUND
+            rmed = float(np.median(np.concatenate([s.grains["r_px"].to_numpy() for _, s in ms])))
+            warned = "yes" if rmed < G.MIN_RESOLVED_RADIUS_PX else "no"
+            print(f"| {ppm:g} | {phi} | {rmed:.1f} | {warned} | {nt} | {nd} | {100 * cerr:+.1f} | "
+                  f"{af_t:.3f} | {af_d:.3f} | {aerr:.3f} | {rt_:.3f} | {rd:.3f} | "
+                  f"{100 * rerr:+.1f} | {'ok' if ok else 'FAIL'} |", flush=True)  # fmt: skip
 
 
 _SPEED_FRAMES = None
@@ -245,7 +300,40 @@ def speed() -> None:
         pass
 
 
+def stage_speed() -> None:
+    """The whole stage (run_grains) over a recording, one and two worker processes."""
+    import resource
+    import tempfile
+
+    from robotrack.cli.grains_cmd import run_grains
+
+    def cpu():
+        a = resource.getrusage(resource.RUSAGE_SELF)
+        b = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+    res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512, seed=9,
+                        robot=False, burrow=False)  # fmt: skip
+    frames = np.concatenate([res.array()] * 20)
+    print(f"\n## Whole stage (run_grains, {len(frames)} frames of 1024x512, no figures), "
+          "CPU includes worker start-up")  # fmt: skip
+    print("| workers | wall frames/s | CPU ms/frame (all processes) | frames/s on idle cores | "
+          "load average |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    for w in (1, 2):
+        with tempfile.TemporaryDirectory() as d:
+            t, c = time.perf_counter(), cpu()
+            run_grains(frames, d, px_per_mm=10.0, fps=50.0, figures=False, workers=w,
+                       robot=False)  # fmt: skip
+            dt, dc = time.perf_counter() - t, cpu() - c
+        n = len(frames)
+        print(f"| {w} | {n / dt:.1f} | {1000 * dc / n:.0f} | {w * n / dc:.1f} | "
+              f"{os.getloadavg()[0]:.1f} |")  # fmt: skip
+
+
 if __name__ == "__main__":
     accuracy_and_peer()
-    resolution_sweep()
+    renderer_sweep("robotrack (synth.grains)", _ours_case, (8, 10, 12, 20))
+    renderer_sweep("cross-check (benchmarks/xcheck)", _xcheck_case, (8, 10, 12, 20))
     speed()
+    stage_speed()

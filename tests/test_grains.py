@@ -300,10 +300,14 @@ def test_worker_processes_give_the_same_outputs(tmp_path):
 
 def test_warns_when_grains_are_too_small_to_split(tmp_path):
     coarse = _render(0.5, 42, px_per_mm=5.0, n_frames=1, height=200)
-    fine = _render(0.5, 42, n_frames=1, height=200)
+    fine = _render(0.5, 42, px_per_mm=16.0, n_frames=1, height=200)
     s_coarse = run_grains(coarse.array(), tmp_path / "c", px_per_mm=5.0, fps=10.0,
                           figures=False)  # fmt: skip
-    s_fine = run_grains(fine.array(), tmp_path / "f", px_per_mm=PPM, fps=10.0, figures=False)
+    s_fine = run_grains(fine.array(), tmp_path / "f", px_per_mm=16.0, fps=10.0, figures=False)
     assert s_coarse["median_radius_px"] < G.MIN_RESOLVED_RADIUS_PX
     assert "px/mm" in s_coarse["warning"]
     assert s_fine["warning"] is None
+    import json
+
+    sidecar = json.loads((tmp_path / "c" / "run.json").read_text())
+    assert sidecar["results"]["warning"] == s_coarse["warning"]

@@ -121,9 +121,10 @@ SUMMARY_COLUMNS = [
 
 
 #: Median grain radius (pixels) below which the count is not reliable and the stage warns:
-#: touching grains of a few pixels are fused by the blur. Benchmarks on two independent
-#: renderers: counts within 2 % at a median radius of 7 px and more, 3-8 % low at 5-6 px.
-MIN_RESOLVED_RADIUS_PX = 6.5
+#: touching small grains are fused by the blur. Benchmarks on two independent renderers
+#: (benchmarks/bench_grains.py): counts within 2 % at a median radius of 8 px and more;
+#: 3-16 % low at 4.5-6.7 px on textured beads; our plain discs still pass at 7 px.
+MIN_RESOLVED_RADIUS_PX = 7.5
 
 #: Smallest equivalent radius that can be measured at all, pixels (a disc of 1.8 px radius
 #: covers about 10 pixels; anything smaller is noise, dust or a glint).
