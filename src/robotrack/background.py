@@ -95,7 +95,8 @@ def estimate_background(
         stack = stack[None]
     if stack.ndim != 3 or stack.shape[0] == 0:
         raise ValueError("frames must be a non-empty (k, h, w) stack")
-    stack = stack.astype(np.float32, copy=False)
+    if not np.issubdtype(stack.dtype, np.integer):
+        stack = stack.astype(np.float32, copy=False)
     k = stack.shape[0]
     # Per-pixel high percentile (np.partition: linear time).
     q = int(np.clip(round(percentile / 100.0 * (k - 1)), 0, k - 1))
@@ -105,11 +106,13 @@ def estimate_background(
         temporal = np.ascontiguousarray(part[q], dtype=np.float32)
         # a high percentile of noisy frames is biased up by ~z_q sigma: remove the typical
         # (median over pixels) ratio of the percentile to the per-pixel median
-        ratio = float(np.median(temporal[::2, ::2] / np.maximum(part[q50][::2, ::2], 1e-3)))
+        med = part[q50][::2, ::2].astype(np.float32)
+        ratio = float(np.median(temporal[::2, ::2] / np.maximum(med, 1e-3)))
         if np.isfinite(ratio) and 1.0 <= ratio < 1.5:
             temporal /= np.float32(ratio)
     else:
         temporal = np.ascontiguousarray(stack[-1] if k == 1 else stack.max(axis=0), np.float32)
+    temporal = temporal.astype(np.float32, copy=False)
     if method == "temporal":
         return np.maximum(temporal, 1e-3)
     size = int(fill_size_px) | 1

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from scipy.optimize import minimize_scalar
-from scipy.signal import lombscargle
 
 __all__ = ["METRICS", "dominant_frequency", "frame_table", "run_kinematics"]
 
@@ -115,6 +114,22 @@ def _ls_rss(t: np.ndarray, y: np.ndarray, f: float) -> float:
     return float(r @ r)
 
 
+def _lomb_scargle(t: np.ndarray, y: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Classical Lomb-Scargle periodogram (unnormalised), vectorised in chunks."""
+    out = np.empty(omega.size)
+    for a in range(0, omega.size, 256):
+        w = omega[a : a + 256, None]
+        tau = np.arctan2(np.sin(2 * w * t).sum(axis=1), np.cos(2 * w * t).sum(axis=1)) / (
+            2 * w[:, 0]
+        )
+        arg = w * (t[None, :] - tau[:, None])
+        c, s = np.cos(arg), np.sin(arg)
+        yc, ys = c @ y, s @ y
+        cc, ss = (c * c).sum(axis=1), (s * s).sum(axis=1)
+        out[a : a + 256] = 0.5 * (yc**2 / np.maximum(cc, 1e-12) + ys**2 / np.maximum(ss, 1e-12))
+    return out
+
+
 def dominant_frequency(
     t: np.ndarray, y: np.ndarray, *, f_min: float | None = None, f_max: float | None = None
 ) -> float:
@@ -153,7 +168,7 @@ def dominant_frequency(
         return float("nan")
     n_grid = int(np.clip(10 * (f_hi - f_lo) * span, 200, 20000))
     freqs = np.linspace(f_lo, f_hi, n_grid)
-    power = lombscargle(tc, yd - yd.mean(), 2 * np.pi * freqs)
+    power = _lomb_scargle(tc, yd - yd.mean(), 2 * np.pi * freqs)
     j = int(np.argmax(power))
     step = freqs[1] - freqs[0]
     lo, hi = max(freqs[j] - 2 * step, f_lo), min(freqs[j] + 2 * step, f_hi)

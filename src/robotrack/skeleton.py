@@ -27,7 +27,6 @@ from functools import lru_cache
 import cv2
 import numpy as np
 from scipy.ndimage import convolve1d, maximum_filter1d
-from scipy.signal import savgol_coeffs
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from skimage.morphology import skeletonize
@@ -201,10 +200,10 @@ def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def _savgol_parts(window: int, order: int) -> tuple[np.ndarray, np.ndarray]:
     """Savitzky-Golay interior kernel and the hat matrix of the polynomial fit to a window
     (used for the half-windows at both ends, like ``mode="interp"``)."""
-    kernel = savgol_coeffs(window, order, use="conv")
     u = np.arange(window, dtype=float) - (window - 1) / 2
     v = np.vander(u, order + 1)
     hat = v @ np.linalg.pinv(v)
+    kernel = hat[window // 2][::-1].copy()  # convolution kernel of the centre value
     return kernel, hat
 
 

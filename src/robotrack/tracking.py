@@ -94,7 +94,7 @@ def _gauss(img: np.ndarray, sigma: float) -> np.ndarray:
 
 def _load_background(frames: Sequence[np.ndarray], n_samples: int, fill_px: int) -> np.ndarray:
     idx = _bg.sample_indices(len(frames), n_samples=n_samples)
-    stack = np.stack([np.asarray(frames[int(i)], dtype=np.float32) for i in idx])
+    stack = np.stack([np.asarray(frames[int(i)]) for i in idx])  # native dtype: faster sort
     return _bg.estimate_background(stack, method="auto", fill_size_px=fill_px)
 
 
