@@ -295,6 +295,9 @@ _TEXTURE_MIN_PX = 4.0
 #: Least level of a texture hole's darkest pixel, as a fraction of the brightest level at
 #: its edge (gaps between touching blurred grains drop lower).
 _TEXTURE_DEPTH = 0.6
+#: A region whose core is this many times its inscribed disc may have small grains fused to
+#: its side.
+_BUMP_RATIO = 1.08
 #: Least LoG scale radius of a blob in a fused region, as a fraction of the region's
 #: inscribed radius.
 _BLOB_MIN_SCALE = 0.5
@@ -306,7 +309,7 @@ def _log_blobs(
     """Bright blobs in ``region``: maxima over space and scale of the scale-normalised
     Laplacian of Gaussian (sigma = r / sqrt(2) for radii r from ``r_min_px`` to
     ``r_max_px``). Returns x, y (pixels), a radius for the seeds and the blob's scale
-    radius (pixels)."""
+    radius (pixels) and its strength (the normalised LoG response)."""
     radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
     best = np.full(n.shape, -np.inf, np.float32)
     scale = np.zeros(n.shape, np.float32)
@@ -315,7 +318,7 @@ def _log_blobs(
     rows = np.flatnonzero(region.any(axis=1))
     cols = np.flatnonzero(region.any(axis=0))
     if rows.size == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
     pad = int(math.ceil(3 * radii[-1] / math.sqrt(2.0)))
     h, w = n.shape
     ya, yb = max(0, rows[0] - pad), min(h, rows[-1] + 1 + pad)
@@ -336,11 +339,11 @@ def _log_blobs(
     peak = (best >= cv2.dilate(best, _ellipse(2))) & region & (best > 0.15)
     py, px = np.nonzero(peak)
     if len(px) == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
     rr = scale[py, px].astype(float)
     strength = best[py, px].astype(float)
     order = np.argsort(-strength)
-    px, py, rr = px[order], py[order], rr[order]
+    px, py, rr, strength = px[order], py[order], rr[order], strength[order]
     keep = np.ones(len(px), bool)
     tree = cKDTree(np.column_stack([px, py]))
     rmax_found = float(rr.max())
@@ -351,9 +354,9 @@ def _log_blobs(
             # two grains' centres are at least the sum of their radii apart
             if j > i and math.hypot(px[j] - px[i], py[j] - py[i]) < 0.8 * (rr[i] + rr[j]):
                 keep[j] = False
-    px, py, rr = px[keep], py[keep], rr[keep]
+    px, py, rr, strength = px[keep], py[keep], rr[keep], strength[keep]
     d = np.minimum(rr, dist[py, px].astype(float))
-    return px.astype(float), py.astype(float), d, rr
+    return px.astype(float), py.astype(float), d, rr, strength
 
 
 def _box_means(img: np.ndarray, xi: np.ndarray, yi: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -617,30 +620,49 @@ def segment_grains(
     mxi = np.clip(np.rint(kx).astype(np.intp), 0, n.shape[1] - 1)
     myi = np.clip(np.rint(ky).astype(np.intp), 0, n.shape[0] - 1)
     dk = np.maximum(kd, cv2.dilate(dclosed, _ellipse(1))[myi, mxi])
-    fused = core_area > _FUSED_RATIO * np.pi * np.maximum(dk, 1.0) ** 2
-    if np.any(fused):
-        fused_ids = np.concatenate([[False], fused])
+    disc_area = np.pi * np.maximum(dk, 1.0) ** 2
+    fused = core_area > _FUSED_RATIO * disc_area
+    # a region a little larger than its inscribed disc may be a grain with a small one
+    # fused to its side
+    bumpy = core_area > _BUMP_RATIO * disc_area
+    if np.any(bumpy):
+        fused_ids = np.concatenate([[False], bumpy])
         fused_px = np.zeros(n.size, bool)
         fused_px[where[fused_ids[lw]]] = True
         fused_px = fused_px.reshape(n.shape)
-        bx, by, bd, br_ = _log_blobs(n, fused_px, dist, r_min_px, float(kd.max()))
+        bx, by, bd, br_, _strength = _log_blobs(n, fused_px, dist, r_min_px, float(kd.max()))
         # blur fuses touching grains only when they are a few pixels across; larger blobs
-        # inside a region are its texture or striations, not grains
-        # (and a grain fused with its neighbours is about as large as the region's inscribed
-        # disc, which is one of them: blobs far smaller than that are texture too)
+        # inside a region are its texture or striations, not grains. A blob is a grain when
+        # it is about as large as the region's inscribed disc (fused grains of one size),
+        # or when it is too small to be texture (under _TEXTURE_MIN_PX: the blur smooths
+        # texture that fine away) and lies outside that disc (a small grain fused to a
+        # larger one's side); a small blob inside a larger grain's disc is its texture.
         lab_full = np.zeros(n.size, np.int32)
         lab_full[where] = lw
         owner = lab_full.reshape(n.shape)[by.astype(np.intp), bx.astype(np.intp)]
-        dk_owner = np.concatenate([[0.0], dk])[owner]
-        small_blob = (br_ <= _FUSED_MAX_PX) & (br_ >= _BLOB_MIN_SCALE * dk_owner)
-        bx, by, bd, owner = bx[small_blob], by[small_blob], bd[small_blob], owner[small_blob]
-        per = np.bincount(owner, minlength=len(kx) + 1)
-        split = np.zeros(len(kx) + 1, bool)
-        split[1:] = fused & (per[1:] >= 2)  # replace a region's marker only by 2+ blobs
+        dk0 = np.concatenate([[0.0], dk])
+        sep = np.hypot(
+            bx - np.concatenate([[0.0], kx])[owner], by - np.concatenate([[0.0], ky])[owner]
+        )
+        small = br_ <= _FUSED_MAX_PX
+        comparable = small & (br_ >= _BLOB_MIN_SCALE * dk0[owner])
+        outside = small & (br_ < _TEXTURE_MIN_PX) & (sep >= dk0[owner] + 0.8 * br_)
+        n_comp = np.bincount(owner[comparable], minlength=len(kx) + 1)
+        n_out = np.bincount(owner[outside], minlength=len(kx) + 1)
+        replace = np.zeros(len(kx) + 1, bool)
+        replace[1:] = fused & (n_comp[1:] >= 2)  # a region of fused grains of one size
+        add = np.zeros(len(kx) + 1, bool)
+        add[1:] = bumpy & ~replace[1:] & (n_out[1:] >= 1)  # small grains beside a large one
+        use = (replace[owner] & (comparable | outside)) | (add[owner] & outside)
+        split = replace | add
         if split.any():
-            use = split[owner]
+            # a region that gains grains keeps its own marker, as one of its blobs
+            aid = np.flatnonzero(add[1:])
+            bxs = np.concatenate([bx[use], kx[aid]])
+            bys = np.concatenate([by[use], ky[aid]])
+            bds = np.concatenate([bd[use], kd[aid]])
+            bown = np.concatenate([owner[use], aid + 1])
             keep_old = ~split[1:]
-            bxs, bys, bds, bown = bx[use], by[use], bd[use], owner[use]
             if method == "seeded":
                 lw = _relabel_split(lw, where, n.shape[1], split, keep_old, bxs, bys, bds, bown)
             kx = np.concatenate([kx[keep_old], bxs])
