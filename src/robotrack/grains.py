@@ -305,7 +305,7 @@ _BLOB_MIN_SCALE = 0.5
 
 def _log_blobs(
     n: np.ndarray, region: np.ndarray, dist: np.ndarray, r_min_px: float, r_max_px: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Bright blobs in ``region``: maxima over space and scale of the scale-normalised
     Laplacian of Gaussian (sigma = r / sqrt(2) for radii r from ``r_min_px`` to
     ``r_max_px``). Returns x, y (pixels), a radius for the seeds and the blob's scale
