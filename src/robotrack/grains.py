@@ -10,11 +10,15 @@ for dark grains on a bright one):
    (a large-scale dilation), so the sheet's fall-off and slow brightness changes cancel.
 2. **Segmentation.** A global Otsu threshold of the normalised image (clipped to a sane
    range) gives the core mask; a lower threshold gives the grains' full extent.
-3. **Splitting touching grains.** Markers are the local maxima of the core mask's Euclidean
-   distance transform (OpenCV); two maxima are merged when the distance transform does not
-   drop between them (an elongated grain or a noisy edge, not two grains). The extent mask
-   is divided among the markers by a watershed of its distance transform
-   (``skimage.segmentation.watershed``).
+3. **Splitting touching grains.** Holes of the core mask that stay above 0.6 of the level
+   at their edge (in grains of 4 px or more) are the grain's texture and are filled.
+   Markers are the local maxima of the core mask's Euclidean distance transform (OpenCV);
+   two maxima are merged when the distance transform does not drop between them (an
+   elongated grain or a noisy edge, not two grains). The extent mask is divided among the
+   markers by the nearest seed disc (an additively weighted Voronoi diagram, OpenCV) or a
+   watershed (``skimage.segmentation.watershed``). Regions larger than their inscribed
+   disc (small grains fused by the blur) are re-seeded by scale-space (LoG) blobs, with the
+   marker scale tied to the region's inscribed radius so that texture seeds nothing.
 4. **Per grain.** Each grain's own plateau level is measured in its core, and the grain is
    the part of its region above half that level (so bright and dim grains, and blurred
    edges, are measured alike: the half-level contour of a blurred edge lies on the edge).
@@ -646,7 +650,11 @@ def segment_grains(
         )
         small = br_ <= _FUSED_MAX_PX
         comparable = small & (br_ >= _BLOB_MIN_SCALE * dk0[owner])
-        outside = small & (br_ < _TEXTURE_MIN_PX) & (sep >= dk0[owner] + 0.8 * br_)
+        # (outside the disc of the region's own area too: a rim or notch of a large
+        # textured grain makes its inscribed disc smaller than the grain)
+        r_eq0 = np.concatenate([[0.0], np.sqrt(core_area / np.pi)])
+        reach = np.maximum(dk0[owner], r_eq0[owner])
+        outside = small & (br_ < _TEXTURE_MIN_PX) & (sep >= reach + 0.5 * br_)
         n_comp = np.bincount(owner[comparable], minlength=len(kx) + 1)
         n_out = np.bincount(owner[outside], minlength=len(kx) + 1)
         replace = np.zeros(len(kx) + 1, bool)
