@@ -102,6 +102,11 @@ DIAG_CASES = [
                  wavenumber_per_L=1.0, rigid_share=0.05, exposure_s=0.0, seed=7),
     xr.RobotCase("d04_tau075_s2", 6, 4.0, 15.0, 200, 8, 100, 2, ".mp4", n_cycles=4,
                  wavenumber_per_L=0.8, rigid_share=0.15, body_transmission=0.75, seed=4),
+    xr.RobotCase("d07_s2_curvedtip", 12, 2.0, 30.0, 180, 10, 200, 2, ".mp4", n_cycles=6,
+                 wavenumber_per_L=1.0, rigid_share=0.05, free_tail=False, seed=7),
+    xr.RobotCase("d12_curvedtip", 16, 1.2, 20.0, 160, 7, 160, 7, ".mp4", n_cycles=8,
+                 wavenumber_per_L=1.1, rigid_share=0.05, body_transmission=0.8,
+                 bead_texture=True, free_tail=False, seed=12),
     xr.RobotCase("d_turn20", 6, 4.0, 20.0, 45, 8, 100, 4, ".mp4", n_cycles=6,
                  wavenumber_per_L=0.8, rigid_share=0.15, turn_deg_s=20.0, seed=21),
     xr.RobotCase("d_turn40", 5, 5.0, 15.0, 250, 10, 100, 4, ".mp4", n_cycles=5,
@@ -120,13 +125,24 @@ GRAIN_CASES = [
         height=int(38.4 * k),
     )
     for i, (phi, k) in enumerate([(p, k) for k in (10, 20) for p in (0.2, 0.4, 0.6)])
-]
-GRAIN_REFS = {
-    k: xr.GrainCase(
-        f"g_ref_k{k}", phi=0.6, px_per_mm=k, seed=900 + k, width=int(51.2 * k), height=int(38.4 * k)
+] + [  # the same beds with sharp bead edges (no dark seam where beads touch)
+    xr.GrainCase(
+        f"g_phi{phi:.1f}_k{k}_sharp",
+        phi=phi,
+        px_per_mm=k,
+        seed=104 if phi < 0.5 else 105,
+        width=int(51.2 * k),
+        height=int(38.4 * k),
+        edge_dark=False,
     )
     for k in (10, 20)
-}
+    for phi in (0.4, 0.6)
+]
+GRAIN_REFS = {
+    (k, edge): xr.GrainCase(f"g_ref_k{k}" + ("" if edge else "_sharp"), phi=0.6, px_per_mm=k,
+                            seed=900 + k, width=int(51.2 * k), height=int(38.4 * k), edge_dark=edge)
+    for k in (10, 20) for edge in (True, False)
+}  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
@@ -317,7 +333,9 @@ def robot_table(rows: list[dict]) -> str:
         hung = " HUNG, retried --workers 1" if r.get("hung") else ""
         cells = [f"{int(m['n_tracked'])}/{r['n_frames']}{hung}"]
         for q in ("f_Hz", "A_r_mm", "A_b_mm", "v_phi_mm_s", "U_r_mm_s"):
-            tv, mv = float(t[q]), float(m[q])
+            # A_b: the literal definition over the 50 (default) centerline points; the
+            # continuous-curve value (1-3 % lower) is in the truth details
+            tv, mv = float(t["A_b_50pt_mm" if q == "A_b_mm" else q]), float(m[q])
             if q == "U_r_mm_s" and tv == 0:
                 err = mv - tv
                 ok = bool(np.isfinite(err) and abs(err) <= U_ZERO_ABS_MM_S)
@@ -363,14 +381,14 @@ def grain_table(rows: list[dict]) -> str:
 
 def truth_notes(rows: list[dict]) -> str:
     out = [
-        "| case | A_r frame-sampled mm | A_b of 50 points mm | v_phi amplitude-weighted fit mm/s | phase-fit rms rad "
+        "| case | A_r frame-sampled mm | A_b continuous curve mm | v_phi amplitude-weighted fit mm/s | phase-fit rms rad "
         "| wavelength mm | length mm | t render s | t track s |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t = r["truth"]
         out.append(
-            f"| {r['case']} | {t['A_r_sampled_mm']:.3f} | {t['A_b_50pt_mm']:.3f} | {t['v_phi_weighted_mm_s']:.1f} "
+            f"| {r['case']} | {t['A_r_sampled_mm']:.3f} | {t['A_b_mm']:.3f} | {t['v_phi_weighted_mm_s']:.1f} "
             f"| {t['phase_fit_rms_rad']:.2f} | {t['wavelength_mm']:.1f} "
             f"| {t['length_mm']:.2f} | {r['t_render_s']:.0f} | {r['t_track_s']:.0f} |"
         )
@@ -419,11 +437,13 @@ def main(argv: list[str] | None = None) -> None:
             "\n".join([head, "", tab, "", "Truth details:", "", notes, ""])
         )
     if a.grains:
-        refs = {k: run_grain_ref(c, work) for k, c in GRAIN_REFS.items()}
+        refs = {key: run_grain_ref(c, work) for key, c in GRAIN_REFS.items()}
         cases = [c for c in GRAIN_CASES if not a.only or c.name in a.only]
         with ProcessPoolExecutor(a.j) as ex:
-            rows = list(ex.map(run_grain_case, cases, [work] * len(cases),
-                               [refs[c.px_per_mm] for c in cases]))  # fmt: skip
+            rows = list(
+                ex.map(run_grain_case, cases, [work] * len(cases),
+                       [refs[(c.px_per_mm, c.edge_dark)] for c in cases])
+            )  # fmt: skip
         (work / "grain_rows.json").write_text(json.dumps(rows, indent=1, default=float))
         tab = grain_table(rows)
         print(tab)

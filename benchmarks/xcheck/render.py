@@ -103,6 +103,8 @@ class RobotCase:
     seed: int = 0
     exposure_s: float = 0.002
     psf_sigma_px: float = 1.0
+    free_tail: bool = True  # curvature -> 0 at the tail tip (False: curved right to the tip)
+    tail_relax_mm: float = 4.0  # length over which the curvature falls to 0 at the tail
     turn_deg_s: float = 0.0  # slow turn: heading changes at this rate, the path is a circle arc
     vignette: float = 1.0  # depth scale of the vignetting (1: corner down to ~40 % of centre)
     geometry: RobotGeometry = field(default_factory=RobotGeometry)
@@ -113,7 +115,8 @@ class RobotCase:
 
     @property
     def n_frames(self) -> int:
-        return int(round(self.n_cycles * self.fps / self.f_Hz))
+        # one frame more than n_cycles periods, so the frames span exactly n_cycles whole cycles
+        return int(round(self.n_cycles * self.fps / self.f_Hz)) + 1
 
 
 def centerline(case: RobotCase, t: np.ndarray | float, n: int = 400) -> np.ndarray:
@@ -144,6 +147,8 @@ def centerline(case: RobotCase, t: np.ndarray | float, n: int = 400) -> np.ndarr
     s0 = g.magnet_along_mm
     ramp = np.clip((s - s0) / (g.neck_taper_mm + 2.0), 0, 1)
     w = np.sin(0.5 * np.pi * ramp) ** 2 * (0.7 + 0.6 * s / L)
+    if case.free_tail:  # free elastic end: no bending moment or shear, kappa = kappa' = 0 at s = L
+        w = w * np.sin(0.5 * np.pi * np.clip((L - s) / case.tail_relax_mm, 0, 1)) ** 2
     ph = case.phase0 - om * t[:, None]
     kappa = case.kappa0 * w[None, :] * np.sin(k * s[None, :] + ph)
     # tangent angle by trapezoid integration
@@ -175,7 +180,9 @@ def centerline(case: RobotCase, t: np.ndarray | float, n: int = 400) -> np.ndarr
         path = case.U_mm_s * t[:, None] * e
     else:  # circle arc of radius U / turn rate
         rr = case.U_mm_s / wt
-        path = rr * np.stack([np.sin(h0 + wt * t) - np.sin(h0), np.cos(h0) - np.cos(h0 + wt * t)], 1)
+        path = rr * np.stack(
+            [np.sin(h0 + wt * t) - np.sin(h0), np.cos(h0) - np.cos(h0 + wt * t)], 1
+        )
     c = path + sway[:, None] * nrm
     pts = np.stack([x, y], axis=-1) + c[:, None, :]
     return pts[0] if scalar else pts
@@ -278,8 +285,9 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
     A_r_s = float(np.mean(amps)) if amps else np.nan
     # A_b of the continuous curve (dense points; N-independent) and of 50 equidistant points
     # (robotrack's default sampling; the end points weigh 1/50 each, which raises it by 1-3 %)
-    A_b = float(np.mean(_tls_rms(centerline(case, tf, n=2000))))
-    A_b_50 = float(np.mean(_tls_rms(centerline(case, tf, n=50))))
+    tw = tf[: int(round(case.n_cycles * case.fps / f))]  # frames of whole cycles
+    A_b = float(np.mean(_tls_rms(centerline(case, tw, n=2000))))
+    A_b_50 = float(np.mean(_tls_rms(centerline(case, tw, n=50))))
     # phase of the lateral displacement at f against mean axial position (co-moving frame)
     ax = ((p - com[:, None, :]) @ e).mean(axis=0)
     Y = (lat * np.exp(-2j * np.pi * f * tt)[:, None]).mean(axis=0)
@@ -528,6 +536,7 @@ class GrainCase:
     seed: int = 0
     stripe_angle_deg: float = 8.0
     fps: float = 50.0
+    edge_dark: bool = True  # beads darken over the last 8 % of the radius (a seam where they touch)
 
 
 def _pack(rng, phi, Wm, Hm, margin=2.5):
@@ -621,9 +630,9 @@ def render_grains(case: GrainCase):
             q = rr / rp
             bright = rng.uniform(0.55, 1.0)
             rim_h = rng.uniform(0.0, 0.35)  # bright rim on some beads
-            prof = (1 + rim_h * np.exp(-((q - 0.88) ** 2) / 0.004)) * np.clip(
-                (1 - q) / 0.08, 0.35, 1.0
-            )  # slightly dark edge -> seam between touching beads
+            prof = 1 + rim_h * np.exp(-((q - 0.88) ** 2) / 0.004)
+            if case.edge_dark:  # slightly dark edge -> seam between touching beads
+                prof = prof * np.clip((1 - q) / 0.08, 0.35, 1.0)
             tex = 1 + 0.12 * speck[y_lo:y_hi, x_lo:x_hi] + 0.10 * streak[y_lo:y_hi, x_lo:x_hi]
             img[y_lo:y_hi, x_lo:x_hi] += cover * bright * prof * tex
         img = 35 + 190 * img * fall * stri
