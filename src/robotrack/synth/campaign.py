@@ -48,7 +48,7 @@ MANIFEST_COLUMNS = [
 ]
 
 _WIDTH, _HEIGHT, _PX_PER_MM = 480, 240, 6.0
-_LASER_WIDTH, _LASER_HEIGHT, _LASER_PX_PER_MM = 400, 200, 8.0
+_LASER_WIDTH, _LASER_HEIGHT, _LASER_PX_PER_MM = 600, 300, 12.0
 _PHI_BED = {0: 0.0, 1: 0.53}  # the paper's fitted volume fraction per bed depth
 _B_MT = 4.0
 _MAX_TRAVEL_MM = 36.0  # keep the run in the 80 x 40 mm field of view
