@@ -310,6 +310,24 @@ def run_kinematics(
     n_blocks = max(1, int(math.floor(span / block_len + 1e-9)))
     if n_cyc < k_cyc:
         block_len = span + 1.0 / fps
+    # smooth centroid track over the whole run: a low-order polynomial in time (slow turns)
+    # plus the stroke's harmonics; the swimming axis at any time is its direction of travel
+    tm, half = float(tv.mean()), max(0.5 * span, 1e-9)
+    deg_p = 3 if n_cyc >= 8 else (2 if n_cyc >= 4 else 1)
+    xs_ = np.column_stack(
+        [((tv - tm) / half) ** j for j in range(deg_p + 1)]
+        + [c for c in _design(tc, f, ks_c, trend=False).T[1:]]
+    )
+    poly = np.linalg.lstsq(xs_, com_v, rcond=None)[0][: deg_p + 1]
+
+    def _pos(t):
+        u = (np.atleast_1d(t) - tm) / half
+        return sum(poly[j][None, :] * (u**j)[:, None] for j in range(deg_p + 1))
+
+    def _vel(t):
+        u = (float(t) - tm) / half
+        return sum(j * poly[j] * u ** (j - 1) for j in range(1, deg_p + 1)) / half
+
     per = {m: [] for m in ("f", "A_r", "A_b", "lam", "U", "head", "len")}
     t0 = tv[0]
     block_id = np.full(T, -1)
@@ -328,12 +346,12 @@ def run_kinematics(
         cf, *_ = np.linalg.lstsq(xb, cb, rcond=None)
         V = cf[1]
         if advancing:
-            ex = _unit(V)
+            ex = _unit(_vel(0.5 * (a + e)))
         else:
             ex = _unit(orient[sel].sum(axis=0))
         ey = np.array([-ex[1], ex[0]])
         axes.append((ex, ey, cf[0], V, 0.5 * (a + e)))
-        track = cf[0][None, :] + tb[:, None] * V[None, :]
+        track = _pos(tv[sel])
         lat = np.einsum("tnk,k->tn", Pb - track[:, None, :], ey)
         axial = np.einsum("tnk,k->tn", Pb - cb[:, None, :], ex)
         xh = _design(tb, f, nh, trend=False)
@@ -380,6 +398,9 @@ def run_kinematics(
     h = np.asarray(per["head"])
     mc, ms = np.cos(h).mean(), np.sin(h).mean()
     summary["heading_deg"] = math.degrees(math.atan2(ms, mc))
+    if advancing:  # the chord of the smooth track (direction of travel over the run)
+        chord = (_pos(tv[-1]) - _pos(tv[0]))[0]
+        summary["heading_deg"] = math.degrees(math.atan2(chord[1], chord[0]))
     if h.size > 1:
         r = min(np.hypot(mc, ms), 1.0)
         summary["heading_deg_err"] = math.degrees(math.sqrt(max(-2 * math.log(r), 0.0)))
@@ -393,8 +414,8 @@ def run_kinematics(
             if bi >= 0 and axes[bi] is not None
             else axes[good[np.argmin(abs(centres - ti))]]
         )
-        ex, ey, c0, V, tm = ax
-        tail_lat[vidx[j]] = float((P[j, -1] - (c0 + (ti - tm) * V)) @ ey)
+        ey = ax[1]
+        tail_lat[vidx[j]] = float((P[j, -1] - _pos(ti)[0]) @ ey)
     return summary, per_frame
 
 

@@ -216,10 +216,11 @@ def _extend_end(
 ) -> np.ndarray:
     """Points continuing ``pts`` beyond its end to where darkness drops below ``level``.
 
-    The path is continued along a cubic fitted (against arc length) to its last ``back``
-    pixels, so the end's curvature and its change are kept (a straight or quadratic
-    continuation overshoots a tail that curls back: +3.7 % / +1.5 % of its lateral
-    excursion in the benchmark sweep). Returns (m, 2) points, the last one on
+    The path is continued along a quadratic fitted (against arc length) to its last
+    ``back`` pixels, so the end's curvature is kept (a straight continuation overshoots a
+    tail that curls back, +3.7 % of its lateral excursion in the benchmark sweep; a cubic
+    is better on our renders, +-0.6 %, but amplifies noise on faint, noisy tips: +9 % on
+    the independent cross-check renderer). Returns (m, 2) points, the last one on
     the boundary (sub-pixel), possibly none.
     """
     s = _arc(pts)
@@ -229,7 +230,7 @@ def _extend_end(
         sel = np.zeros(len(pts), bool)
         sel[-3:] = True
     ss = s[sel] - total
-    deg = 3 if sel.sum() >= 6 else (2 if sel.sum() >= 4 else 1)
+    deg = 2 if sel.sum() >= 5 else 1
     cx = np.polyfit(ss, pts[sel, 0], deg)
     cy = np.polyfit(ss, pts[sel, 1], deg)
     t = np.arange(0.0, reach, 0.25)
@@ -364,7 +365,7 @@ def extract_centerline(
         r_e = max(float(np.median(seg_rad[-k:])), 1.0)
         level = 0.25 * float(np.median(seg_ridge[-k:]))
         reach = 4.0 * max(r_e, float(np.max(seg_rad))) + 4.0
-        ends.append(_extend_end(dark, seg_pts, reach, level, back=4.0 * r_e + 2.0))
+        ends.append(_extend_end(dark, seg_pts, reach, level, back=3.0 * r_e + 2.0))
     curve = np.vstack([ends[0][::-1], pts, ends[1]])
     out = resample_curve(curve, n_points)
     if refine:
