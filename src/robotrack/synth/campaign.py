@@ -62,6 +62,11 @@ _STROKES = {
     (1, 6.0): (3.6, 185.0, 0.1),
     (1, 12.0): (2.6, 225.0, 0.0),
 }
+#: B sweep at f = 5 Hz in water (the paper's Fig. 3a, c, e): B (mT) -> A_r (mm); v_phi 180
+#: mm/s, rigid share 0.2. The onset lies between 1 and 2 mT (A_r 2.3 -> 2.7 mm), so the
+#: onset estimate A_on = 2.5 mm gives back mu_k ~ 0.005 as in the paper.
+_B_SWEEP_F_HZ = 5.0
+_B_SWEEP = {0.5: 1.6, 1.0: 2.3, 2.0: 2.7, 4.0: 4.8}
 
 
 def _backlit_runs() -> list[dict[str, Any]]:
@@ -78,15 +83,26 @@ def _backlit_runs() -> list[dict[str, Any]]:
         (1, 6.0, 2, -150.0, 100.0, ".mp4"),
         (1, 12.0, 1, 175.0, 100.0, ".avi"),
     ]
-    return [
-        {"h_b_cm": h, "f_Hz": f, "trial": t, "heading_deg": hd, "fps": fps, "ext": ext}
+    runs = [
+        {"h_b_cm": h, "f_Hz": f, "B_mT": _B_MT, "trial": t, "heading_deg": hd, "fps": fps,
+         "ext": ext, "stroke": _STROKES[(h, f)]}
         for h, f, t, hd, fps, ext in rows
-    ]
+    ]  # fmt: skip
+    for j, (b_mt, amp) in enumerate(_B_SWEEP.items()):
+        runs.append(
+            {"h_b_cm": 0, "f_Hz": _B_SWEEP_F_HZ, "B_mT": b_mt, "trial": 1,
+             "heading_deg": -30.0 + 70.0 * j, "fps": 50.0, "ext": ".avi",
+             "stroke": (amp, 180.0, 0.2)}
+        )  # fmt: skip
+    return runs
 
 
-def _name(h_b: float, f: float, trial: int, ext: str, *, plane: float | None = None) -> str:
+def _name(
+    h_b: float, f: float, trial: int, ext: str, *, plane: float | None = None, b_mt: float = _B_MT
+) -> str:
     fz = f"{f:g}".replace(".", "p")
-    base = f"hb{h_b:g}cm_f{fz}Hz_B{_B_MT:g}mT_t{trial}"
+    bz = f"{b_mt:g}".replace(".", "p")
+    base = f"hb{h_b:g}cm_f{fz}Hz_B{bz}mT_t{trial}"
     if plane is not None:
         base = f"laser_{base}_z{plane:g}mm"
     return base + ext
@@ -118,7 +134,7 @@ def campaign_plan(*, seed: int = 0, config: dict | None = None) -> list[dict[str
     for i, run in enumerate(_backlit_runs()):
         h_b, f = run["h_b_cm"], run["f_Hz"]
         run_seed = seed * 1000 + i
-        amp, v_phi, rigid = _STROKES[(h_b, f)]
+        amp, v_phi, rigid = run["stroke"]
         jitter = np.random.default_rng([run_seed, 17]).uniform(-0.04, 0.04, 2)
         amp *= 1.0 + jitter[0] * (run["trial"] > 1)
         v_phi *= 1.0 + jitter[1] * (run["trial"] > 1)
@@ -149,14 +165,14 @@ def campaign_plan(*, seed: int = 0, config: dict | None = None) -> list[dict[str
         options.update(speed_mm_s=speed, n_frames=n_frames)
         plan.append(
             {
-                "name": _name(h_b, f, run["trial"], run["ext"]),
+                "name": _name(h_b, f, run["trial"], run["ext"], b_mt=run["B_mT"]),
                 "kind": "backlit",
                 "render": options,
                 "manifest": {
                     "kind": "backlit",
                     "h_b_cm": h_b,
                     "f_Hz": f,
-                    "B_mT": _B_MT,
+                    "B_mT": run["B_mT"],
                     "trial": run["trial"],
                     "plane_mm": 0,
                     "fps": run["fps"],
