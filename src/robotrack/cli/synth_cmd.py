@@ -5,6 +5,8 @@ from __future__ import annotations
 import click
 
 from ..errors import RobotrackError
+from ._options import recording_options
+from .synth_grains_cmd import command as _grains_command
 
 
 @click.group("synth", help="Render a synthetic recording (robot or grains) with its ground truth.")
@@ -14,42 +16,7 @@ def command() -> None:
 
 @command.command("robot")
 @click.argument("out", type=click.Path(dir_okay=True, writable=True))
-@click.option(
-    "--frames",
-    "n_frames",
-    type=click.IntRange(min=1),
-    default=100,
-    show_default=True,
-    help="Number of frames.",
-)
-@click.option(
-    "--fps",
-    type=click.FloatRange(min=0, min_open=True),
-    default=100.0,
-    show_default=True,
-    help="Frame rate, frames/s.",
-)
-@click.option(
-    "--px-per-mm",
-    type=click.FloatRange(min=0, min_open=True),
-    default=8.0,
-    show_default=True,
-    help="Image scale, pixels per mm.",
-)
-@click.option(
-    "--width",
-    type=click.IntRange(min=8),
-    default=640,
-    show_default=True,
-    help="Frame width, pixels.",
-)
-@click.option(
-    "--height",
-    type=click.IntRange(min=8),
-    default=320,
-    show_default=True,
-    help="Frame height, pixels.",
-)
+@recording_options(frames=100, fps=100.0, px_per_mm=8.0, width=640, height=320, min_size=8)
 @click.option(
     "--f",
     "f_hz",
@@ -199,20 +166,6 @@ def robot(out: str, no_blur: bool, bit_depth: str, cine_packing: str | None, **o
         f"wrote {path} ({result.n_frames} frames at {result.fps:g} fps) and its truth: "
         f"f={m['f_Hz']:g} Hz, A_r={m['A_r_mm']:.3f} mm, U_r={m['U_r_mm_s']:.3f} mm/s"
     )
-
-
-try:  # the grains renderer's command lives in its own module (written separately)
-    from .synth_grains_cmd import command as _grains_command
-except ModuleNotFoundError as _exc:  # only before that module exists
-    if _exc.name != f"{__package__}.synth_grains_cmd":
-        raise
-
-    @click.command(
-        "grains", context_settings={"ignore_unknown_options": True}, help="(not yet available)"
-    )
-    @click.argument("args", nargs=-1, type=click.UNPROCESSED)
-    def _grains_command(args: tuple[str, ...]) -> None:
-        raise RobotrackError("robotrack synth grains is not yet available in this version")
 
 
 command.add_command(_grains_command, "grains")

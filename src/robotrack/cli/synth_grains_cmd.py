@@ -4,47 +4,14 @@ from __future__ import annotations
 
 import click
 
+from ._options import recording_options
+
 __all__ = ["command"]
 
 
 @click.command("grains")
 @click.argument("out", type=click.Path(dir_okay=True, writable=True))
-@click.option(
-    "--frames",
-    "n_frames",
-    type=click.IntRange(min=1),
-    default=20,
-    show_default=True,
-    help="Number of frames.",
-)
-@click.option(
-    "--fps",
-    type=click.FloatRange(min=0, min_open=True),
-    default=100.0,
-    show_default=True,
-    help="Frame rate, frames/s.",
-)
-@click.option(
-    "--px-per-mm",
-    type=click.FloatRange(min=0, min_open=True),
-    default=10.0,
-    show_default=True,
-    help="Image scale, pixels per mm.",
-)
-@click.option(
-    "--width",
-    type=click.IntRange(min=16),
-    default=640,
-    show_default=True,
-    help="Frame width, pixels.",
-)
-@click.option(
-    "--height",
-    type=click.IntRange(min=16),
-    default=320,
-    show_default=True,
-    help="Frame height, pixels.",
-)
+@recording_options(frames=20, fps=100.0, px_per_mm=10.0, width=640, height=320, min_size=16)
 @click.option(
     "--phi",
     type=click.FloatRange(0, 0.7, min_open=True),
