@@ -273,11 +273,14 @@ def _merge_peaks(
     child = np.where(small_first, mi, mj)
     par = np.where(small_first, mj, mi)
     parent = np.arange(n)
-    best = np.full(n, -np.inf)
-    for c, p in zip(child, par):
-        if vals[p] > best[c]:
-            best[c] = vals[p]
-            parent[c] = p
+    if child.size:
+        # per child, the first of its largest parents (sorted by child, then value
+        # descending, stable: the order of the pairs breaks ties)
+        o = np.lexsort((-vals[par], child))
+        c_s = child[o]
+        first = np.ones(c_s.size, bool)
+        first[1:] = c_s[1:] != c_s[:-1]
+        parent[c_s[first]] = par[o][first]
     roots = parent.copy()
     for _ in range(64):
         nxt = parent[roots]
@@ -307,6 +310,43 @@ _BUMP_RATIO = 1.08
 _BLOB_MIN_SCALE = 0.5
 
 
+def _suppress(px: np.ndarray, py: np.ndarray, rr: np.ndarray) -> np.ndarray:
+    """Greedy non-maximum suppression of blobs sorted strongest first: a blob is dropped when
+    a stronger kept blob is closer than 0.8 of the sum of their radii (two grains' centres
+    are at least the sum of their radii apart). Vectorised over the conflicting pairs."""
+    keep = np.ones(len(px), bool)
+    if len(px) < 2:
+        return keep
+    tree = cKDTree(np.column_stack([px, py]))
+    pairs = tree.query_pairs(0.8 * 2 * float(rr.max()), output_type="ndarray")
+    if len(pairs) == 0:
+        return keep
+    i, j = pairs.min(axis=1), pairs.max(axis=1)  # i stronger than j
+    sep = np.hypot(px[j] - px[i], py[j] - py[i])
+    c = sep < 0.8 * (rr[i] + rr[j])
+    i, j = i[c], j[c]
+    # resolve in rounds: a blob with no undecided or kept stronger rival is kept; one with a
+    # kept stronger rival is dropped (the same result as the sequential greedy loop)
+    state = np.zeros(len(px), np.int8)  # 0 undecided, 1 kept, -1 dropped
+    has = np.zeros(len(px), bool)
+    has[j] = True
+    state[~has] = 1
+    while True:
+        si = state[i]
+        dropped = np.zeros(len(px), bool)
+        dropped[j[si == 1]] = True
+        drop = dropped & (state == 0)
+        state[drop] = -1
+        pending = np.zeros(len(px), bool)
+        pending[j[(state[i] == 0)]] = True  # still has an undecided stronger rival
+        newly = (state == 0) & ~pending
+        if not newly.any() and not drop.any():
+            break
+        state[newly] = 1
+    keep = state == 1
+    return keep
+
+
 def _log_blobs(
     n: np.ndarray, region: np.ndarray, dist: np.ndarray, r_min_px: float, r_max_px: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -315,55 +355,56 @@ def _log_blobs(
     ``r_max_px``). Returns x, y (pixels), a radius for the seeds and the blob's scale
     radius (pixels) and its strength (the normalised LoG response)."""
     radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
-    best = np.full(n.shape, -np.inf, np.float32)
-    scale = np.zeros(n.shape, np.float32)
+    empty = (np.zeros(0),) * 5
     # only in the bounding box of the fused regions, with a margin of three sigmas; the
     # scales are blurred incrementally (each blur adds to the previous one: short kernels)
     rows = np.flatnonzero(region.any(axis=1))
     cols = np.flatnonzero(region.any(axis=0))
     if rows.size == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+        return empty
     pad = int(math.ceil(3 * radii[-1] / math.sqrt(2.0)))
     h, w = n.shape
     ya, yb = max(0, rows[0] - pad), min(h, rows[-1] + 1 + pad)
     xa, xb = max(0, cols[0] - pad), min(w, cols[-1] + 1 + pad)
     g = np.ascontiguousarray(n[ya:yb, xa:xb])
-    bcrop = best[ya:yb, xa:xb]
-    scrop = scale[ya:yb, xa:xb]
+    reg = np.ascontiguousarray(region[ya:yb, xa:xb])
+    # the running maximum over scales with cv2.max (one pass per scale); the scale of each
+    # peak is looked up afterwards in the kept responses, at the peaks only
+    resps = []
+    best = None
     sig_prev = 0.0
     for r in radii:
         sig = r / math.sqrt(2.0)
         g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
         sig_prev = sig
-        resp = cv2.Laplacian(g, cv2.CV_32F)
-        resp *= -(sig**2)
-        better = resp > bcrop
-        np.copyto(bcrop, resp, where=better)
-        np.copyto(scrop, np.float32(r), where=better)
-    peak = (best >= cv2.dilate(best, _ellipse(2))) & region & (best > 0.15)
+        resp = cv2.Laplacian(g, cv2.CV_32F, scale=-(sig**2))
+        resps.append(resp)
+        best = resp.copy() if best is None else cv2.max(best, resp, dst=best)
+    peak = (best >= cv2.dilate(best, _ellipse(2))) & reg & (best > 0.15)
     py, px = np.nonzero(peak)
     if len(px) == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
-    rr = scale[py, px].astype(float)
+        return empty
+    at = np.stack([rp[py, px] for rp in resps])
+    # (the first scale wins ties, as with a running maximum updated on strictly better)
+    rr = radii[at.argmax(axis=0)].astype(np.float32).astype(float)
     strength = best[py, px].astype(float)
+    py, px = py + ya, px + xa
     order = np.argsort(-strength)
     px, py, rr, strength = px[order], py[order], rr[order], strength[order]
-    keep = np.ones(len(px), bool)
-    tree = cKDTree(np.column_stack([px, py]))
-    rmax_found = float(rr.max())
-    for i in range(len(px)):
-        if not keep[i]:
-            continue
-        for j in tree.query_ball_point((px[i], py[i]), 0.8 * (rr[i] + rmax_found)):
-            # two grains' centres are at least the sum of their radii apart
-            if j > i and math.hypot(px[j] - px[i], py[j] - py[i]) < 0.8 * (rr[i] + rr[j]):
-                keep[j] = False
+    keep = _suppress(px, py, rr)
     px, py, rr, strength = px[keep], py[keep], rr[keep], strength[keep]
     d = np.minimum(rr, dist[py, px].astype(float))
     return px.astype(float), py.astype(float), d, rr, strength
 
 
-def _box_means(img: np.ndarray, xi: np.ndarray, yi: np.ndarray, d: np.ndarray) -> np.ndarray:
+def _box_means(
+    img: np.ndarray,
+    xi: np.ndarray,
+    yi: np.ndarray,
+    d: np.ndarray,
+    *,
+    invert_max: float | None = None,
+) -> np.ndarray:
     """Mean of ``img`` over a square at each point: 5 px across (3 px for grains of inscribed
     radius < 5 px, 1 px below 3 px), clipped at the frame's edge."""
     h, w = img.shape
@@ -374,8 +415,23 @@ def _box_means(img: np.ndarray, xi: np.ndarray, yi: np.ndarray, d: np.ndarray) -
     use = (np.abs(oy)[None, :] <= half[:, None]) & (np.abs(ox)[None, :] <= half[:, None])
     yy = np.clip(yi[:, None] + oy[None, :], 0, h - 1)
     xx = np.clip(xi[:, None] + ox[None, :], 0, w - 1)
-    vals = img[yy, xx]
+    vals = img[yy, xx].astype(np.float32)
+    if invert_max is not None:  # inverted grey levels, max - value
+        vals = np.float32(invert_max) - vals
     return (vals * use).sum(axis=1) / use.sum(axis=1)
+
+
+def _seed_gap(ids: np.ndarray) -> np.ndarray:
+    """Pixels of ``ids`` (seed labels, 0 none) next to a pixel of another seed (the later
+    one of each touching pair in raster order, 8-connected)."""
+    shape = ids.shape
+    gap = np.zeros(shape, bool)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = ids[: shape[0] - dy, max(0, -dx) : shape[1] - max(0, dx)]
+        b = ids[dy:, max(0, dx) : shape[1] - max(0, -dx) or None]
+        touch = (a != b) & (a != 0) & (b != 0)
+        gap[dy:, max(0, dx) : shape[1] - max(0, -dx) or None] |= touch
+    return gap
 
 
 def _apollonius_labels(
@@ -398,14 +454,26 @@ def _apollonius_labels(
     ri = np.rint(np.maximum(np.asarray(d) - offset, 0.0) * 16).astype(int).tolist()
     for k, (cx, cy, rr) in enumerate(zip(xi, yi, ri)):
         cv2.circle(ids, (cx, cy), rr, k + 1, -1, lineType=cv2.LINE_8, shift=4)
-    # a one-pixel gap wherever two seeds touch, so each seed is its own component
-    gap = np.zeros(shape, bool)
-    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = ids[: shape[0] - dy, max(0, -dx) : shape[1] - max(0, dx)]
-        b = ids[dy:, max(0, dx) : shape[1] - max(0, -dx) or None]
-        touch = (a != b) & (a != 0) & (b != 0)
-        gap[dy:, max(0, dx) : shape[1] - max(0, -dx) or None] |= touch
-    seeds = ((ids == 0) | gap).view(np.uint8)  # 0 on the seeds
+    # a one-pixel gap wherever two seeds touch, so each seed is its own component; seeds
+    # can touch only where two seed discs come within two pixels of each other, so the gap
+    # is computed in the windows round those pairs only
+    seeds = (ids == 0).view(np.uint8)  # 0 on the seeds
+    if len(x) > 1:
+        cx = np.asarray(x, float)
+        cy = np.asarray(y, float)
+        rs = np.asarray(ri, float) / 16.0
+        tree = cKDTree(np.column_stack([cx, cy]))
+        pairs = tree.query_pairs(2.0 * float(rs.max()) + 3.0, output_type="ndarray")
+        if len(pairs):
+            pi, pj = pairs[:, 0], pairs[:, 1]
+            near = np.hypot(cx[pi] - cx[pj], cy[pi] - cy[pj]) <= rs[pi] + rs[pj] + 3.0
+            for a_, b_ in pairs[near]:
+                ext = max(rs[a_], rs[b_]) + 3.0
+                y0 = max(0, int(math.floor(min(cy[a_], cy[b_]) - ext)))
+                y1 = min(shape[0], int(math.ceil(max(cy[a_], cy[b_]) + ext)) + 1)
+                x0 = max(0, int(math.floor(min(cx[a_], cx[b_]) - ext)))
+                x1 = min(shape[1], int(math.ceil(max(cx[a_], cx[b_]) + ext)) + 1)
+                seeds[y0:y1, x0:x1] |= _seed_gap(ids[y0:y1, x0:x1]).view(np.uint8)
     if len(x) == 0:
         return np.zeros(where.size, np.int32)
     # seeds are disjoint discs (shrunk by the offset): one connected component each, found
@@ -435,7 +503,23 @@ def _apollonius_labels(
     return lw
 
 
-def _fill_texture_holes(core: np.ndarray, n: np.ndarray, dist: np.ndarray) -> np.ndarray:
+def _dilate_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, radius: int) -> np.ndarray:
+    """``cv2.dilate(img, _ellipse(radius))`` evaluated at the pixels ``(ys, xs)`` only
+    (pixels outside the frame are ignored, as by OpenCV's default border)."""
+    h, w = img.shape
+    oy, ox = np.nonzero(_ellipse(radius))
+    oy, ox = oy - radius, ox - radius
+    yy = ys[:, None] + oy[None, :]
+    xx = xs[:, None] + ox[None, :]
+    inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+    v = img[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)]
+    v = np.where(inside, v, -np.inf)
+    return v.max(axis=1)
+
+
+def _fill_texture_holes(
+    core: np.ndarray, n: np.ndarray, dist: np.ndarray, thr: float
+) -> np.ndarray:
     """Fill the holes of the core mask that stay above half the level around them.
 
     Internal texture (speckle, a bright rim around a dimmer centre, striations across a dim
@@ -443,6 +527,11 @@ def _fill_texture_holes(core: np.ndarray, n: np.ndarray, dist: np.ndarray) -> np
     several maxima. By the half-level definition of a grain's extent, a hole whose darkest
     pixel is still above half the brightest level at its edge lies inside the grain; a gap
     between two grains drops below that.
+
+    The brightest level at a hole's edge is above the core threshold ``thr``, so a hole with
+    a pixel under ``_TEXTURE_DEPTH * thr`` (a gap to the fluid: most holes) cannot be
+    filled; the level and thickness tests are evaluated on the pixels of the other holes
+    only.
     """
     nl, lab, stats, _ = cv2.connectedComponentsWithStats((core == 0).view(np.uint8), connectivity=4)
     if nl <= 2:
@@ -455,21 +544,28 @@ def _fill_texture_holes(core: np.ndarray, n: np.ndarray, dist: np.ndarray) -> np
     inner[big] = False  # the fluid
     if not inner.any():
         return core
+    deep = np.zeros(nl, bool)
+    deep[lab[n < np.float32(_TEXTURE_DEPTH * thr)]] = True
+    inner &= ~deep
+    if not inner.any():
+        return core
     sel = inner[lab]
-    lv = lab[sel]
+    ys, xs = np.nonzero(sel)
+    lv = lab[ys, xs]
     hole_min = np.full(nl, np.inf, np.float32)
-    np.minimum.at(hole_min, lv, n[sel])
-    around = cv2.dilate(n, _ellipse(2))
+    np.minimum.at(hole_min, lv, n[ys, xs])
     edge_max = np.zeros(nl, np.float32)
-    np.maximum.at(edge_max, lv, around[sel])
+    np.maximum.at(edge_max, lv, _dilate_at(n, ys, xs, 2))
     # and only in grains large enough to show texture: below a few pixels of radius the
     # blur smooths a grain's texture away, and a hole is a gap between grains
     thick = np.zeros(nl, np.float32)
-    np.maximum.at(thick, lv, cv2.dilate(dist, _ellipse(int(_TEXTURE_MIN_PX)))[sel])
+    np.maximum.at(thick, lv, _dilate_at(dist, ys, xs, int(_TEXTURE_MIN_PX)))
     fill = inner & (hole_min >= _TEXTURE_DEPTH * edge_max) & (thick >= _TEXTURE_MIN_PX)
     if not fill.any():
         return core
-    return (core.astype(bool) | fill[lab]).view(np.uint8)
+    out = core.copy()
+    out[ys[fill[lv]], xs[fill[lv]]] = 1
+    return out
 
 
 def _relabel_split(
@@ -573,7 +669,7 @@ def segment_grains(
     core = (n > thr).view(np.uint8)
     extent = n > low
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
-    filled = _fill_texture_holes(core, n, dist)
+    filled = _fill_texture_holes(core, n, dist, thr)
     if filled is not core:
         core = filled
         dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
@@ -623,7 +719,7 @@ def segment_grains(
     dclosed = cv2.distanceTransform(closed, cv2.DIST_L2, 5)
     mxi = np.clip(np.rint(kx).astype(np.intp), 0, n.shape[1] - 1)
     myi = np.clip(np.rint(ky).astype(np.intp), 0, n.shape[0] - 1)
-    dk = np.maximum(kd, cv2.dilate(dclosed, _ellipse(1))[myi, mxi])
+    dk = np.maximum(kd, _dilate_at(dclosed, myi, mxi, 1))
     disc_area = np.pi * np.maximum(dk, 1.0) ** 2
     fused = core_area > _FUSED_RATIO * disc_area
     # a region a little larger than its inscribed disc may be a grain with a small one
@@ -641,9 +737,10 @@ def segment_grains(
         # or when it is too small to be texture (under _TEXTURE_MIN_PX: the blur smooths
         # texture that fine away) and lies outside that disc (a small grain fused to a
         # larger one's side); a small blob inside a larger grain's disc is its texture.
-        lab_full = np.zeros(n.size, np.int32)
-        lab_full[where] = lw
-        owner = lab_full.reshape(n.shape)[by.astype(np.intp), bx.astype(np.intp)]
+        # the region under each blob (0: none), looked up in the compressed labels
+        bflat = by.astype(np.intp) * n.shape[1] + bx.astype(np.intp)
+        pos = np.minimum(np.searchsorted(where, bflat), max(where.size - 1, 0))
+        owner = np.where(where[pos] == bflat, lw[pos], 0) if where.size else bflat * 0
         dk0 = np.concatenate([[0.0], dk])
         sep = np.hypot(
             bx - np.concatenate([[0.0], kx])[owner], by - np.concatenate([[0.0], ky])[owner]
@@ -690,11 +787,11 @@ def segment_grains(
     # the grain) at its marker, so striations and texture average out
     kxi = np.clip(np.rint(kx).astype(np.intp), 0, n.shape[1] - 1)
     kyi = np.clip(np.rint(ky).astype(np.intp), 0, n.shape[0] - 1)
-    raw = np.asarray(frame, np.float32)
-    if invert:
-        raw = float(raw.max()) - raw
+    # (the raw frame is read at the boxes only, not converted whole)
+    raw = np.asarray(frame)
+    raw_max = float(raw.max()) if invert else None
     lv = _box_means(n, kxi, kyi, kd)
-    br = _box_means(raw, kxi, kyi, kd)
+    br = _box_means(raw, kxi, kyi, kd, invert_max=raw_max)
     level = np.concatenate([[0.0], lv]).astype(np.float32)
     bright = np.concatenate([[0.0], br])
     half = nv >= 0.5 * level[lab]
