@@ -250,18 +250,38 @@ def speed() -> None:
     frames = res.array()
     n_true = res.truth["frames"][0]["n_grains"]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    # trackpy first, so that every row can give its ratio to trackpy (same run, same frames)
+    dct = float("nan")
+    try:
+        import trackpy as tp
+
+        cv2.setNumThreads(1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tp.locate(frames[0], 11)
+            t = time.perf_counter()
+            c = time.process_time()
+            for i in range(4):
+                tp.locate(frames[i], 11)
+            dtt = (time.perf_counter() - t) / 4
+            dct = (time.process_time() - c) / 4
+    except ImportError:
+        dtt = float("nan")
     print(f"\n## Speed: 1024x512 frames, {n_true} grains per frame (10 px/mm), "
           f"{os.cpu_count()} CPUs, load average {load:.1f} at the start")  # fmt: skip
     print("(wall: elapsed time; CPU: this process's CPU time, what the frame costs on an idle "
-          "core; on a loaded machine wall >> CPU)")  # fmt: skip
-    print("| setting | wall ms/frame | wall frames/s | CPU ms/frame | frames/s on idle cores |")
-    print("|---|---|---|---|---|")
+          "core; on a loaded machine wall >> CPU. frames/s on idle cores = cores / CPU time per "
+          "frame; vs trackpy = trackpy's CPU ms per frame / this row's; goals: 50 frames/s on "
+          "2 cores, 5x trackpy)")  # fmt: skip
+    print("| setting | wall ms/frame | wall frames/s | CPU ms/frame | frames/s on idle cores | "
+          "vs trackpy (CPU) |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     for method in ("seeded", "watershed"):
         for threads in (1, 2):
             cv2.setNumThreads(threads)
             G.segment_grains(frames[0], px_per_mm=10.0, min_radius_mm=RMIN,
                              max_radius_mm=RMAX, method=method)  # fmt: skip
-            n = 12 if method == "seeded" else 4
+            n = 20 if method == "seeded" else 4
             t = time.perf_counter()
             c = time.process_time()
             for i in range(n):
@@ -270,7 +290,8 @@ def speed() -> None:
             dt = (time.perf_counter() - t) / n
             dc = (time.process_time() - c) / n
             print(f"| {method}, 1 process, OpenCV threads {threads} | {1000 * dt:.1f} | "
-                  f"{1 / dt:.1f} | {1000 * dc:.1f} | {1 / dc:.1f} (1 core) |")  # fmt: skip
+                  f"{1 / dt:.1f} | {1000 * dc:.1f} | {1 / dc:.1f} (1 core) | "
+                  f"{dct / dc:.1f}x |")  # fmt: skip
     cv2.setNumThreads(-1)
     n = 40
     ctx = mp.get_context("spawn")  # fork after OpenCV has started threads can deadlock
@@ -281,23 +302,9 @@ def speed() -> None:
         dt = (time.perf_counter() - t) / n
     dc = float(np.mean(cpu))
     print(f"| seeded, 2 processes (1 thread each) | {1000 * dt:.1f} | {1 / dt:.1f} | "
-          f"{1000 * dc:.1f} | {2 / dc:.1f} (2 cores) |")  # fmt: skip
-    try:
-        import trackpy as tp
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            tp.locate(frames[0], 11)
-            t = time.perf_counter()
-            c = time.process_time()
-            for i in range(4):
-                tp.locate(frames[i], 11)
-            dtt = (time.perf_counter() - t) / 4
-            dct = (time.process_time() - c) / 4
-        print(f"| trackpy.locate(diameter=11), 1 process | {1000 * dtt:.1f} | {1 / dtt:.1f} | "
-              f"{1000 * dct:.1f} | {1 / dct:.1f} (1 core) |")  # fmt: skip
-    except ImportError:
-        pass
+          f"{1000 * dc:.1f} | {2 / dc:.1f} (2 cores) | {dct / dc:.1f}x |")  # fmt: skip
+    print(f"| trackpy.locate(diameter=11), 1 process | {1000 * dtt:.1f} | {1 / dtt:.1f} | "
+          f"{1000 * dct:.1f} | {1 / dct:.1f} (1 core) | 1.0x |")  # fmt: skip
 
 
 def stage_speed() -> None:

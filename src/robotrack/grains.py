@@ -305,6 +305,8 @@ _TEXTURE_DEPTH = 0.6
 #: A region whose core is this many times its inscribed disc may have small grains fused to
 #: its side.
 _BUMP_RATIO = 1.08
+#: Scale-space blurs from this sigma (pixels) on are done at half resolution.
+_LOG_HALF_SIGMA = 3.0
 #: Least LoG scale radius of a blob in a fused region, as a fraction of the region's
 #: inscribed radius.
 _BLOB_MIN_SCALE = 0.5
@@ -373,11 +375,23 @@ def _log_blobs(
     resps = []
     best = None
     sig_prev = 0.0
+    gh = None  # the half-resolution copy for the large scales
+    ch, cw = g.shape
     for r in radii:
         sig = r / math.sqrt(2.0)
-        g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
+        if sig < _LOG_HALF_SIGMA:
+            g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
+            resp = cv2.Laplacian(g, cv2.CV_32F, scale=-(sig**2))
+        else:
+            # large scales at half resolution (the grain scale: a blob of sigma >= 3 px is
+            # sampled well at half the pixels; pyrDown's own blur is sigma 1 px)
+            if gh is None:
+                gh = cv2.pyrDown(g)
+                sig_prev = math.sqrt(sig_prev**2 + 1.0)
+            gh = cv2.GaussianBlur(gh, (0, 0), 0.5 * math.sqrt(max(sig**2 - sig_prev**2, 0.01)))
+            resp = cv2.pyrUp(cv2.Laplacian(gh, cv2.CV_32F, scale=-(sig**2) / 4.0))[:ch, :cw]
+            resp = np.ascontiguousarray(resp)
         sig_prev = sig
-        resp = cv2.Laplacian(g, cv2.CV_32F, scale=-(sig**2))
         resps.append(resp)
         best = resp.copy() if best is None else cv2.max(best, resp, dst=best)
     peak = (best >= cv2.dilate(best, _ellipse(2))) & reg & (best > 0.15)
@@ -675,7 +689,7 @@ def segment_grains(
         dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
     m = max(2, round(0.5 * r_min_px))
     dil = cv2.dilate(dist, _ellipse(m))
-    peaks = ((dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))).astype(np.uint8)
+    peaks = (dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))
     # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
     # merged below, never joined by connectivity, which can chain a neck to a grain)
     py_, px_ = np.nonzero(peaks)
@@ -694,7 +708,7 @@ def segment_grains(
     keep = _merge_peaks(cents, vals, dist, r_max_px)
     kx, ky, kd = cents[keep, 0], cents[keep, 1], vals[keep]
     where = np.flatnonzero(extent.ravel())
-    core_w = core.ravel()[where].astype(bool)
+    core_w = core.ravel()[where].view(bool)
 
     def label(kx, ky, kd):
         if method == "watershed":
