@@ -547,20 +547,20 @@ def _fill_texture_holes(
     filled; the level and thickness tests are evaluated on the pixels of the other holes
     only.
     """
-    nl, lab, stats, _ = cv2.connectedComponentsWithStats((core == 0).view(np.uint8), connectivity=4)
-    if nl <= 2:
+    # a hole without a deep pixel is a 4-connected component of the shallow holes (above
+    # the depth) with no deep pixel beside it: only those components are labelled
+    deep_px = (core == 0) & (n < np.float32(_TEXTURE_DEPTH * thr))
+    shallow = ((core == 0) & ~deep_px).view(np.uint8)
+    nl, lab, stats, _ = cv2.connectedComponentsWithStats(shallow, connectivity=4)
+    if nl <= 1:
         return core
     h, w = core.shape
     x0, y0, bw, bh, _ = stats.T
     inner = (x0 > 0) & (y0 > 0) & (x0 + bw < w) & (y0 + bh < h)  # not cut by the frame
     inner[0] = False
-    big = int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1
-    inner[big] = False  # the fluid
-    if not inner.any():
-        return core
-    deep = np.zeros(nl, bool)
-    deep[lab[n < np.float32(_TEXTURE_DEPTH * thr)]] = True
-    inner &= ~deep
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    ring = cv2.dilate(deep_px.view(np.uint8), cross).view(bool) & shallow.view(bool)
+    inner[lab[ring]] = False  # part of a hole that reaches the fluid
     if not inner.any():
         return core
     sel = inner[lab]
@@ -812,9 +812,10 @@ def segment_grains(
     lh = lab[half]
     fh = flat[half]
     area = np.bincount(lh, minlength=nl + 1).astype(float)
-    rows, cols = np.divmod(fh.astype(np.int32), np.int32(n.shape[1]))
+    # sums of the columns and of the flat indices (row * width + column): exact in float64
+    cols = fh % n.shape[1]
     sx = np.bincount(lh, weights=cols, minlength=nl + 1)
-    sy = np.bincount(lh, weights=rows, minlength=nl + 1)
+    sy = (np.bincount(lh, weights=fh, minlength=nl + 1) - sx) / n.shape[1]
     with np.errstate(invalid="ignore", divide="ignore"):
         x = sx / area
         y = sy / area
