@@ -623,3 +623,20 @@ def test_progress_shows_counts_and_eta():
             assert "\r" in text and "ok 1  failed 1  reused 1" in text
         else:
             assert "\r" not in text and "done b" in text and "reused 1" in text
+
+
+def test_mu_k_option_reaches_the_fit(tmp_path, rng, cfg):
+    manifest = _campaign(tmp_path, rng)
+    runs = batch.read_manifest(manifest, config=cfg)
+    seen = []
+
+    def recording_fit(summary, out_dir, *, config=None, mu_k=None, figures=True):
+        seen.append(mu_k)
+        return fake_fit(summary, out_dir, config=config, mu_k=mu_k, figures=figures)
+
+    stages = {**FAKE, "fit": recording_fit}
+    batch.run_batch(runs, tmp_path / "a", config=cfg, executor="serial", runners=stages,
+                    figures=False, mu_k="onset")  # fmt: skip
+    batch.run_batch(runs, tmp_path / "b", config=cfg, executor="serial", runners=stages,
+                    figures=False)  # fmt: skip
+    assert seen == ["onset", None]

@@ -1237,6 +1237,7 @@ def _fit(
     figures: bool,
     runner: str | Callable[..., Any],
     log: Callable[[str], None] | None = None,
+    mu_k: float | str | None = None,
 ) -> tuple[str, bool]:
     """Run the fit on the ok back-lit rows; returns (error, ran)."""
     rows = summary[(summary["kind"] == "backlit") & (summary["status"] == "ok")]
@@ -1248,6 +1249,8 @@ def _fit(
             shutil.rmtree(fit_dir)
         func = _resolve(runner)
         kwargs: dict[str, Any] = {"config": config, "figures": figures}
+        if mu_k is not None:
+            kwargs["mu_k"] = mu_k
         if "warn" in inspect.signature(func).parameters:
             kwargs["warn"] = (lambda msg: log(f"fit: {msg}")) if log is not None else _ignore
         func(rows.reset_index(drop=True), fit_dir, **kwargs)
@@ -1280,6 +1283,7 @@ def run_batch(
     progress: Callable[[dict[str, Any], int, int], None] | None = None,
     log: Callable[[str], None] | None = None,
     source: str | os.PathLike | None = None,
+    mu_k: float | str | None = None,
 ) -> BatchResult:
     """Run a campaign and write every table, figure and the report.
 
@@ -1306,6 +1310,9 @@ def run_batch(
         Receives messages (one line each) about the aggregate steps.
     source : path-like, optional
         The manifest or folder, recorded in ``run.json``.
+    mu_k : float, "onset" or None
+        Substrate friction for the fit (see :func:`robotrack.cli.fit_cmd.run_fit`); None
+        takes the config's ``model.mu_k``.
 
     Returns
     -------
@@ -1342,7 +1349,7 @@ def run_batch(
     planes = aggregate_planes(summary)
     write_csv(planes, out / "planes.csv", columns=PLANES_COLUMNS)
     _log(log, "fitting the force model ...")
-    fit_error, fit_ran = _fit(summary, out, config, figures, names["fit"], log)
+    fit_error, fit_ran = _fit(summary, out, config, figures, names["fit"], log, mu_k)
     if fit_error:
         _log(log, f"fit failed: {fit_error}")
     figure_errors: list[str] = []
@@ -1365,6 +1372,7 @@ def run_batch(
             "scheduler": scheduler,
             "force": force,
             "figures": figures,
+            "mu_k": mu_k,
             "config": config,
         },
         inputs=[source] if source is not None and Path(source).is_file() else [],

@@ -129,6 +129,14 @@ class _Progress:
 )
 @click.option("-q", "--quiet", is_flag=True, help="Only errors and where the report is.")
 @click.option("-v", "--verbose", is_flag=True, help="One line per run with its time and memory.")
+@click.option(
+    "--mu-k",
+    "mu_k",
+    metavar="VALUE|onset",
+    default=None,
+    help="Substrate friction for the fit: a number, or 'onset' to infer it from each B sweep "
+    "(default: the config's model.mu_k).",
+)
 @click.option("--no-figures", is_flag=True, help="Skip all figures (tables and report only).")
 def command(
     source: Path,
@@ -140,9 +148,14 @@ def command(
     config_path: Path | None,
     quiet: bool,
     verbose: bool,
+    mu_k: str | None,
     no_figures: bool,
 ) -> None:
     config = load_config(config_path)
+    if mu_k is not None:
+        from .fit_cmd import parse_mu_k
+
+        mu_k = parse_mu_k(mu_k)  # a bad value is an error before any work starts
     if executor is None:
         executor = "dask" if scheduler else "process"
     if scheduler and executor != "dask":
@@ -194,6 +207,7 @@ def command(
             progress=progress,
             log=log,
             source=source,
+            mu_k=mu_k,
         )
     finally:
         if previous is not None:

@@ -25,7 +25,7 @@ from ..config import load_config, validate_config
 from ..errors import RobotrackError
 from ..report import write_csv, write_sidecar
 
-__all__ = ["FORCES_INPUT_COLUMNS", "REQUIRED_COLUMNS", "command", "run_fit"]
+__all__ = ["FORCES_INPUT_COLUMNS", "REQUIRED_COLUMNS", "command", "parse_mu_k", "run_fit"]
 
 #: Columns SUMMARY.csv must have (units in the names).
 REQUIRED_COLUMNS = ["h_b_cm", "f_Hz", "B_mT", "A_r_mm", "v_phi_mm_s", "U_r_mm_s"]
@@ -141,7 +141,8 @@ def _resolve_config(config: str | os.PathLike | Mapping[str, Any] | None) -> dic
     return validate_config(config, source="config")
 
 
-def _parse_mu_k(value: Any) -> float | str | None:
+def parse_mu_k(value: Any) -> float | str | None:
+    """Check a ``--mu-k`` value: ``None``, ``"onset"`` or a number >= 0 (dimensionless)."""
     if value is None:
         return None
     if isinstance(value, str):
@@ -221,7 +222,7 @@ def run_fit(
     """
     warn = _stderr if warn is None else warn
     cfg = _resolve_config(config)
-    mu_opt = _parse_mu_k(mu_k)
+    mu_opt = parse_mu_k(mu_k)
     raw, from_file = _read_summary(summary)
     where = None if not from_file else os.fspath(summary)
     runs, notes = _clean(raw, from_file, where, warn)
