@@ -248,7 +248,10 @@ def _merge_peaks(
     if n < 2:
         return np.arange(n)
     tree = cKDTree(pts)
-    pairs = tree.query_pairs(2.2 * r_max_px, output_type="ndarray")
+    # (pairs farther apart than twice the largest value plus 2 px can neither be close nor
+    # candidates below)
+    reach = min(2.2 * r_max_px, 2.0 * float(vals.max()) + 2.0)
+    pairs = tree.query_pairs(reach, output_type="ndarray")
     if len(pairs) == 0:
         return np.arange(n)
     i, j = pairs[:, 0], pairs[:, 1]
