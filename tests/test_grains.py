@@ -311,3 +311,34 @@ def test_warns_when_grains_are_too_small_to_split(tmp_path):
 
     sidecar = json.loads((tmp_path / "c" / "run.json").read_text())
     assert sidecar["results"]["warning"] == s_coarse["warning"]
+
+
+def _greedy_suppress(px, py, rr):
+    """The sequential greedy non-maximum suppression (blobs sorted strongest first)."""
+    keep = np.ones(len(px), bool)
+    for i in range(len(px)):
+        if keep[i]:
+            for j in range(i + 1, len(px)):
+                if math.hypot(px[j] - px[i], py[j] - py[i]) < 0.8 * (rr[i] + rr[j]):
+                    keep[j] = False
+    return keep
+
+
+def test_vectorised_blob_suppression_equals_greedy():
+    rng = np.random.default_rng(5)
+    for n in (0, 1, 2, 40, 300):
+        px = rng.integers(0, 90, n).astype(float)
+        py = rng.integers(0, 60, n).astype(float)
+        rr = rng.choice([1.8, 2.8, 4.4, 6.9], n)
+        np.testing.assert_array_equal(G._suppress(px, py, rr), _greedy_suppress(px, py, rr))
+
+
+def test_dilation_at_points_equals_opencv():
+    import cv2
+
+    rng = np.random.default_rng(6)
+    img = rng.random((37, 53)).astype(np.float32)  # non-square
+    ys, xs = np.nonzero(np.ones(img.shape, bool))  # every pixel, the frame's edges too
+    for radius in (1, 2, 4):
+        full = cv2.dilate(img, G._ellipse(radius))
+        np.testing.assert_array_equal(G._dilate_at(img, ys, xs, radius), full[ys, xs])
