@@ -375,7 +375,8 @@ def test_half_written_run_is_redone(tmp_path, rng, cfg):
 
 
 def test_serial_process_and_dask_give_identical_results(tmp_path, rng, cfg):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # in the test extra: a missing install must fail, not skip
+
     manifest = _campaign(tmp_path, rng, corrupt=True)
     runs = batch.read_manifest(manifest, config=cfg)
     texts = {}
@@ -540,16 +541,8 @@ def test_killed_batch_subprocess_leaves_no_ragged_csv_and_resumes(tmp_path, rng,
     assert (out / "report.html").is_file()
 
 
-def _real_stages() -> None:
-    from robotrack.cli import grains_cmd, track_cmd
-
-    if not (hasattr(track_cmd, "run_track") and hasattr(grains_cmd, "run_grains")):
-        pytest.skip("the track/grains stages are not in this checkout yet")
-
-
 def test_real_stages_end_to_end(tmp_path):
     """The real track, grains and fit stages on tiny renders, through the CLI with 2 workers."""
-    _real_stages()
     from robotrack import synth
 
     rec = tmp_path / "rec"

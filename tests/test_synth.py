@@ -211,7 +211,6 @@ LOSSY = (".avi", ".mp4")
 
 @pytest.mark.parametrize("ext", LOSSLESS + LOSSY)
 def test_round_trip_through_every_format(tmp_path, ext):
-    pytest.importorskip("robotrack.writers")
     from robotrack.synth import truth_path, write_synth
 
     result = render_robot(**SMALL, seed=2)
@@ -236,7 +235,6 @@ def test_round_trip_through_every_format(tmp_path, ext):
      ("r16.npy", 16, {})],
 )  # fmt: skip
 def test_round_trip_high_bit_depth(tmp_path, name, bit_depth, options):
-    pytest.importorskip("robotrack.writers")
     from robotrack.synth import write_synth
 
     result = render_robot(**{**SMALL, "n_frames": 4}, bit_depth=bit_depth)
@@ -249,7 +247,6 @@ def test_round_trip_high_bit_depth(tmp_path, name, bit_depth, options):
 
 
 def test_cli_robot_then_info(tmp_path, capsys):
-    pytest.importorskip("robotrack.writers")
     from robotrack.cli import main
 
     out = tmp_path / "x.avi"
