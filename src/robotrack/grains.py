@@ -857,12 +857,17 @@ def segment_grains(
     )
 
 
+#: Most grains whose solidity is measured for the polarity score.
+_POLARITY_SAMPLE = 300
+
+
 def polarity_score(seg: Segmentation) -> float:
     """How disc-like the segmented grains are: median solidity (dimensionless, ~1 for discs).
 
     Solidity is a grain's area over its convex hull's. Round grains score near 1; with the
     wrong polarity the "grains" are the interstices between the real ones (concave
     triangles) or the fluid network with the real grains as holes, which score far lower.
+    The median is taken over at most ``_POLARITY_SAMPLE`` grains (every k-th one).
     """
     from skimage.measure import regionprops
 
@@ -870,6 +875,14 @@ def polarity_score(seg: Segmentation) -> float:
         return 0.0
     accepted = seg.extra["accepted"]
     fh, lh = seg.extra["half_pixels"], seg.extra["half_labels"]
+    # a median needs no more than a few hundred grains: every k-th grain of at least 12
+    # pixels, spread over the frame (the convex hulls are the slow part)
+    area = np.bincount(lh, minlength=accepted.size)
+    ids = np.flatnonzero(accepted & (area >= 12))
+    if ids.size > _POLARITY_SAMPLE:
+        ids = ids[:: int(math.ceil(ids.size / _POLARITY_SAMPLE))]
+    accepted = np.zeros_like(accepted)
+    accepted[ids] = True
     keep = accepted[lh]
     lab = np.zeros(seg.grain_mask.size, np.int32)
     lab[fh[keep]] = lh[keep]
