@@ -90,3 +90,49 @@ def test_extract_centerline_offset_and_empty():
     tiny = np.zeros((5, 5), bool)
     tiny[2, 2] = True
     assert extract_centerline(tiny, np.zeros((5, 5), np.float32)) is None
+
+
+TIP_TOL_PX = 0.6
+
+
+def _draw_free_tip(cap, ss=4, radius=4.0, kappa=0.03, ramp=25.0):
+    """Darkness of a band bent at constant curvature ``kappa`` (1/px) whose curvature
+    falls linearly to zero over the last ``ramp`` px (a free elastic tail end), with a
+    round or flat tail cap. Returns the image, the true tip and the tip's tangent."""
+    s = np.arange(0.0, 150.0, 0.25)
+    kap = kappa * np.clip((s[-1] - s) / ramp, 0.0, 1.0)
+    theta = np.concatenate([[0.0], np.cumsum(0.5 * (kap[1:] + kap[:-1]) * 0.25)]) - 1.0
+    mid = np.column_stack([np.cumsum(np.cos(theta)) * 0.25, np.cumsum(np.sin(theta)) * 0.25])
+    mid += 12.3 - mid.min(axis=0)
+    w, h = (np.ceil(mid.max(axis=0)) + 13).astype(int)
+    u = np.array([np.cos(theta[-1]), np.sin(theta[-1])])
+    tan = np.column_stack([np.cos(theta), np.sin(theta)])
+    nrm = np.column_stack([-tan[:, 1], tan[:, 0]])
+    poly = np.vstack([mid + radius * nrm, (mid - radius * nrm)[::-1]])
+    big = np.zeros((h * ss, w * ss), np.uint8)
+    cv2.fillPoly(big, [((poly + 0.5) * ss).round().astype(np.int32)], 255)
+    centre = ((mid[0] + 0.5) * ss).round().astype(int)
+    cv2.circle(big, (int(centre[0]), int(centre[1])), int(radius * ss), 255, -1)
+    tip = mid[-1].copy()
+    if cap == "round":
+        end = ((mid[-1] + 0.5) * ss).round().astype(int)
+        cv2.circle(big, (int(end[0]), int(end[1])), int(radius * ss), 255, -1)
+        tip = mid[-1] + radius * u
+    body = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA) / 255.0
+    return (0.5 * body).astype(np.float32), tip, u
+
+
+@pytest.mark.parametrize("cap", ["round", "flat"])
+def test_free_straight_tip_end_point(rng, cap):
+    # the end must not curl back (the quadratic continuation) nor overshoot sideways
+    dark, tip, u = _draw_free_tip(cap)
+    dark = cv2.GaussianBlur(dark + rng.normal(0, 0.01, dark.shape).astype(np.float32), (0, 0), 0.7)
+    cl = extract_centerline(dark > 0.2, dark, n_points=50)
+    assert cl is not None
+    near_last = np.hypot(*(cl.points[-1] - tip)) < np.hypot(*(cl.points[0] - tip))
+    pts = cl.points if near_last else cl.points[::-1]
+    err = pts[-1] - tip
+    lateral = abs(err[0] * -u[1] + err[1] * u[0])
+    along = err @ u
+    assert lateral < TIP_TOL_PX
+    assert abs(along) < 2 * TIP_TOL_PX

@@ -17,7 +17,10 @@ paper's quantities in the frame moving with the robot):
   orientation; **lateral displacement** is the signed distance from the axis line through
   the fitted centroid track (normal = axis turned +90° in image coordinates).
 * ``A_r_mm``: half the peak-to-peak of the harmonic fit (up to ``n_harmonics``, within
-  Nyquist) of the tail's lateral displacement in each block, averaged over blocks.
+  Nyquist) of the tail's lateral displacement in each block, averaged over blocks; a
+  harmonic above the fundamental is used only where the run shows it (the block-mean
+  coefficient above 3 standard errors of the fit's noise), as tracking noise in an
+  unneeded harmonic can only widen the peak-to-peak.
 * ``A_b_mm``: RMS distance of a frame's points from their TLS line, averaged over frames.
 * ``wavelength_mm``: λ = 2π / |dφ/dx|, with φ the phase of each point's lateral
   displacement at f and x its mean axial position relative to the centroid (along the axis,
@@ -357,6 +360,10 @@ def run_kinematics(
         xh = _design(tb, f, nh, trend=False)
         ch, *_ = np.linalg.lstsq(xh, lat, rcond=None)  # (1 + 2 nh, N)
         per["A_r"].append(_half_p2p(ch[:, -1], nh))
+        res = lat[:, -1] - xh @ ch[:, -1]
+        dof = max(len(tb) - xh.shape[1], 1)
+        per.setdefault("tail_coef", []).append(ch[:, -1])
+        per.setdefault("tail_se2", []).append(2.0 * float(res @ res) / dof / len(tb))
         per["lam"].append(_wavelength(ch[1], ch[2], axial.mean(axis=0)))
         per["A_b"].append(float(np.mean(_bend_rms(Pb))))
         per["U"].append(float(V @ ex))
@@ -377,6 +384,20 @@ def run_kinematics(
             return float("nan"), float("nan")
         return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan")
 
+    if nh > 1 and per.get("tail_coef"):
+        # harmonics above the fundamental only where the run shows them above the noise
+        # (blocks are whole cycles, so their coefficients add coherently): noise in an
+        # unneeded harmonic only ever widens the peak-to-peak (+5-9 % on small, noisy strokes)
+        coefs = np.asarray(per["tail_coef"])
+        se = math.sqrt(float(np.mean(per["tail_se2"])) / len(coefs))
+        mean_c = coefs.mean(axis=0)
+        keep = [k for k in range(2, nh + 1) if np.hypot(*mean_c[2 * k - 1 : 2 * k + 1]) > 3 * se]
+        if len(keep) < nh - 1:
+            drop = np.ones(coefs.shape[1], bool)
+            for k in range(2, nh + 1):
+                if k not in keep:
+                    drop[2 * k - 1 : 2 * k + 1] = False
+            per["A_r"] = [_half_p2p(np.where(drop, c, 0.0), nh) for c in coefs]
     summary["A_r_mm"], summary["A_r_mm_err"] = _mean_err(per["A_r"])
     _, summary["A_b_mm_err"] = _mean_err(per["A_b"])
     # U_r over the whole run (the longest span of whole cycles: least sensitive to the

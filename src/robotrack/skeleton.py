@@ -9,8 +9,10 @@ points equidistant in arc length:
    geodesic path is found with two Dijkstra sweeps (``scipy.sparse.csgraph``) - spurs and
    side branches are dropped by construction;
 3. about one body radius is trimmed at each end (thinning forks and bends there) and each
-   end is extended along its tangent to the silhouette's boundary, located with sub-pixel
-   precision where the darkness falls to half the local body contrast;
+   end is continued to the silhouette's boundary: the mid-line of the silhouette is
+   followed in half-radius steps (chord centres), then a straight line along the local
+   tangent meets the boundary where the darkness falls to half the local body contrast
+   (sub-pixel);
 4. the curve is smoothed (cubic Savitzky-Golay over about two body diameters), resampled,
    and each interior point is moved along its normal to the darkness-weighted centre of the
    body's cross-profile (sub-pixel ridge), then resampled equidistantly again;
@@ -212,16 +214,26 @@ def _arc(points: np.ndarray) -> np.ndarray:
 
 
 def _extend_end(
-    dark: np.ndarray, pts: np.ndarray, reach: float, level: float, back: float
+    dark: np.ndarray,
+    pts: np.ndarray,
+    reach: float,
+    level: float,
+    back: float,
+    *,
+    steer_r: float = 0.0,
+    contrast: float = 1.0,
 ) -> np.ndarray:
     """Points continuing ``pts`` beyond its end to where darkness drops below ``level``.
 
-    The path is continued along a quadratic fitted (against arc length) to its last
-    ``back`` pixels, so the end's curvature is kept (a straight continuation overshoots a
-    tail that curls back, +3.7 % of its lateral excursion in the benchmark sweep; a cubic
-    is better on our renders, +-0.6 %, but amplifies noise on faint, noisy tips: +9 % on
-    the independent cross-check renderer). Returns (m, 2) points, the last one on
-    the boundary (sub-pixel), possibly none.
+    The direction is the end tangent of a quadratic fitted (against arc length) to the
+    last ``back`` pixels; with ``steer_r`` > 0 the silhouette's mid-line is first followed
+    towards the tip (:func:`_steer`, steps of half a radius), and only the last bit is a
+    straight line along the current tangent. No polynomial is extrapolated: a quadratic
+    continuation curls a free (straight) tail tip back, -2 to -5 % of its lateral swing
+    on the independent cross-check renderer, a cubic one overshoots and is noisy. The tip
+    is where the darkness falls to half the local plateau (at least ``level``), sub-pixel
+    by linear interpolation. Returns (m, 2) points, the last one on the boundary,
+    possibly none.
     """
     s = _arc(pts)
     total = s[-1]
@@ -234,25 +246,71 @@ def _extend_end(
     cx = np.polyfit(ss, pts[sel, 0], deg)
     cy = np.polyfit(ss, pts[sel, 1], deg)
     t = np.arange(0.0, reach, 0.25)
-    xs = np.polyval(cx, t)
-    ys = np.polyval(cy, t)
-    # keep the end of the path exactly, continue from it
-    xs += pts[-1, 0] - xs[0]
-    ys += pts[-1, 1] - ys[0]
+    # tangent at the end of the fit, continued as a straight line from the path's end
+    u = np.array([cx[-2], cy[-2]])
+    u /= max(float(np.hypot(*u)), 1e-9)
+    end = pts[-1].astype(float)
+    if steer_r > 0:
+        p0, u0 = _steer(dark, end, u, steer_r, contrast, 3.0 * steer_r + 2.0)
+        out = _march(dark, p0, u0, t, level)
+        if out is not None:
+            return np.vstack([end, out])
+    out = _march(dark, end, u, t, level)
+    return np.zeros((0, 2)) if out is None else out
+
+
+def _march(
+    dark: np.ndarray, p0: np.ndarray, u: np.ndarray, t: np.ndarray, level: float
+) -> np.ndarray | None:
+    """Points ``p0 + t u`` up to where the darkness falls to half its running maximum (at
+    least ``level``), the last one sub-pixel; ``None`` when ``p0`` is already outside."""
+    xs = p0[0] + t * u[0]
+    ys = p0[1] + t * u[1]
     vals = _sample(dark, xs, ys)
-    # half of the local plateau (running maximum from the path's end), at least ``level``
     plateau = np.maximum.accumulate(vals)
     below = np.flatnonzero(vals < np.maximum(0.5 * plateau, level))
     if below.size == 0:
         return np.column_stack([xs[1:], ys[1:]])
     k = int(below[0])
     if k == 0:
-        return np.zeros((0, 2))
+        return None
     level = max(0.5 * plateau[k], level)
     v0, v1 = vals[k - 1], vals[k]
     frac = (v0 - level) / (v0 - v1) if v0 != v1 else 0.0
     tip = [xs[k - 1] + frac * (xs[k] - xs[k - 1]), ys[k - 1] + frac * (ys[k] - ys[k - 1])]
     return np.vstack([np.column_stack([xs[1:k], ys[1:k]]), tip])
+
+
+def _steer(
+    dark: np.ndarray, p: np.ndarray, u: np.ndarray, r_e: float, contrast: float, reach: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Follow the silhouette's mid-line from ``p`` (direction ``u``) towards the tip.
+
+    Steps of half a radius; at each step the point is moved to the middle of the soft
+    silhouette's chord perpendicular to the current direction, and the direction is the
+    chord of the last step. Stops where the chord is narrower than one radius (about 0.13
+    radius from a round tip) or the ridge is fainter than half the body contrast, so only
+    the last bit is a straight continuation. Returns the last point and direction, pixels.
+    """
+    step = max(0.5 * r_e, 0.5)
+    offs = np.linspace(-1.6 * r_e - 2, 1.6 * r_e + 2, 41)
+    d_off = offs[1] - offs[0]
+    walked = 0.0
+    while walked < reach:
+        q = p + step * u
+        nrm = np.array([-u[1], u[0]])
+        prof = _sample(dark, q[0] + nrm[0] * offs, q[1] + nrm[1] * offs)
+        wts = np.clip((prof - 0.3 * contrast) / (0.4 * contrast), 0.0, 1.0)
+        width = float(wts.sum()) * d_off
+        if width < r_e or np.max(prof) < 0.5 * contrast:
+            break
+        shift = float(np.clip((wts * offs).sum() / wts.sum(), -0.5 * step, 0.5 * step))
+        q = q + nrm * shift
+        v = q - p
+        u = v / max(float(np.hypot(*v)), 1e-9)
+        p = q
+        walked += step
+    return p, u
 
 
 def _smooth(points: np.ndarray, window: int) -> np.ndarray:
@@ -357,6 +415,9 @@ def extract_centerline(
     # Local contrast for the end levels (ridge darkness near each end).
     ridge = _sample(dark, pts[:, 0], pts[:, 1])
     k = max(3, len(pts) // 8)
+    # a slender end (not wider than the body: a tail) is followed along its mid-line to
+    # the tip; a wide end (the magnet, a fish's head with its eyes) is met by the tangent
+    r_body = float(np.median(rad))
     ends = []
     for seg_pts, seg_rad, seg_ridge in (
         (pts[::-1], rad[::-1], ridge[::-1]),
@@ -365,7 +426,17 @@ def extract_centerline(
         r_e = max(float(np.median(seg_rad[-k:])), 1.0)
         level = 0.25 * float(np.median(seg_ridge[-k:]))
         reach = 4.0 * max(r_e, float(np.max(seg_rad))) + 4.0
-        ends.append(_extend_end(dark, seg_pts, reach, level, back=3.0 * r_e + 2.0))
+        ends.append(
+            _extend_end(
+                dark,
+                seg_pts,
+                reach,
+                level,
+                back=3.0 * r_e + 2.0,
+                steer_r=r_e if refine and r_e <= 1.1 * r_body else 0.0,
+                contrast=max(4.0 * level, 1e-3),
+            )
+        )
     curve = np.vstack([ends[0][::-1], pts, ends[1]])
     out = resample_curve(curve, n_points)
     if refine:
