@@ -206,9 +206,10 @@ def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> np.ndarray:
     if k > 1:
         floor = cv2.resize(floor, (w, h), interpolation=cv2.INTER_LINEAR)
         env = cv2.resize(env, (w, h), interpolation=cv2.INTER_LINEAR)
-    env = np.maximum(env, eps)
-    out = (s - floor) / env
-    return out.astype(np.float32, copy=False), env
+    env = cv2.max(env, float(eps))
+    # (in place: no new full-frame arrays)
+    out = cv2.divide(cv2.subtract(s, floor, dst=s), env, dst=s)
+    return out, env
 
 
 #: Least contrast of a grain above the dark floor, in noise sigmas.
