@@ -48,6 +48,7 @@ import pandas as pd
 
 from . import __version__
 from .errors import RobotrackError
+from .kinematics import METRICS
 from .report import checksum, read_json, write_csv, write_json, write_sidecar
 
 __all__ = [
@@ -95,16 +96,7 @@ DEFAULT_RUNNERS: dict[str, str] = {
 }
 
 #: Track summary metrics carried into ``summary.csv`` (``f_Hz`` renamed ``f_measured_Hz``).
-TRACK_METRICS = (
-    "f_measured_Hz",
-    "A_r_mm",
-    "A_b_mm",
-    "v_phi_mm_s",
-    "U_r_mm_s",
-    "wavelength_mm",
-    "length_mm",
-    "heading_deg",
-)
+TRACK_METRICS = tuple("f_measured_Hz" if m == "f_Hz" else m for m in METRICS)
 _RUN_COLUMNS = ("n_frames", "n_tracked", "fps", "px_per_mm")
 _GRAINS_COLUMNS = ("phi_over_phi_o_mean", "area_fraction_mean")
 #: ``summary.csv``: one row per manifest row, in manifest order.

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import RobotrackError
+from ..kinematics import METRICS
 
 __all__ = [
     "CENTERLINE_COLUMNS",
@@ -29,31 +30,12 @@ __all__ = [
     "run_track",
 ]
 
+#: ``summary.csv``: calibration, the run metrics, their spreads over cycles, then run facts.
 SUMMARY_COLUMNS = (
-    "n_frames",
-    "n_tracked",
-    "fps",
-    "px_per_mm",
-    "f_Hz",
-    "A_r_mm",
-    "A_b_mm",
-    "v_phi_mm_s",
-    "U_r_mm_s",
-    "wavelength_mm",
-    "length_mm",
-    "heading_deg",
-    "f_Hz_err",
-    "A_r_mm_err",
-    "A_b_mm_err",
-    "v_phi_mm_s_err",
-    "U_r_mm_s_err",
-    "wavelength_mm_err",
-    "length_mm_err",
-    "heading_deg_err",
-    "n_interpolated",
-    "n_cycles",
-    "advancing",
-    "f_check",
+    ("n_frames", "n_tracked", "fps", "px_per_mm")
+    + METRICS
+    + tuple(f"{m}_err" for m in METRICS)
+    + ("n_interpolated", "n_cycles", "advancing", "f_check")
 )
 FRAME_COLUMNS = (
     "frame",
