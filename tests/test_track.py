@@ -3,6 +3,7 @@ real zebrafish / C. elegans clips."""
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 
@@ -154,6 +155,9 @@ def test_cli_end_to_end(tiny_avi, tmp_path):
     assert np.hypot(*(head - np.asarray(res.truth["head_mm"][0]))) < D_MM
     run = json.loads((out / "run.json").read_text())
     assert run["command"] == "track" and run["inputs"][0]["checksum"].startswith("sha256:")
+    # the magnet's contrast decides the head, recorded in both files
+    assert summary.loc[0, "head_rule"] == "magnet" == run["results"]["head_rule"]
+    assert run["parameters"]["tracking_info"]["head_rules"][0]["rule"] == "magnet"
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert figs == ["contact_sheet.png", "curtain.png", "cycle_shapes.png", "shapes.png",
                     "tail_lateral.png"]  # fmt: skip
@@ -222,6 +226,78 @@ def test_real_celegans(realdata):
     assert np.mean(tr.points_px[ok, 0, 0] > tr.points_px[ok, -1, 0]) > 0.9
 
 
+def _leading_cos(tr):
+    """Mean cosine between each frame's tail→head chord and the centroid's net travel."""
+    p = tr.points_px[tr.valid]
+    com = p.mean(axis=1)
+    travel = (com[-1] - com[0]) / np.hypot(*(com[-1] - com[0]))
+    chord = p[:, 0] - p[:, -1]
+    return float(np.mean(chord @ travel / np.hypot(*chord.T)))
+
+
+def test_real_celegans_auto_head_leads(realdata, tmp_path):
+    # the worm's ends look alike: --head auto must pick the end leading its crawl (right)
+    path = realdata / "worm_celegans_splinebox" / "celegans.tif"
+    row = run_track(path, tmp_path / "w", px_per_mm=10.0, fps=10.0, figures=False)
+    assert row["head_rule"] == "motion"
+    frames = pd.read_csv(tmp_path / "w" / "frames.csv").dropna(subset=["head_x_mm"])
+    assert len(frames) > 0.9 * row["n_frames"]
+    assert np.mean(frames.head_x_mm > frames.tail_x_mm) > 0.9
+    chord = (
+        frames[["head_x_mm", "head_y_mm"]].to_numpy()
+        - frames[["tail_x_mm", "tail_y_mm"]].to_numpy()
+    )
+    com = frames[["com_x_mm", "com_y_mm"]].to_numpy()
+    travel = com[-1] - com[0]
+    cos = chord @ travel / np.hypot(*chord.T) / np.hypot(*travel)
+    assert np.mean(cos) > 0.9
+
+
+def _uniform_rod(**kw):
+    """A render whose ends look alike: magnet as wide as the body, same transmission by default."""
+    cfg = copy.deepcopy(load_config())
+    cfg["robot"].update(magnet_diameter_mm=D_MM, neck_diameter_mm=D_MM)
+    base = dict(n_frames=50, fps=100.0, px_per_mm=6.0, width=300, height=140, f_hz=5.0,
+                amplitude_mm=4.0, speed_mm_s=20.0, heading_deg=170.0, noise=3.0,
+                body_transmission=0.45, magnet_transmission=0.45, config=cfg, seed=34)  # fmt: skip
+    base.update(kw)
+    res = render_robot(**base)
+    tr = tracking.track(res.array(), px_per_mm=base["px_per_mm"], head_diameter_mm=D_MM)
+    head_err = np.hypot(*(tr.points_px[:, 0] / base["px_per_mm"]
+                          - np.asarray(res.truth["centerlines"])[:, 0]).T)  # fmt: skip
+    return tr, head_err
+
+
+@pytest.mark.parametrize("magnet_transmission", [0.45, 0.65])
+def test_head_from_motion_when_the_ends_look_alike(magnet_transmission):
+    # 0.65: the "magnet" is even fainter than the body, so the darker end is the tail
+    tr, head_err = _uniform_rod(magnet_transmission=magnet_transmission)
+    assert all(f == "ok" for f in tr.flags)
+    assert tr.info["head_rule"] == "motion"
+    (rule,) = tr.info["head_rules"]
+    assert abs(rule["log_contrast"]) < tracking.MAGNET_MIN_LOG_CONTRAST
+    if magnet_transmission > 0.45:
+        assert rule["turned"]  # the wider/darker end alone would have been the tail
+    assert np.all(head_err < 2 * D_MM)
+    assert _leading_cos(tr) > 0.9
+
+
+def test_head_fallback_without_motion_or_contrast():
+    tr, _ = _uniform_rod(speed_mm_s=0.0, heading_deg=10.0, seed=35)
+    assert tr.info["head_rule"] == "fallback"
+    assert tracking.track(np.zeros((3, 40, 60), np.uint8), px_per_mm=6.0).info["head_rule"] == (
+        "none"
+    )
+
+
+def test_user_head_hint_is_recorded():
+    hint = tracking.track(
+        render_robot(**dict(CASES["f6_oblique_blur"], n_frames=10)).array(),
+        px_per_mm=6.0, head="left",
+    )  # fmt: skip
+    assert hint.info["head_rule"] == "user"
+
+
 def test_real_zebrafish_restrained(realdata):
     import tifffile
 
@@ -235,8 +311,10 @@ def test_real_zebrafish_restrained(realdata):
     tr = tracking.track(frames, allow_border=True, **opts)
     _silhouette_checks(frames, tr, min_tracked=0.9)
     ok = tr.tracked
-    # automatic head: the wide dark end with the eyes, on the right of the image
+    # automatic head: the wide dark end with the eyes, on the right of the image; the larva
+    # does not advance, so the contrast must be decisive on its own
     assert np.all(tr.points_px[ok, 0, 0] > tr.points_px[ok, -1, 0])
+    assert tr.info["head_rule"] == "magnet"
     assert math.isfinite(k)
 
 

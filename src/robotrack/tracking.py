@@ -12,8 +12,10 @@ Per frame it
 3. extracts the sub-pixel centerline (:mod:`robotrack.skeleton`) and orders it head→tail:
    by continuity with the previous centerline while the robot is followed, and by the
    head-likeness of the ends (the magnet end is wider and darker) when a chain of followed
-   frames starts. After the pass, every chain is turned as a whole if most of its frames'
-   end scores say the other end is the head (so the head never flips within a chain);
+   frames starts. After the pass, every chain is turned as a whole (so the head never flips
+   within a chain): by its frames' majority when the ends' width x darkness contrast is
+   decisive ("magnet"), else so that the head leads the centroid's travel ("motion"; a
+   worm's ends look alike), else by the majority anyway ("fallback");
 4. flags failures instead of producing garbage: ``no_robot``, ``touches_border`` (the
    silhouette touches the frame's edge, so part of the robot may be outside),
    ``self_contact`` (a hole enclosed by the body), ``no_centerline`` and ``bad_length``
@@ -38,12 +40,28 @@ from . import background as _bg
 from . import segment as _seg
 from . import skeleton as _sk
 
-__all__ = ["HEAD_HINTS", "TrackResult", "estimate_scale", "track"]
+__all__ = ["HEAD_HINTS", "HEAD_RULES", "TrackResult", "estimate_scale", "track"]
 
 #: Allowed values of the ``head`` option.
 HEAD_HINTS = ("auto", "left", "right", "up", "down")
 
 FLAG_OK = "ok"
+
+#: Values of ``info["head_rule"]``: which rule ordered the (longest) chain head→tail.
+HEAD_RULES = ("magnet", "motion", "fallback", "user", "none")
+#: Frames at the start of a chain over which the ends' contrast is measured.
+HEAD_CONTRAST_FRAMES = 20
+#: The wider/darker rule is decisive when the median log(head score / tail score) over those
+#: frames is at least this (a 35 % width x darkness contrast; a worm's ends: ~0.1, the
+#: robot's magnet: ~0.7, a zebrafish's head: > 2) ...
+MAGNET_MIN_LOG_CONTRAST = 0.3
+#: ... and at least this fraction of those frames agree on which end it is.
+MAGNET_MIN_AGREEMENT = 0.75
+#: Clear net travel: the centroid moved at least this many body lengths from the chain's start.
+MOTION_MIN_TRAVEL_LENGTHS = 0.2
+#: The leading end decides when the mean cosine between the tail→head chord and the travel
+#: over the frames up to clear travel is at least this (else: fallback to wider/darker).
+MOTION_MIN_COS = 0.3
 
 
 @dataclass
@@ -235,7 +253,9 @@ class _Tracker:
     def step(self, frame: np.ndarray) -> dict[str, Any]:
         gain = _bg.frame_gain(frame, self.bg)
         seg, d, roi = self._find(frame, gain)
-        out: dict[str, Any] = {"flag": FLAG_OK, "points": None, "length": np.nan, "vote": 0}
+        out: dict[str, Any] = {
+            "flag": FLAG_OK, "points": None, "length": np.nan, "vote": 0, "contrast": 0.0
+        }  # fmt: skip
         self.prev_age += 1
         if seg is None:
             out["flag"] = "no_robot"
@@ -269,6 +289,8 @@ class _Tracker:
         if not first_is_head:
             pts = pts[::-1]
         out["vote"] = 1 if first_is_head == morph_first else -1
+        s0, s1 = (max(float(v), 1e-9) for v in cl.end_scores)
+        out["contrast"] = float(np.log(s0 / s1)) * (1.0 if first_is_head else -1.0)
         out["chain"] = self.chain
         out["points"] = pts
         out["length"] = cl.length_px
@@ -331,8 +353,12 @@ def track(
     background : ndarray (h, w), optional
         Back-light grey levels (e.g. from a background recording); estimated when omitted.
     head : {"auto", "left", "right", "up", "down"}
-        How the head is chosen when a chain of followed frames starts: from the robot
-        (wider, darker end) or the end nearer that side of the image.
+        How the head is chosen for each chain of followed frames. "auto": the wider,
+        darker end (the magnet) when the ends' contrast is decisive over the chain's first
+        frames, else the end that leads the centroid's travel, else (no clear travel) the
+        wider, darker end; ``info["head_rule"]`` says which ("magnet", "motion",
+        "fallback"; "user" for a side hint, "none" when nothing was tracked). A side:
+        the end nearer that side of the image when a chain starts.
     n_background : int
         Frames in the background subsample.
     length_tolerance : float
@@ -378,23 +404,17 @@ def track(
     workers = max(1, int(workers))
     source = _source(frames)
     if workers > 1 and n >= 150 * workers and source is not None:
-        pts, lengths, flags, votes, chains, n_chains, thresholds = _track_parallel(
+        pts, lengths, flags, contrast, chains, n_chains, thresholds = _track_parallel(
             frames, source, background, tracker_kw, n, workers
         )
     else:
         tracker = _Tracker(background=background, **tracker_kw)
         out = _run_chunk(tracker, frames, 0, n)
-        pts, lengths, flags, votes, chains = out
+        pts, lengths, flags, contrast, chains = out
         n_chains, thresholds = tracker.chain + 1, tracker.thresholds
     tracked = np.isfinite(lengths)
-    # Head/tail: turn each chain as a whole when most of its frames disagree.
-    turned = 0
-    if head == "auto":
-        for c in np.unique(chains[chains >= 0]):
-            sel = chains == c
-            if votes[sel].sum() < 0:
-                pts[sel] = pts[sel][:, ::-1]
-                turned += 1
+    # Head/tail: each chain is turned as a whole (never a flip inside a chain).
+    rules, turned = _orient_chains(pts, chains, contrast, head)
     # Length outliers.
     if tracked.any():
         med = float(np.median(lengths[tracked]))
@@ -413,7 +433,11 @@ def track(
         if th is None
         else {"low": th.low, "high": th.high, "noise": th.noise, "body_contrast": th.body_contrast},
         "n_chains": int(n_chains),
-        "chains_turned_by_vote": int(turned),
+        "chains_turned": int(turned),
+        "head_rule": _main_rule(rules, chains),
+        "head_rules": [
+            {"chain": int(c), "n_frames": int(np.sum(chains == c)), **r} for c, r in rules.items()
+        ],
         "median_length_px": med,
         "n_interpolated": int(n_interp),
         "blur_sigma_px": _blur_sigma(body_diameter_mm * px_per_mm),
@@ -428,7 +452,7 @@ def _run_chunk(tracker: _Tracker, frames, a: int, b: int):
     pts = np.full((m, tracker.n_points, 2), np.nan)
     lengths = np.full(m, np.nan)
     flags = ["no_frame"] * m
-    votes = np.zeros(m, int)
+    contrast = np.zeros(m)  # log(head score / tail score) as oriented in the pass
     chains = np.full(m, -1, int)
     it = iter(frames) if (a == 0 and b == len(frames)) else iter(frames[a:b])
     for j, frame in enumerate(it):
@@ -439,9 +463,9 @@ def _run_chunk(tracker: _Tracker, frames, a: int, b: int):
         if res["points"] is not None:
             pts[j] = res["points"]
             lengths[j] = res["length"]
-            votes[j] = res["vote"]
+            contrast[j] = res["contrast"]
             chains[j] = res["chain"]
-    return pts, lengths, flags, votes, chains
+    return pts, lengths, flags, contrast, chains
 
 
 def _source(frames) -> tuple[str, Any] | None:
@@ -494,7 +518,7 @@ def _track_parallel(frames, source, background, tracker_kw, n, workers):
     pts = np.concatenate([p[0] for p in parts])
     lengths = np.concatenate([p[1] for p in parts])
     flags = [f for p in parts for f in p[2]]
-    votes = np.concatenate([p[3] for p in parts])
+    contrast = np.concatenate([p[3] for p in parts])
     chains = []
     offset = 0
     for p in parts:
@@ -519,10 +543,69 @@ def _track_parallel(frames, source, background, tracker_kw, n, workers):
         sel = chains == c2
         if rev < direct:
             pts[sel] = pts[sel][:, ::-1]
-            votes[sel] = -votes[sel]
+            contrast[sel] = -contrast[sel]
         chains[sel] = c1
     n_chains = len(np.unique(chains[chains >= 0]))
-    return pts, lengths, flags, votes, chains, n_chains, probe.thresholds
+    return pts, lengths, flags, contrast, chains, n_chains, probe.thresholds
+
+
+def _orient_chains(pts, chains, contrast, head: str):
+    """Turn each chain as a whole so that its first point is the head (``pts`` in place).
+
+    ``head`` other than "auto": the user's side hint already decided (rule "user").
+    "auto": "magnet" when the ends' width x darkness contrast over the chain's first
+    :data:`HEAD_CONTRAST_FRAMES` frames is decisive (then the majority of the chain's frames
+    says which end); else "motion": the end that leads the centroid's travel (up to the
+    first frame with clear net travel); else "fallback": the majority of the frames' wider,
+    darker end. Returns ``({chain: {"rule": ..., statistics}}, n_turned)``.
+    """
+    rules: dict[int, dict[str, Any]] = {}
+    turned = 0
+    for c in np.unique(chains[chains >= 0]):
+        idx = np.flatnonzero(chains == c)
+        if head != "auto":
+            rules[int(c)] = {"rule": "user"}
+            continue
+        lc = contrast[idx]
+        first = lc[:HEAD_CONTRAST_FRAMES]
+        med = float(np.median(first))
+        agree = float(np.mean(np.sign(first) == np.sign(med))) if med != 0 else 0.0
+        stats: dict[str, Any] = {"log_contrast": med, "agreement": agree}
+        flip = bool(np.sum(np.sign(lc)) < 0)
+        if abs(med) >= MAGNET_MIN_LOG_CONTRAST and agree >= MAGNET_MIN_AGREEMENT:
+            rule = "magnet"
+        else:
+            rule = "fallback"
+            p = pts[idx]
+            com = p.mean(axis=1)
+            length = float(np.median(np.sum(np.hypot(*np.diff(p, axis=1).transpose(2, 0, 1)),
+                                            axis=1)))  # fmt: skip
+            dist = np.hypot(*(com - com[0]).T)
+            far = np.flatnonzero(dist >= MOTION_MIN_TRAVEL_LENGTHS * length)
+            stats["travel_lengths"] = float(dist.max() / length) if length > 0 else 0.0
+            if far.size:
+                j = int(far[0])
+                u = (com[j] - com[0]) / dist[j]
+                chord = p[: j + 1, 0] - p[: j + 1, -1]
+                norm = np.hypot(*chord.T)
+                cos = chord[norm > 0] @ u / norm[norm > 0]
+                lead = float(np.mean(cos)) if cos.size else 0.0
+                stats.update(lead_cos=lead, travel_frames=j)
+                if abs(lead) >= MOTION_MIN_COS:
+                    rule, flip = "motion", lead < 0
+        if flip:
+            pts[idx] = pts[idx][:, ::-1]
+            turned += 1
+        rules[int(c)] = {"rule": rule, "turned": flip, **stats}
+    return rules, turned
+
+
+def _main_rule(rules: dict[int, dict[str, Any]], chains: np.ndarray) -> str:
+    """The rule that ordered the chain with the most frames ("none" without any chain)."""
+    if not rules:
+        return "none"
+    best = max(rules, key=lambda c: int(np.sum(chains == c)))
+    return str(rules[best]["rule"])
 
 
 def _interpolate(pts, lengths, tracked, flags, max_gap: int) -> int:

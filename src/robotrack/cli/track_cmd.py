@@ -35,7 +35,7 @@ SUMMARY_COLUMNS = (
     ("n_frames", "n_tracked", "fps", "px_per_mm")
     + METRICS
     + tuple(f"{m}_err" for m in METRICS)
-    + ("n_interpolated", "n_cycles", "advancing", "f_check")
+    + ("n_interpolated", "n_cycles", "advancing", "f_check", "head_rule")
 )
 FRAME_COLUMNS = (
     "frame",
@@ -247,6 +247,7 @@ def run_track(
             "px_per_mm": scale,
             **{k: summ[k] for k in SUMMARY_COLUMNS if k in summ},
             "n_interpolated": int(res.info["n_interpolated"]),
+            "head_rule": res.info["head_rule"],
         }
         out.mkdir(parents=True, exist_ok=True)
         report.write_csv(pd.DataFrame([row]), out / "summary.csv", columns=SUMMARY_COLUMNS)
@@ -376,8 +377,9 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
 @click.option("--n-points", type=int, default=None, help="Centerline points (default 50).")
 @click.option("--head", type=click.Choice(["auto", "left", "right", "up", "down"]),
               default="auto", show_default=True,
-              help="Head end when a track starts: from the robot (wider, darker end) or the "
-              "end nearer that side of the image.")  # fmt: skip
+              help="Head end: auto = the wider, darker end (magnet) when the ends clearly "
+              "differ, else the end leading the motion; or the end nearer that side of the "
+              "image.")  # fmt: skip
 @click.option("--max-interpolated-frames", type=int, default=None,
               help="Longest gap of failed frames filled by interpolation.")  # fmt: skip
 @click.option("--workers", type=int, default=1, show_default=True,
