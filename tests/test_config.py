@@ -72,3 +72,18 @@ def test_bad_config_names_the_key(tmp_path, text, needle):
 def test_missing_config_file(tmp_path):
     with pytest.raises(RobotrackError, match="not found"):
         load_config(tmp_path / "nope.toml")
+
+
+def test_resolve_config_accepts_none_path_and_mapping(tmp_path):
+    from robotrack.config import resolve_config
+
+    p = tmp_path / "user.toml"
+    p.write_text("[robot]\nlength_mm = 30\n")
+    assert resolve_config(None) == load_config()
+    assert resolve_config(p)["robot"]["length_mm"] == 30.0
+    cfg = load_config(p)
+    assert resolve_config(cfg) == cfg
+    bad = {"robot": {"nope_mm": 1.0}}
+    with pytest.raises(RobotrackError, match="robot.nope_mm"):
+        resolve_config(bad)
+    assert resolve_config(bad, validate=False) is bad

@@ -21,7 +21,7 @@ from typing import Any
 
 from .errors import RobotrackError
 
-__all__ = ["default_config", "load_config", "validate_config"]
+__all__ = ["default_config", "load_config", "resolve_config", "validate_config"]
 
 # Keys that have no default value but may be set (section.key -> type).
 _OPTIONAL: dict[str, type] = {
@@ -190,3 +190,27 @@ def load_config(path: str | os.PathLike | None = None) -> dict[str, dict[str, An
     if path is None:
         return validate_config({}, source="default config")
     return validate_config(_read_toml(path), source=os.fspath(path))
+
+
+def resolve_config(
+    config: str | os.PathLike | Mapping[str, Any] | None, *, validate: bool = True
+) -> Mapping[str, Any]:
+    """The configuration a stage was handed: ``None`` (default), a TOML path, or a mapping.
+
+    Parameters
+    ----------
+    config : None, str, path-like or mapping
+        ``None`` gives the packaged default; a path is loaded with :func:`load_config`; a
+        mapping is a loaded configuration.
+    validate : bool
+        Validate a mapping against the schema (as a loaded file is). Hot numeric code that is
+        handed the same, already validated mapping many times passes ``False``.
+
+    Returns
+    -------
+    mapping
+        ``{section: {key: value}}``.
+    """
+    if config is None or isinstance(config, str | os.PathLike):
+        return load_config(config)
+    return validate_config(config, source="config") if validate else config

@@ -50,7 +50,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from .config import load_config
+from .config import resolve_config
 from .errors import RobotrackError
 
 __all__ = [
@@ -130,11 +130,7 @@ MU_K_COLUMNS = ["f_Hz", "A_on_mm", "mu_k", "h_b_cm", "n_runs", "A_stop_mm", "A_g
 
 def _config(config: Mapping[str, Any] | str | os.PathLike | None) -> Mapping[str, Any]:
     """The nested config dict: ``None`` -> default, a path -> loaded, a mapping -> as is."""
-    if config is None:
-        return load_config()
-    if isinstance(config, str | os.PathLike):
-        return load_config(config)
-    return config
+    return resolve_config(config, validate=False)  # called per function: no re-validation
 
 
 def _si(config: Mapping[str, Any] | str | os.PathLike | None) -> dict[str, float]:

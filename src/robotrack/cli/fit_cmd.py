@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from .. import model
-from ..config import load_config, validate_config
+from ..config import resolve_config
 from ..errors import RobotrackError
 from ..report import write_csv, write_sidecar
 
@@ -135,12 +135,6 @@ def _clean(
     return df, notes
 
 
-def _resolve_config(config: str | os.PathLike | Mapping[str, Any] | None) -> dict:
-    if config is None or isinstance(config, str | os.PathLike):
-        return load_config(config)
-    return validate_config(config, source="config")
-
-
 def parse_mu_k(value: Any) -> float | str | None:
     """Check a ``--mu-k`` value: ``None``, ``"onset"`` or a number >= 0 (dimensionless)."""
     if value is None:
@@ -221,7 +215,7 @@ def run_fit(
         Missing columns, no usable row, a bad ``mu_k``, or no usable B sweep for ``onset``.
     """
     warn = _stderr if warn is None else warn
-    cfg = _resolve_config(config)
+    cfg = resolve_config(config)
     mu_opt = parse_mu_k(mu_k)
     raw, from_file = _read_summary(summary)
     where = None if not from_file else os.fspath(summary)

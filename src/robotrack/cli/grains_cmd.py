@@ -18,20 +18,13 @@ import click
 import numpy as np
 import pandas as pd
 
+from ..config import resolve_config
 from ..errors import RobotrackError
 
 __all__ = ["command", "run_grains"]
 
 #: Solidity below which the segmentation is suspected of having the wrong polarity.
 _POLARITY_MIN_SCORE = 0.88
-
-
-def _load_cfg(config: Any) -> dict[str, Any]:
-    from ..config import load_config
-
-    if config is None or isinstance(config, str | os.PathLike):
-        return load_config(config)
-    return dict(config)
 
 
 def _open(recording: Any, fps: float | None):
@@ -185,7 +178,7 @@ def run_grains(
     from .. import grains as G
     from ..report import write_csv, write_sidecar
 
-    cfg = _load_cfg(config)
+    cfg = resolve_config(config)
     if px_per_mm is None:
         px_per_mm = cfg.get("camera", {}).get("px_per_mm")
     if px_per_mm is None or not float(px_per_mm) > 0:

@@ -19,6 +19,7 @@ import click
 import numpy as np
 import pandas as pd
 
+from ..config import resolve_config
 from ..errors import RobotrackError
 from ..kinematics import METRICS
 
@@ -55,14 +56,6 @@ FRAME_COLUMNS = (
 CENTERLINE_COLUMNS = ("frame", "t_s", "i", "x_mm", "y_mm")
 
 _IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp")
-
-
-def _load_cfg(config: Any) -> dict[str, Any]:
-    from ..config import load_config, validate_config
-
-    if config is None or isinstance(config, str | os.PathLike):
-        return load_config(config)
-    return validate_config(config, source="config")
 
 
 def _read_background(path: str | os.PathLike, shape: tuple[int, int]) -> np.ndarray:
@@ -172,7 +165,7 @@ def run_track(
     unknown = set(options) - allowed
     if unknown:
         raise RobotrackError(f"unknown track option(s): {', '.join(sorted(unknown))}")
-    cfg = _load_cfg(config)
+    cfg = resolve_config(config)
     robot, tcfg, cam = cfg["robot"], cfg["tracking"], cfg["camera"]
     n_points = int(options.get("n_points") or tcfg["n_points"])
     max_interp = options.get("max_interpolated_frames")
