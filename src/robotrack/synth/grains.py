@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from . import SynthResult
+from ._optics import add_noise, quantise
 
 __all__ = ["render_grains", "robot_mask", "truth_in_box"]
 
@@ -546,8 +547,4 @@ def _draw_frame(
     img *= illum * level
     if blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur)
-    if noise > 0:
-        img += (noise * rng.standard_normal(img.shape)).astype(np.float32)
-    top = float(2**bit_depth - 1)
-    out = np.clip(np.rint(img * (top / 255.0)), 0, top)
-    return out.astype(np.uint8 if bit_depth <= 8 else np.uint16)
+    return quantise(add_noise(img, noise, rng), bit_depth)
