@@ -349,7 +349,7 @@ def run_grains(
         if reference is not None:
             rframes, _, rpath = _open(reference, None)
             try:
-                measures, rseg = _measure_reference(
+                measures, _ = _measure_reference(
                     rframes,
                     ppm=ppm,
                     seg_kw=seg_kw,
