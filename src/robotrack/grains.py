@@ -376,8 +376,9 @@ def _log_blobs(
     reg = np.ascontiguousarray(region[ya:yb, xa:xb])
     # the running maximum over scales with cv2.max (one pass per scale); the scale of each
     # peak is looked up afterwards in the kept responses, at the peaks only
-    resps = []
+    resps = []  # (response, half resolution?)
     best = None
+    besth = None  # the running maximum of the half-resolution scales
     sig_prev = 0.0
     gh = None  # the half-resolution copy for the large scales
     ch, cw = g.shape
@@ -386,23 +387,33 @@ def _log_blobs(
         if sig < _LOG_HALF_SIGMA:
             g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
             resp = cv2.Laplacian(g, cv2.CV_32F, scale=-(sig**2))
+            resps.append((resp, False))
+            best = resp.copy() if best is None else cv2.max(best, resp, dst=best)
         else:
             # large scales at half resolution (the grain scale: a blob of sigma >= 3 px is
-            # sampled well at half the pixels; pyrDown's own blur is sigma 1 px)
+            # sampled well at half the pixels; pyrDown's own blur is sigma 1 px); their
+            # running maximum is brought back to full resolution once
             if gh is None:
                 gh = cv2.pyrDown(g)
                 sig_prev = math.sqrt(sig_prev**2 + 1.0)
             gh = cv2.GaussianBlur(gh, (0, 0), 0.5 * math.sqrt(max(sig**2 - sig_prev**2, 0.01)))
-            resp = cv2.pyrUp(cv2.Laplacian(gh, cv2.CV_32F, scale=-(sig**2) / 4.0))[:ch, :cw]
-            resp = np.ascontiguousarray(resp)
+            resp = cv2.Laplacian(gh, cv2.CV_32F, scale=-(sig**2) / 4.0)
+            resps.append((resp, True))
+            besth = resp.copy() if besth is None else cv2.max(besth, resp, dst=besth)
         sig_prev = sig
-        resps.append(resp)
-        best = resp.copy() if best is None else cv2.max(best, resp, dst=best)
+    if besth is not None:
+        up = np.ascontiguousarray(cv2.pyrUp(besth)[:ch, :cw])
+        best = up if best is None else cv2.max(best, up, dst=best)
     peak = (best >= cv2.dilate(best, _ellipse(2))) & reg & (best > 0.15)
-    py, px = np.nonzero(peak)
-    if len(px) == 0:
+    pf = np.flatnonzero(peak)
+    if len(pf) == 0:
         return empty
-    at = np.stack([rp[py, px] for rp in resps])
+    py, px = np.divmod(pf, cw)
+    hy = hx = None
+    if gh is not None:
+        hy = np.minimum((py + 1) // 2, gh.shape[0] - 1)
+        hx = np.minimum((px + 1) // 2, gh.shape[1] - 1)
+    at = np.stack([rp[hy, hx] if half else rp[py, px] for rp, half in resps])
     # (the first scale wins ties, as with a running maximum updated on strictly better)
     rr = radii[at.argmax(axis=0)].astype(np.float32).astype(float)
     strength = best[py, px].astype(float)
@@ -452,6 +463,36 @@ def _seed_gap(ids: np.ndarray) -> np.ndarray:
     return gap
 
 
+def _draw_discs(
+    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, rad: np.ndarray
+) -> np.ndarray:
+    """Label image (int32, 0 background) with disc ``k + 1`` of radius ``rad[k]`` (pixels) at
+    pixel ``(x[k], y[k])`` (rounded): the pixels within ``rad + 0.4`` of the centre (about as
+    ``cv2.circle`` fills them). Where discs overlap, one of them wins. Vectorised over the
+    discs whose radii cover the same pixel offsets (no Python loop over grains)."""
+    h, w = shape
+    if len(x) == 0:
+        return np.zeros(shape, np.int32)
+    xi = np.clip(np.rint(x).astype(np.intp), 0, w - 1)
+    yi = np.clip(np.rint(y).astype(np.intp), 0, h - 1)
+    # the offsets (dy, dx) of a disc are those with dy**2 + dx**2 <= (rad + 0.4)**2: discs
+    # with the same floor of that bound share them
+    key = np.floor((np.asarray(rad, float) + 0.4) ** 2).astype(np.intp)
+    m = int(math.isqrt(int(key.max())))
+    wp = w + 2 * m
+    ids = np.zeros((h + 2 * m, wp), np.int32)  # padded: discs need no clipping
+    flat_ids = ids.ravel()
+    base = (yi + m) * wp + (xi + m)
+    oy, ox = np.mgrid[-m : m + 1, -m : m + 1]
+    d2 = (oy**2 + ox**2).ravel()
+    off = (oy * wp + ox).ravel()
+    for k in np.unique(key).tolist():
+        sel = np.flatnonzero(key == k)
+        o = off[d2 <= k]
+        flat_ids[base[sel, None] + o[None, :]] = (sel + 1).astype(np.int32)[:, None]
+    return ids[m : m + h, m : m + w]
+
+
 def _apollonius_labels(
     shape: tuple[int, int], x: np.ndarray, y: np.ndarray, d: np.ndarray, where: np.ndarray
 ) -> np.ndarray:
@@ -466,12 +507,9 @@ def _apollonius_labels(
     pixels from every seed stay unassigned.
     """
     offset = 2.5
-    ids = np.zeros(shape, np.int32)
-    xi = np.rint(np.asarray(x) * 16).astype(int).tolist()
-    yi = np.rint(np.asarray(y) * 16).astype(int).tolist()
-    ri = np.rint(np.maximum(np.asarray(d) - offset, 0.0) * 16).astype(int).tolist()
-    for k, (cx, cy, rr) in enumerate(zip(xi, yi, ri)):
-        cv2.circle(ids, (cx, cy), rr, k + 1, -1, lineType=cv2.LINE_8, shift=4)
+    rad = np.maximum(np.asarray(d, float) - offset, 0.0)
+    ids = _draw_discs(shape, np.asarray(x), np.asarray(y), rad)
+    ri = np.rint(rad * 16).astype(int)
     # a one-pixel gap wherever two seeds touch, so each seed is its own component; seeds
     # can touch only where two seed discs come within two pixels of each other, so the gap
     # is computed in the windows round those pairs only
@@ -517,7 +555,12 @@ def _apollonius_labels(
         lut[1:] = ids.ravel()[zero]
     reach = np.concatenate([[0.0], offset + 3.0 + 0.25 * np.asarray(d)]).astype(np.float32)
     lw = lut[lab.ravel()[where]]
-    lw[dist.ravel()[where] > reach[lw]] = 0
+    # (every reach is at least offset + 3: only the pixels farther than that are tested)
+    far = (dist > np.float32(offset + 3.0)).ravel()[where]
+    fi = np.flatnonzero(far)
+    if fi.size:
+        fl = lw[fi]
+        lw[fi[dist.ravel()[where[fi]] > reach[fl]]] = 0
     return lw
 
 
@@ -555,21 +598,25 @@ def _fill_texture_holes(
     # the depth) with no deep pixel beside it: only those components are labelled
     deep_px = (core == 0) & (n < np.float32(_TEXTURE_DEPTH * thr))
     shallow = ((core == 0) & ~deep_px).view(np.uint8)
-    nl, lab, stats, _ = cv2.connectedComponentsWithStats(shallow, connectivity=4)
+    nl, lab = cv2.connectedComponents(shallow, connectivity=4)
     if nl <= 1:
         return core
-    h, w = core.shape
-    x0, y0, bw, bh, _ = stats.T
-    inner = (x0 > 0) & (y0 > 0) & (x0 + bw < w) & (y0 + bh < h)  # not cut by the frame
+    inner = np.ones(nl, bool)
     inner[0] = False
+    # not cut by the frame: no pixel on its edge
+    for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1]):
+        inner[edge] = False
+    # every further look-up on the shallow pixels only (compressed)
+    sh = np.flatnonzero(shallow)
+    lsh = lab.ravel()[sh]
     cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-    ring = cv2.dilate(deep_px.view(np.uint8), cross).view(bool) & shallow.view(bool)
-    inner[lab[ring]] = False  # part of a hole that reaches the fluid
+    ring = cv2.dilate(deep_px.view(np.uint8), cross).ravel()[sh].view(bool)
+    inner[lsh[ring]] = False  # part of a hole that reaches the fluid
     if not inner.any():
         return core
-    sel = inner[lab]
-    ys, xs = np.nonzero(sel)
-    lv = lab[ys, xs]
+    sel = inner[lsh]
+    ys, xs = np.divmod(sh[sel], core.shape[1])
+    lv = lsh[sel]
     hole_min = np.full(nl, np.inf, np.float32)
     np.minimum.at(hole_min, lv, n[ys, xs])
     edge_max = np.zeros(nl, np.float32)
