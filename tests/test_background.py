@@ -60,3 +60,16 @@ def test_sample_indices():
     assert idx[0] == 0 and idx[-1] == 999 and len(idx) == 41
     assert list(sample_indices(3, n_samples=41)) == [0, 1, 2]
     assert sample_indices(0).size == 0
+
+
+def test_order_statistic_matches_partition():
+    from robotrack.background import _order_statistic
+
+    rng = np.random.default_rng(5)
+    for dtype, top in ((np.uint8, 255), (np.uint16, 4095), (np.uint16, 65535)):
+        stack = rng.integers(0, top + 1, (9, 13, 22)).astype(dtype)
+        for k in (0, 4, 8):
+            want = np.partition(stack, k, axis=0)[k].astype(np.float32)
+            assert np.array_equal(_order_statistic(stack, k), want)
+    floats = rng.random((7, 5, 6)).astype(np.float32)
+    assert np.array_equal(_order_statistic(floats, 3), np.partition(floats, 3, axis=0)[3])

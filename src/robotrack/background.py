@@ -98,15 +98,15 @@ def estimate_background(
     if not np.issubdtype(stack.dtype, np.integer):
         stack = stack.astype(np.float32, copy=False)
     k = stack.shape[0]
-    # Per-pixel high percentile (np.partition: linear time).
+    # Per-pixel high percentile (an order statistic of the subsample).
     q = int(np.clip(round(percentile / 100.0 * (k - 1)), 0, k - 1))
     if k > 2:
         q50 = (k - 1) // 2
-        part = np.partition(stack, sorted({q50, q}), axis=0)
-        temporal = np.ascontiguousarray(part[q], dtype=np.float32)
+        temporal = _order_statistic(stack, q)
         # a high percentile of noisy frames is biased up by ~z_q sigma: remove the typical
-        # (median over pixels) ratio of the percentile to the per-pixel median
-        med = part[q50][::2, ::2].astype(np.float32)
+        # (median over pixels) ratio of the percentile to the per-pixel median (on a
+        # quarter of the pixels)
+        med = _order_statistic(stack[:, ::2, ::2], q50)
         ratio = float(np.median(temporal[::2, ::2] / np.maximum(med, 1e-3)))
         if np.isfinite(ratio) and 1.0 <= ratio < 1.5:
             temporal /= np.float32(ratio)
@@ -116,7 +116,9 @@ def estimate_background(
     if method == "temporal":
         return np.maximum(temporal, 1e-3)
     size = int(fill_size_px) | 1
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    # a square element: OpenCV's separable fast path (an ellipse of this size costs ~30x
+    # more); either removes every dark structure narrower than the element
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (size, size))
     # closing of a lightly smoothed image (a local maximum of raw noise would be biased up);
     # replicated borders keep a ramp towards the edge (vignetting) from becoming a valley
     smooth = cv2.GaussianBlur(temporal, (0, 0), sigmaX=1.5, borderType=cv2.BORDER_REPLICATE)
@@ -151,20 +153,59 @@ def _poly_surface(img: np.ndarray, *, degree: int = 4, n_iter: int = 4) -> np.nd
     z = small.ravel()
     keep = np.ones(z.size, bool)
     for _ in range(n_iter):
-        coef, *_ = np.linalg.lstsq(design[keep], z[keep], rcond=None)
+        # normal equations with einsum (no multi-threaded BLAS call: on a loaded machine
+        # OpenBLAS threads turned this 1 ms fit into ~80 ms)
+        dk = design[keep]
+        coef = np.linalg.solve(np.einsum("ij,ik->jk", dk, dk), np.einsum("ij,i->j", dk, z[keep]))
         fit = design @ coef
         keep = z > fit * 0.97
         if keep.sum() < len(terms) * 3:
             break
-    uf = ((np.arange(w) + 0.5) / w * 2 - 1)[None, :]
-    vf = ((np.arange(h) + 0.5) / h * 2 - 1)[:, None]
-    out = np.zeros((h, w), np.float64)
+    # evaluated separably: sum_ij c_ij u^i v^j = V C U^T (exact, one matrix product)
+    uf = (np.arange(w) + 0.5) / w * 2 - 1
+    vf = (np.arange(h) + 0.5) / h * 2 - 1
+    cm = np.zeros((degree + 1, degree + 1))
     for c, (i, j) in zip(coef, terms):
-        out += c * (uf**i * vf**j)
+        cm[j, i] = c
+    out = (
+        np.vander(vf, degree + 1, increasing=True)
+        @ cm
+        @ np.vander(uf, degree + 1, increasing=True).T
+    )
     return out.astype(np.float32)
 
 
-def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 8) -> float:
+def _order_statistic(stack: np.ndarray, k: int) -> np.ndarray:
+    """Per-pixel ``k``-th smallest value (0-based) over axis 0 of a ``(n, h, w)`` stack.
+
+    Unsigned integer stacks (all camera data) use a bit-plane search: from the highest bit
+    down, a bit is set when at least ``n - k`` values are >= the candidate - one comparison
+    and count per bit of the data's range, 5-10x faster than ``np.partition`` along the
+    stack (strided). Other dtypes use ``np.partition``. Returns float32 (h, w).
+    """
+    n = stack.shape[0]
+    if stack.dtype.kind != "u" or n > 65535:
+        return np.partition(stack, k, axis=0)[k].astype(np.float32)
+    top = int(stack.max())
+    acc_dtype = np.uint8 if n <= 255 else np.uint16
+    bits = range(max(top.bit_length() - 1, 0), -1, -1)
+    need = n - k
+    out = np.empty(stack.shape[1:], np.float32)
+    # blocks of rows small enough to stay in the cache over all the bit passes (2x faster)
+    row_bytes = max(n * int(np.prod(stack.shape[2:], dtype=np.int64)) * stack.itemsize, 1)
+    rows = max(1, (1 << 19) // row_bytes)
+    for r0 in range(0, stack.shape[1], rows):
+        block = stack[:, r0 : r0 + rows]
+        res = np.zeros(block.shape[1:], stack.dtype)
+        for bit in bits:
+            cand = res | stack.dtype.type(1 << bit)
+            count = np.sum(block >= cand, axis=0, dtype=acc_dtype)
+            np.copyto(res, cand, where=count >= need)
+        out[r0 : r0 + rows] = res
+    return out
+
+
+def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 16) -> float:
     """Robust global brightness gain of a frame relative to the background (flicker).
 
     Parameters

@@ -8,10 +8,12 @@ Pure functions over numpy arrays (OpenCV does the pixel work):
   body of the robot is translucent and fainter than the magnet, are set relative to the
   *body* contrast (the median darkness of everything clearly above the noise, which is
   mostly body), not the magnet's.
-* :func:`segment` labels the low mask (8-connected), discards components too small or never
-  reaching the high threshold (noise, debris, bead texture), and chooses the robot by size
-  and by continuity with the previous position. Holes in the chosen silhouette are filled;
-  their area is reported (a large hole means the body touches itself).
+* :func:`segment` takes the 8-connected components of the low mask by their outer contours
+  (``cv2.findContours``; each filled inside its bounding box), discards components too
+  small or never reaching the high threshold (noise, debris, bead texture), and chooses the
+  robot by size and by continuity with the previous position. Holes in the chosen
+  silhouette are filled (it is its outer contour, filled); their area is reported (a large
+  hole means the body touches itself).
 """
 
 from __future__ import annotations
@@ -159,60 +161,50 @@ def segment(
         ``None`` when no component qualifies (no robot).
     """
     low = (dark > thresholds.low).view(np.uint8)
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(low, connectivity=8)
-    if n <= 1:
+    # Outer contours of the 8-connected components (cheaper than labelling with
+    # statistics); each candidate is filled from its contour inside its bounding box.
+    contours, _ = cv2.findContours(low, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cands = []  # (area, x, y, w, h, filled, centroid)
+    for c in contours:
+        x, y, w, h = cv2.boundingRect(c)
+        if w * h < min_area_px:
+            continue
+        filled = np.zeros((h, w), np.uint8)
+        cv2.drawContours(filled, [c], -1, 1, thickness=cv2.FILLED, offset=(-x, -y))
+        inside = cv2.bitwise_and(filled, low[y : y + h, x : x + w])
+        area = cv2.countNonZero(inside)
+        if area < min_area_px or area > max_area_px:
+            continue
+        # contrast test: the component must reach the high threshold somewhere
+        if cv2.minMaxLoc(dark[y : y + h, x : x + w], mask=inside)[1] <= thresholds.high:
+            continue
+        m = cv2.moments(inside, binaryImage=True)
+        cent = (x + m["m10"] / m["m00"], y + m["m01"] / m["m00"])
+        if previous is not None and np.isfinite(max_jump_px):
+            if np.hypot(cent[0] - previous[0], cent[1] - previous[1]) > max_jump_px:
+                continue
+        cands.append((area, x, y, w, h, filled, cent))
+    if not cands:
         return None
-    areas = stats[1:, cv2.CC_STAT_AREA].astype(float)
-    ok = (areas >= min_area_px) & (areas <= max_area_px)
-    if previous is not None and np.isfinite(max_jump_px):
-        dist = np.hypot(cents[1:, 0] - previous[0], cents[1:, 1] - previous[1])
-        ok &= dist <= max_jump_px
-    idx = np.flatnonzero(ok) + 1
-    if idx.size == 0:
-        return None
-    # Contrast test: the component must reach the high threshold somewhere.
-    good = []
-    for i in idx:
-        x, y, w, h = stats[i, :4]
-        sub = labels[y : y + h, x : x + w] == i
-        if float(dark[y : y + h, x : x + w][sub].max()) > thresholds.high:
-            good.append(i)
-    if not good:
-        return None
-    good = np.asarray(good)
-    score = stats[good, cv2.CC_STAT_AREA].astype(float)
+    areas = np.array([c[0] for c in cands], float)
+    cents = np.array([c[6] for c in cands], float)
+    score = areas.copy()
     if previous is not None:
-        d = np.hypot(cents[good, 0] - previous[0], cents[good, 1] - previous[1])
+        d = np.hypot(cents[:, 0] - previous[0], cents[:, 1] - previous[1])
         scale = np.sqrt(previous_area_px) if previous_area_px else 10.0
         score = score * np.exp(-((d / (2.0 * scale)) ** 2))
         if previous_area_px:
-            ratio = stats[good, cv2.CC_STAT_AREA] / previous_area_px
-            score = score * np.exp(-(np.log(ratio) ** 2) / 0.5)
-    best = int(good[int(np.argmax(score))])
-    x, y, w, h = (int(v) for v in stats[best, :4])
-    sub = (labels[y : y + h, x : x + w] == best).astype(np.uint8)
-    area = int(stats[best, cv2.CC_STAT_AREA])
-    filled = _fill_holes(sub)
-    hole = int(filled.sum()) - area
+            score = score * np.exp(-(np.log(areas / previous_area_px) ** 2) / 0.5)
+    area, x, y, w, h, filled, cent = cands[int(np.argmax(score))]
+    hole = cv2.countNonZero(filled) - area
     H, W = dark.shape
     edge = x == 0 or y == 0 or x + w >= W or y + h >= H
     return Segmentation(
         mask=filled.astype(bool),
         box=(y, x, y + h, x + w),
-        area_px=area,
-        hole_area_px=hole,
-        centroid=(float(cents[best, 0]), float(cents[best, 1])),
+        area_px=int(area),
+        hole_area_px=int(hole),
+        centroid=(float(cent[0]), float(cent[1])),
         touches_edge=bool(edge),
-        n_candidates=len(good),
+        n_candidates=len(cands),
     )
-
-
-def _fill_holes(mask: np.ndarray) -> np.ndarray:
-    """Fill the holes of a binary uint8 mask (flood fill of the outside from a border)."""
-    h, w = mask.shape
-    pad = np.zeros((h + 2, w + 2), np.uint8)
-    pad[1:-1, 1:-1] = mask
-    ff = pad.copy()
-    cv2.floodFill(ff, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 1)
-    holes = ff[1:-1, 1:-1] == 0
-    return (mask.astype(bool) | holes).astype(np.uint8)

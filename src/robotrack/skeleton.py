@@ -23,12 +23,13 @@ points equidistant in arc length:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
 import numpy as np
-from scipy.ndimage import convolve1d, maximum_filter1d
+from scipy.ndimage import maximum_filter1d
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from skimage.morphology import skeletonize
@@ -88,14 +89,78 @@ def resample_curve(points: np.ndarray, n: int) -> np.ndarray:
     ndarray (n, 2)
         Same unit; the first and last points are kept.
     """
-    seg = np.hypot(*np.diff(points, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
+    points = np.asarray(points, dtype=float)
+    d = points[1:] - points[:-1]
+    seg = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    s = np.empty(len(points))
+    s[0] = 0.0
+    np.cumsum(seg, out=s[1:])
     if s[-1] <= 0:
         return np.repeat(points[:1], n, axis=0)
-    keep = np.concatenate([[True], seg > 1e-9])
-    s, p = s[keep], points[keep]
-    u = np.linspace(0.0, s[-1], n)
-    return np.column_stack([np.interp(u, s, p[:, 0]), np.interp(u, s, p[:, 1])])
+    if seg.min(initial=np.inf) <= 1e-9:
+        keep = np.empty(len(points), bool)
+        keep[0] = True
+        keep[1:] = seg > 1e-9
+        s, points = s[keep], points[keep]
+    u = _unit_grid(n) * s[-1]
+    out = np.empty((n, 2))
+    out[:, 0] = np.interp(u, s, points[:, 0])
+    out[:, 1] = np.interp(u, s, points[:, 1])
+    return out
+
+
+@lru_cache(maxsize=256)
+def _unit_grid_cached(n: int) -> np.ndarray:
+    g = np.linspace(0.0, 1.0, n)
+    g.flags.writeable = False
+    return g
+
+
+def _unit_grid(n: int) -> np.ndarray:
+    """``linspace(0, 1, n)`` (cached, read-only)."""
+    return _unit_grid_cached(int(n))
+
+
+def _median(a: np.ndarray) -> float:
+    """Median of a small 1-D array (``np.median`` without its per-call overhead)."""
+    a = np.ravel(a)
+    n = a.size
+    if n == 0:
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        return float(np.partition(a, h)[h])
+    p = np.partition(a, (h - 1, h))
+    return 0.5 * (float(p[h - 1]) + float(p[h]))
+
+
+def _unit_weights(prof: np.ndarray, contrast: float) -> np.ndarray:
+    """Soft silhouette of a profile: 0 below 0.3, 1 above 0.7 of the body contrast."""
+    w = (prof - np.float32(0.3 * contrast)) * np.float32(1.0 / (0.4 * contrast))
+    np.maximum(w, 0.0, out=w)
+    np.minimum(w, 1.0, out=w)
+    return w
+
+
+def _tangents(pts: np.ndarray) -> np.ndarray:
+    """Unit tangents of a polyline (central differences, one-sided at the ends)."""
+    t = np.empty_like(pts)
+    t[1:-1] = pts[2:] - pts[:-2]
+    t[0] = pts[1] - pts[0]
+    t[-1] = pts[-1] - pts[-2]
+    norm = np.sqrt(t[:, 0] * t[:, 0] + t[:, 1] * t[:, 1])
+    t /= np.maximum(norm, 1e-9)[:, None]
+    return t
+
+
+def _end_tangent(ss: np.ndarray, p: np.ndarray, deg: int) -> np.ndarray:
+    """Unit tangent at ``s = 0`` of a least-squares polynomial of degree ``deg`` fitted to
+    points ``p`` (k, 2) against arc length ``ss`` (k,) (the end is at 0)."""
+    v = np.vander(ss, deg + 1)
+    coef = np.linalg.solve(v.T @ v, v.T @ p)  # rows: highest power first
+    u = coef[-2].copy()
+    u /= max(float(np.hypot(u[0], u[1])), 1e-9)
+    return u
 
 
 def tls_rms(points: np.ndarray) -> float:
@@ -189,28 +254,34 @@ def _simple_path(skel: np.ndarray, nb: np.ndarray) -> np.ndarray | None:
 
 
 def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``img`` at (x=col, y=row); 0 outside."""
+    """Bilinear samples of ``img`` (float32) at (x=col, y=row); 0 outside. Same shape as
+    ``x``, float32."""
     shape = np.shape(x)
     mx = np.asarray(x, np.float32).reshape(1, -1)
     my = np.asarray(y, np.float32).reshape(1, -1)
     src = img if img.dtype == np.float32 else img.astype(np.float32)
     out = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return out.reshape(shape).astype(float)
+    return out.reshape(shape)
 
 
 @lru_cache(maxsize=64)
 def _savgol_parts(window: int, order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Savitzky-Golay interior kernel and the hat matrix of the polynomial fit to a window
-    (used for the half-windows at both ends, like ``mode="interp"``)."""
+    """Savitzky-Golay interior weights (correlation kernel of the centre value, a column)
+    and the hat matrix of the polynomial fit to a window (used for the half-windows at both
+    ends, like ``mode="interp"``)."""
     u = np.arange(window, dtype=float) - (window - 1) / 2
     v = np.vander(u, order + 1)
     hat = v @ np.linalg.pinv(v)
-    kernel = hat[window // 2][::-1].copy()  # convolution kernel of the centre value
-    return kernel, hat
+    weights = hat[window // 2].reshape(-1, 1).copy()
+    return weights, hat
 
 
 def _arc(points: np.ndarray) -> np.ndarray:
-    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    d = points[1:] - points[:-1]
+    s = np.empty(len(points))
+    s[0] = 0.0
+    np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=s[1:])
+    return s
 
 
 def _extend_end(
@@ -243,12 +314,10 @@ def _extend_end(
         sel[-3:] = True
     ss = s[sel] - total
     deg = 2 if sel.sum() >= 5 else 1
-    cx = np.polyfit(ss, pts[sel, 0], deg)
-    cy = np.polyfit(ss, pts[sel, 1], deg)
     t = np.arange(0.0, reach, 0.25)
     # tangent at the end of the fit, continued as a straight line from the path's end
-    u = np.array([cx[-2], cy[-2]])
-    u /= max(float(np.hypot(*u)), 1e-9)
+    scale = max(float(-ss[0]), 1e-9)  # conditioning: fit against s / scale
+    u = _end_tangent(ss / scale, pts[sel], deg)
     end = pts[-1].astype(float)
     if steer_r > 0:
         p0, u0 = _steer(dark, end, u, steer_r, contrast, 3.0 * steer_r + 2.0)
@@ -293,24 +362,27 @@ def _steer(
     the last bit is a straight continuation. Returns the last point and direction, pixels.
     """
     step = max(0.5 * r_e, 0.5)
-    offs = np.linspace(-1.6 * r_e - 2, 1.6 * r_e + 2, 41)
-    d_off = offs[1] - offs[0]
+    offs = (_unit_grid(41) * 2.0 - 1.0) * (1.6 * r_e + 2)
+    d_off = float(offs[1] - offs[0])
+    px, py = float(p[0]), float(p[1])
+    ux, uy = float(u[0]), float(u[1])
     walked = 0.0
     while walked < reach:
-        q = p + step * u
-        nrm = np.array([-u[1], u[0]])
-        prof = _sample(dark, q[0] + nrm[0] * offs, q[1] + nrm[1] * offs)
-        wts = np.clip((prof - 0.3 * contrast) / (0.4 * contrast), 0.0, 1.0)
-        width = float(wts.sum()) * d_off
-        if width < r_e or np.max(prof) < 0.5 * contrast:
+        qx, qy = px + step * ux, py + step * uy
+        nx, ny = -uy, ux
+        prof = _sample(dark, qx + nx * offs, qy + ny * offs)
+        wts = _unit_weights(prof, contrast)
+        tot = float(wts.sum())
+        if tot * d_off < r_e or float(prof.max()) < 0.5 * contrast:
             break
-        shift = float(np.clip((wts * offs).sum() / wts.sum(), -0.5 * step, 0.5 * step))
-        q = q + nrm * shift
-        v = q - p
-        u = v / max(float(np.hypot(*v)), 1e-9)
-        p = q
+        shift = min(max(float(wts @ offs) / tot, -0.5 * step), 0.5 * step)
+        qx, qy = qx + nx * shift, qy + ny * shift
+        vx, vy = qx - px, qy - py
+        norm = max(math.hypot(vx, vy), 1e-9)
+        ux, uy = vx / norm, vy / norm
+        px, py = qx, qy
         walked += step
-    return p, u
+    return np.array([px, py]), np.array([ux, uy])
 
 
 def _smooth(points: np.ndarray, window: int) -> np.ndarray:
@@ -319,8 +391,10 @@ def _smooth(points: np.ndarray, window: int) -> np.ndarray:
     win = min(window | 1, m - 1 if (m - 1) % 2 == 1 else m - 2)
     if win < 5:
         return points
-    kernel, hat = _savgol_parts(win, 3)
-    out = convolve1d(points, kernel[::-1], axis=0, mode="nearest")
+    weights, hat = _savgol_parts(win, 3)
+    points = np.ascontiguousarray(points, dtype=float)
+    # interior: correlation with the centre weights, edges replicated (like mode="nearest")
+    out = cv2.filter2D(points, -1, weights, borderType=cv2.BORDER_REPLICATE)
     h = win // 2
     out[:h] = hat[:h] @ points[:win]
     out[-h:] = hat[-h:] @ points[-win:]
@@ -373,7 +447,7 @@ def extract_centerline(
     dt = cv2.distanceTransform(pad.view(np.uint8), cv2.DIST_L2, 5)
     rad_path = dt[path_rc[:, 0], path_rc[:, 1]].astype(float)
     pts = np.column_stack([path_rc[:, 1] + c0 - 1, path_rc[:, 0] + r0 - 1]).astype(float)
-    r_med = float(np.median(rad_path)) if rad_path.size else 1.0
+    r_med = _median(rad_path) if rad_path.size else 1.0
     r_med = max(r_med, 1.0)
     # Resample the pixel path at ~1 px spacing and smooth it.
     s = _arc(pts)
@@ -409,7 +483,7 @@ def extract_centerline(
         n_st = int(np.clip(_arc(pts)[-1] / max(2.0, 0.5 * r_med), 12, 150))
         pts = resample_curve(pts, n_st)
         rad_st = _sample(dt, pts[:, 0] - c0 + 1, pts[:, 1] - r0 + 1)
-        contrast = float(np.median(_sample(dark, pts[:, 0], pts[:, 1])))
+        contrast = _median(_sample(dark, pts[:, 0], pts[:, 1]))
         pts = _refine(dark, pts, np.maximum(rad_st, 1.0), max(contrast, 1e-3))
         rad = np.maximum(_sample(dt, pts[:, 0] - c0 + 1, pts[:, 1] - r0 + 1), 1.0)
     # Local contrast for the end levels (ridge darkness near each end).
@@ -417,14 +491,14 @@ def extract_centerline(
     k = max(3, len(pts) // 8)
     # a slender end (not wider than the body: a tail) is followed along its mid-line to
     # the tip; a wide end (the magnet, a fish's head with its eyes) is met by the tangent
-    r_body = float(np.median(rad))
+    r_body = _median(rad)
     ends = []
     for seg_pts, seg_rad, seg_ridge in (
         (pts[::-1], rad[::-1], ridge[::-1]),
         (pts, rad, ridge),
     ):
-        r_e = max(float(np.median(seg_rad[-k:])), 1.0)
-        level = 0.25 * float(np.median(seg_ridge[-k:]))
+        r_e = max(_median(seg_rad[-k:]), 1.0)
+        level = 0.25 * _median(seg_ridge[-k:])
         reach = 4.0 * max(r_e, float(np.max(seg_rad))) + 4.0
         ends.append(
             _extend_end(
@@ -440,8 +514,8 @@ def extract_centerline(
     curve = np.vstack([ends[0][::-1], pts, ends[1]])
     out = resample_curve(curve, n_points)
     if refine:
-        contrast = float(np.median(ridge))
-        r_ends = (float(np.median(rad[:k])), float(np.median(rad[-k:])))
+        contrast = _median(ridge)
+        r_ends = (_median(rad[:k]), _median(rad[-k:]))
         out = _refine_ends(dark, out, r_ends, max(contrast, 1e-3))
     length = float(_arc(out)[-1])
     radius = _sample(dt, out[:, 0] - c0 + 1, out[:, 1] - r0 + 1)
@@ -474,12 +548,13 @@ def _refine_ends(
         u /= max(np.hypot(*u), 1e-9)
         nrm = np.array([-u[1], u[0]])
         station = tip - u * 0.6 * r_e
-        offs = np.linspace(-1.6 * r_e - 2, 1.6 * r_e + 2, 41)
+        offs = (_unit_grid(41) * 2.0 - 1.0) * (1.6 * r_e + 2)
         prof = _sample(dark, station[0] + nrm[0] * offs, station[1] + nrm[1] * offs)
-        wts = np.clip((prof - 0.3 * contrast) / (0.4 * contrast), 0.0, 1.0)
-        if wts.sum() <= 0:
+        wts = _unit_weights(prof, contrast)
+        tot = float(wts.sum())
+        if tot <= 0:
             continue
-        shift = float(np.clip((wts * offs).sum() / wts.sum(), -r_e, r_e))
+        shift = min(max(float(wts @ offs) / tot, -r_e), r_e)
         taper = np.clip(1.0 - dist_from_tip / (2.0 * r_e), 0.0, 1.0)
         out += taper[:, None] * nrm[None, :] * shift
     return out
@@ -498,22 +573,24 @@ def _refine(
     local = maximum_filter1d(radius, size=11, mode="nearest")
     halfw = 1.3 * local + 2.0
     n_off = int(np.ceil(2 * float(halfw.max()) / 0.5)) | 1
-    unit = np.linspace(-1.0, 1.0, n_off)
+    unit = _unit_grid(n_off) * 2.0 - 1.0
     offs = unit[None, :] * halfw[:, None]
     win = max(5, (n // 10) | 1)
     for _ in range(n_iter):
-        tan = np.gradient(_smooth(pts, win) if n >= 9 else pts, axis=0)
-        tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-9)[:, None]
-        nrm = np.column_stack([-tan[:, 1], tan[:, 0]])
+        tan = _tangents(_smooth(pts, win) if n >= 9 else pts)
+        nrm = np.empty_like(tan)
+        nrm[:, 0] = -tan[:, 1]
+        nrm[:, 1] = tan[:, 0]
         xs = pts[:, 0, None] + nrm[:, 0, None] * offs
         ys = pts[:, 1, None] + nrm[:, 1, None] * offs
         prof = _sample(dark, xs, ys)
         # soft silhouette (0 below 0.3, 1 above 0.7 of the body contrast): its centroid is
         # the middle of the chord, not pulled towards the darker magnet
-        wts = np.clip((prof - 0.3 * contrast) / (0.4 * contrast), 0.0, 1.0)
-        tot = wts.sum(axis=1)
+        wts = _unit_weights(prof, contrast)
+        tot = wts.sum(axis=1, dtype=float)
         shift = np.where(tot > 0, (wts * offs).sum(axis=1) / np.maximum(tot, 1e-12), 0.0)
-        shift = np.clip(shift, -0.6 * halfw, 0.6 * halfw)
+        lim = 0.6 * halfw
+        shift = np.minimum(np.maximum(shift, -lim), lim)
         new = pts + nrm * shift[:, None]
         if n >= 9:
             new = _smooth(new, 5)
