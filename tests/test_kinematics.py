@@ -81,6 +81,57 @@ def test_gaps_are_tolerated(rng):
     assert df["tracked"].sum() == len(t) - 15
 
 
+def test_turning_robot_measured_in_the_co_moving_frame():
+    # a slow turn changes nothing in the frame moving with the robot: the metrics equal
+    # those of the same stroke swimming straight (a fixed axis would add the path's bend to
+    # the tail's swing: -5 % A_r, -7 % v_phi here); the heading is the chord of the run
+    kw = dict(px_per_mm=6.0, width=64, height=40, f_hz=4.0, amplitude_mm=4.0, speed_mm_s=40.0,
+              fps=100.0, n_frames=150, heading_deg=-60.0)  # fmt: skip
+    straight = _truth(turn_deg_s=0.0, **kw)[3]
+    pts, t, fps, metrics = _truth(turn_deg_s=12.0, **kw)
+    summary, per_frame = run_kinematics(pts, t, fps=fps)
+    assert summary["advancing"]
+    for m in ("A_r_mm", "A_b_mm", "v_phi_mm_s", "U_r_mm_s"):
+        assert summary[m] == pytest.approx(straight[m], rel=REL_TOL[m]), m
+    d = (summary["heading_deg"] - metrics["heading_deg"] + 180) % 360 - 180
+    assert abs(d) < HEADING_TOL_DEG
+    lat = per_frame["tail_lateral_mm"]
+    assert 0.5 * np.ptp(lat) == pytest.approx(straight["A_r_mm"], rel=0.1)
+
+
+def test_wavelength_of_a_mostly_rigid_stroke_is_stable(rng):
+    # 60 % of the tail's swing from rigid pitching: the phase along the body is far from
+    # linear and the amplitude nearly vanishes near the pivot; tracking-sized noise must not
+    # move λ (a hard 10 % amplitude cut moved it by up to 11 % here)
+    pts, t, fps, _ = _truth(px_per_mm=6.0, width=64, height=40, f_hz=5.0, amplitude_mm=5.0,
+                            speed_mm_s=0.0, rigid_fraction=0.6, fps=100.0, n_frames=100,
+                            heading_deg=210.0)  # fmt: skip
+    exact = run_kinematics(pts, t, fps=fps)[0]
+    assert np.isfinite(exact["v_phi_mm_s"])
+    for _ in range(3):
+        noisy = run_kinematics(pts + rng.normal(0.0, 0.02, pts.shape), t, fps=fps)[0]
+        assert noisy["v_phi_mm_s"] == pytest.approx(exact["v_phi_mm_s"], rel=REL_TOL["v_phi_mm_s"])
+
+
+def test_whole_cycles_all_counted():
+    # 101 frames at 100 fps span 4.9995 cycles of a 4.9995 Hz stroke: with the frame
+    # interval that the last frame closes, that is 5 whole cycles (as in the truth); a
+    # frequency a hair below 5 Hz must not drop one
+    pts, t, fps, metrics = _truth(
+        px_per_mm=6.0,
+        width=64,
+        height=40,
+        f_hz=4.9995,
+        amplitude_mm=3.0,
+        speed_mm_s=10.0,
+        fps=100.0,
+        n_frames=101,
+    )
+    summary, _ = run_kinematics(pts, t, fps=fps)
+    assert summary["n_cycles"] == metrics["n_cycles"] == 5
+    assert summary["n_blocks"] == 5
+
+
 def test_nothing_tracked_gives_nan():
     pts = np.full((20, 50, 2), np.nan)
     summary, _ = run_kinematics(pts, np.arange(20) / 50.0, fps=50.0)

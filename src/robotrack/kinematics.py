@@ -10,24 +10,40 @@ paper's quantities in the frame moving with the robot):
   least-squares (Lomb-Scargle) periodogram that tolerates missing frames, refined to the
   exact maximum of the least-squares sinusoid fit.
 * The run is cut into **blocks** of whole cycles (one cycle, or as many as needed to have
-  at least ``min_block_samples`` frames). In each block the centroid is fitted by
-  ``c0 + V t + sum_k harmonics(k f)``: ``V`` is the mean velocity with the stroke's own
-  oscillation removed. The **swimming axis** is the direction of ``V`` when the robot
-  advances (over the run, more than ``min_advance_mm``), otherwise the block's mean
-  orientation; **lateral displacement** is the signed distance from the axis line through
-  the fitted centroid track (normal = axis turned +90° in image coordinates).
+  at least ``min_block_samples`` frames and the frames for the harmonic fit). The
+  centroid's **smooth track** is a cubic polynomial in time (lower order for runs of fewer
+  than 4 cycles) fitted over the whole run together with the stroke's harmonics, so the
+  stroke's own oscillation (recoil) is not part of it.
+* **Co-moving frame** ("in the frame moving with the robot"): at every frame, the
+  **swimming axis** is the smooth track's direction of travel at that instant (it turns
+  with a turning robot) when the robot advances (over the run, more than
+  ``min_advance_mm``), otherwise its block's mean orientation; **lateral displacement** is
+  the signed distance from the axis line through the smooth track's point of that frame
+  (normal = axis turned +90° in image coordinates), the **axial position** the distance
+  along the axis from the frame's centroid. For a robot swimming straight this is one fixed
+  axis and line; for a turning one a fixed axis would add the path's own bend to the
+  tail's lateral swing (and the chord would shorten U_r).
 * ``A_r_mm``: half the peak-to-peak of the harmonic fit (up to ``n_harmonics``, within
-  Nyquist) of the tail's lateral displacement in each block, averaged over blocks; a
-  harmonic above the fundamental is used only where the run shows it (the block-mean
-  coefficient above 3 standard errors of the fit's noise), as tracking noise in an
-  unneeded harmonic can only widen the peak-to-peak.
+  Nyquist) of the tail's lateral displacement in each block, averaged over blocks; each
+  harmonic above the fundamental is scaled by ``sqrt(max(0, 1 - 2 se² / |c|²))`` (``|c|``
+  its block-mean amplitude, ``se`` the larger of the noise from the fits' residuals and
+  from the coefficients' scatter over blocks): a harmonic lost in the noise counts zero,
+  since tracking noise in an unneeded harmonic can only widen the peak-to-peak.
 * ``A_b_mm``: RMS distance of a frame's points from their TLS line, averaged over frames.
 * ``wavelength_mm``: λ = 2π / |dφ/dx|, with φ the phase of each point's lateral
-  displacement at f and x its mean axial position relative to the centroid (along the axis,
-  not the arc); points with < 10 % of the largest amplitude are left out. ``v_phi = f λ``.
-* ``U_r_mm_s``: ``V`` projected on the axis (the centroid's displacement over whole cycles
-  per unit time), averaged over blocks.
-* ``heading_deg``: direction of the axis, ``atan2(dy, dx)`` in image coordinates (y down).
+  displacement at f (unwrapped along the body) and x its mean axial position (along the
+  axis, not the arc), a straight-line fit over **all** points with equal weights, except
+  that a point whose amplitude is comparable to its noise (a node, the pivot of a rigid
+  rotation: its phase is undetermined) is weighted down by ``|z|² / (|z|² + 9 σ²)``. The
+  weight is a smooth function of the data: a hard amplitude cut (e.g. 10 % of the
+  largest) makes λ jump when a point crosses it, by a factor of 1.5 for a stroke with a
+  large rigid share. ``v_phi = f λ``, per block, averaged over blocks.
+* ``U_r_mm_s``: the forward speed in the co-moving frame, the path length of the smooth
+  track over the whole cycles divided by their duration (for a straight run, the
+  centroid's displacement over whole cycles per unit time); when the robot does not
+  advance, the net centroid velocity along the mean orientation (0 within noise).
+* ``heading_deg``: direction of travel over the run (the smooth track's chord), or the mean
+  orientation, ``atan2(dy, dx)`` in image coordinates (y down).
 * ``<metric>_err``: standard deviation of the metric over blocks (spread over cycles).
 """
 
@@ -194,16 +210,28 @@ def _half_p2p(coef: np.ndarray, n_harm: int) -> float:
     return float(0.5 * (y.max() - y.min()))
 
 
-def _wavelength(coef_c: np.ndarray, coef_s: np.ndarray, axial: np.ndarray) -> float:
+def _wavelength(
+    coef_c: np.ndarray, coef_s: np.ndarray, axial: np.ndarray, noise2: np.ndarray | None = None
+) -> float:
+    """λ (mm) from the phase of each point's lateral displacement at f against its axial
+    position: a straight-line fit of the phase unwrapped along the body, every point with
+    the same weight as long as its amplitude is well above the noise. A point whose
+    amplitude is comparable to the noise (a node, the pivot of a rigid rotation) has an
+    undetermined phase: it is weighted by ``|z|² / (|z|² + 9 σ²)`` (σ² = ``noise2``, the
+    noise power of its complex amplitude), i.e. half weight at 3 σ. This weight is a smooth
+    function of the data, so no point drops in or out of the fit abruptly."""
     z = coef_c - 1j * coef_s
-    amp = np.abs(z)
-    if amp.max() <= 0:
+    a2 = np.abs(z) ** 2
+    if a2.max() <= 0:
         return float("inf")
-    keep = amp >= 0.1 * amp.max()
-    if keep.sum() < 3:
+    n2 = np.zeros_like(a2) if noise2 is None else np.asarray(noise2, float)
+    # exactly vanishing amplitudes (noise-free shapes) have no phase at all
+    w = a2 / (a2 + 9.0 * n2 + 1e-12 * a2.max())
+    keep = w > 1e-3
+    if np.sum(w[keep]) < 3.0:
         return float("inf")
     phase = np.unwrap(np.angle(z[keep]))
-    slope = np.polyfit(axial[keep], phase, 1)[0]
+    slope = np.polyfit(axial[keep], phase, 1, w=np.sqrt(w[keep]))[0]
     return float("inf") if abs(slope) < 1e-9 else float(2 * np.pi / abs(slope))
 
 
@@ -213,7 +241,7 @@ def run_kinematics(
     *,
     fps: float,
     f_nominal: float | None = None,
-    n_harmonics: int = 3,
+    n_harmonics: int = 5,
     min_block_samples: int = 8,
     min_advance_mm: float = 0.8,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -306,41 +334,53 @@ def run_kinematics(
         return summary, per_frame
     summary["f_Hz"] = f
     spc = fps / f
-    k_cyc = max(1, int(math.ceil(min_block_samples / spc)))
-    n_cyc = int(math.floor(span * f + 1e-9))
+    # a block holds whole cycles, at least min_block_samples frames and enough frames for the
+    # harmonic fit of the tail (2 nh + 1 coefficients, with some redundancy)
+    # (the harmonics are limited so that one cycle can hold their fit when it has the frames)
+    nh = max(1, min(nh, int((spc - 3.0) // 2)))
+    k_cyc = max(1, int(math.ceil(max(min_block_samples, 2 * nh + 3) / spc - 1e-6)))
+    # whole cycles in the span; the span's own last frame closes a cycle, so one frame
+    # interval of slack keeps a cycle that a slightly low f would otherwise cut
+    n_cyc = int(math.floor((span + 1.0 / fps) * f + 1e-9))
     summary["n_cycles"] = n_cyc
     block_len = k_cyc / f
-    n_blocks = max(1, int(math.floor(span / block_len + 1e-9)))
+    n_blocks = max(1, int(math.floor((span + 1.0 / fps) / block_len + 1e-9)))
     if n_cyc < k_cyc:
         block_len = span + 1.0 / fps
     # smooth centroid track over the whole run: a low-order polynomial in time (slow turns)
     # plus the stroke's harmonics; the swimming axis at any time is its direction of travel
     tm, half = float(tv.mean()), max(0.5 * span, 1e-9)
-    deg_p = 3 if n_cyc >= 8 else (2 if n_cyc >= 4 else 1)
+    deg_p = 3 if n_cyc >= 4 else (2 if n_cyc >= 2 else 1)
     xs_ = np.column_stack(
         [((tv - tm) / half) ** j for j in range(deg_p + 1)]
         + [c for c in _design(tc, f, ks_c, trend=False).T[1:]]
     )
     poly = np.linalg.lstsq(xs_, com_v, rcond=None)[0][: deg_p + 1]
 
-    def _pos(t):
-        u = (np.atleast_1d(t) - tm) / half
+    def _pos(tt):
+        u = (np.atleast_1d(tt) - tm) / half
         return sum(poly[j][None, :] * (u**j)[:, None] for j in range(deg_p + 1))
 
-    def _vel(t):
-        u = (float(t) - tm) / half
-        return sum(j * poly[j] * u ** (j - 1) for j in range(1, deg_p + 1)) / half
+    def _vel(tt):
+        u = (np.atleast_1d(tt) - tm) / half
+        return (
+            sum(j * poly[j][None, :] * (u ** (j - 1))[:, None] for j in range(1, deg_p + 1)) / half
+        )
+
+    # the co-moving frame of every frame: axis along the smooth track's direction of travel
+    # at that instant (it turns with a turning robot), or, when the robot does not advance,
+    # the mean body orientation of the frame's block
+    track_v = _pos(tv)
+    ex_v = _unit(_vel(tv)) if advancing else np.repeat(o_mean[None, :], len(tv), axis=0)
 
     per = {m: [] for m in ("f", "A_r", "A_b", "lam", "U", "head", "len")}
     t0 = tv[0]
-    block_id = np.full(T, -1)
-    axes = []
+    block_id = np.full(len(tv), -1)
     for b in range(n_blocks):
         a, e = t0 + b * block_len, t0 + (b + 1) * block_len
         sel = (tv >= a - 1e-9) & (tv < e - 1e-9)
         expected = block_len * fps
         if sel.sum() < max(6, 0.6 * expected, 2 * nh + 3):
-            axes.append(None)
             continue
         tb = tv[sel] - 0.5 * (a + e)
         Pb = P[sel]
@@ -348,34 +388,32 @@ def run_kinematics(
         xb = _design(tb, f, ks_c if len(tb) > 2 * len(ks_c) + 4 else nh, trend=True)
         cf, *_ = np.linalg.lstsq(xb, cb, rcond=None)
         V = cf[1]
-        if advancing:
-            ex = _unit(_vel(0.5 * (a + e)))
-        else:
-            ex = _unit(orient[sel].sum(axis=0))
-        ey = np.array([-ex[1], ex[0]])
-        axes.append((ex, ey, cf[0], V, 0.5 * (a + e)))
-        track = _pos(tv[sel])
-        lat = np.einsum("tnk,k->tn", Pb - track[:, None, :], ey)
-        axial = np.einsum("tnk,k->tn", Pb - cb[:, None, :], ex)
+        if not advancing:
+            ex_v[sel] = _unit(orient[sel].sum(axis=0))
+        ex = ex_v[sel]
+        ey = np.column_stack([-ex[:, 1], ex[:, 0]])
+        lat = np.einsum("tnk,tk->tn", Pb - track_v[sel][:, None, :], ey)
+        axial = np.einsum("tnk,tk->tn", Pb - cb[:, None, :], ex)
         xh = _design(tb, f, nh, trend=False)
         ch, *_ = np.linalg.lstsq(xh, lat, rcond=None)  # (1 + 2 nh, N)
-        per["A_r"].append(_half_p2p(ch[:, -1], nh))
-        res = lat[:, -1] - xh @ ch[:, -1]
+        res = lat - xh @ ch
         dof = max(len(tb) - xh.shape[1], 1)
+        se2 = 2.0 * np.sum(res**2, axis=0) / dof / len(tb)  # variance of a coefficient (N,)
+        per["A_r"].append(_half_p2p(ch[:, -1], nh))
         per.setdefault("tail_coef", []).append(ch[:, -1])
-        per.setdefault("tail_se2", []).append(2.0 * float(res @ res) / dof / len(tb))
-        per["lam"].append(_wavelength(ch[1], ch[2], axial.mean(axis=0)))
+        per.setdefault("tail_se2", []).append(float(se2[-1]))
+        per["lam"].append(_wavelength(ch[1], ch[2], axial.mean(axis=0), 2.0 * se2))
         per["A_b"].append(float(np.mean(_bend_rms(Pb))))
-        per["U"].append(float(V @ ex))
-        per["head"].append(math.atan2(ex[1], ex[0]))
+        ex_mid = _unit(ex.sum(axis=0))
+        per["U"].append(float(V @ ex_mid))
+        per["head"].append(math.atan2(ex_mid[1], ex_mid[0]))
         per["len"].append(float(np.mean(length[valid][sel])))
         # phase of the tail's fundamental at a common time origin (for the local frequency)
         per["f"].append(math.atan2(-ch[2, -1], ch[1, -1]) - 2 * np.pi * f * 0.5 * (a + e))
         per.setdefault("tmid", []).append(0.5 * (a + e))
-        block_id[np.flatnonzero(valid)[sel]] = b
-    good = [i for i, ax in enumerate(axes) if ax is not None]
-    summary["n_blocks"] = len(good)
-    if not good:
+        block_id[sel] = b
+    summary["n_blocks"] = len(per["A_r"])
+    if not per["A_r"]:
         return summary, per_frame
 
     def _mean_err(values):
@@ -385,25 +423,44 @@ def run_kinematics(
         return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan")
 
     if nh > 1 and per.get("tail_coef"):
-        # harmonics above the fundamental only where the run shows them above the noise
-        # (blocks are whole cycles, so their coefficients add coherently): noise in an
-        # unneeded harmonic only ever widens the peak-to-peak (+5-9 % on small, noisy strokes)
+        # Harmonics above the fundamental as far as the run shows them above the noise
+        # (blocks are whole cycles, so their coefficients add coherently): noise in a
+        # harmonic only ever widens the peak-to-peak (+5-9 % on small, noisy strokes with
+        # all of them kept), and dropping a real one biases the other way. Each harmonic of
+        # the blocks is scaled by g = sqrt(max(0, 1 - 2 se² / |c|²)), |c| its block-mean
+        # amplitude and se the noise of one component of that mean, so that |g c|² is the
+        # noise-corrected power of the harmonic (0 for a harmonic lost in the noise). The
+        # noise is judged twice, from the fits' residuals (white noise) and from the
+        # scatter of the coefficients over the blocks (tracking errors correlated from
+        # frame to frame, which the residuals underrate); the larger counts.
         coefs = np.asarray(per["tail_coef"])
-        se = math.sqrt(float(np.mean(per["tail_se2"])) / len(coefs))
+        nb = len(coefs)
+        se2_res = float(np.mean(per["tail_se2"])) / nb
         mean_c = coefs.mean(axis=0)
-        keep = [k for k in range(2, nh + 1) if np.hypot(*mean_c[2 * k - 1 : 2 * k + 1]) > 3 * se]
-        if len(keep) < nh - 1:
-            drop = np.ones(coefs.shape[1], bool)
-            for k in range(2, nh + 1):
-                if k not in keep:
-                    drop[2 * k - 1 : 2 * k + 1] = False
-            per["A_r"] = [_half_p2p(np.where(drop, c, 0.0), nh) for c in coefs]
+        gain = np.ones(coefs.shape[1])
+        for k in range(2, nh + 1):
+            c2 = float(np.sum(mean_c[2 * k - 1 : 2 * k + 1] ** 2))
+            se2 = se2_res
+            if nb >= 3:
+                v = coefs[:, 2 * k - 1 : 2 * k + 1].var(axis=0, ddof=1)
+                se2 = max(se2, 0.5 * float(v.sum()) / nb)
+            g = math.sqrt(max(0.0, 1.0 - 2.0 * se2 / c2)) if c2 > 0 else 0.0
+            gain[2 * k - 1 : 2 * k + 1] = g
+        per["A_r"] = [_half_p2p(gain * c, nh) for c in coefs]
     summary["A_r_mm"], summary["A_r_mm_err"] = _mean_err(per["A_r"])
     _, summary["A_b_mm_err"] = _mean_err(per["A_b"])
-    # U_r over the whole run (the longest span of whole cycles: least sensitive to the
-    # stroke's own oscillation); the spread comes from the blocks
-    axis_g = _unit(v_glob) if advancing else o_mean
-    summary["U_r_mm_s"] = float(v_glob @ axis_g)
+    # U_r over the whole run of whole cycles (least sensitive to the stroke's own
+    # oscillation): in the co-moving frame the forward speed is the speed along the smooth
+    # track, so its path length over the span divided by the span (the chord, for a turning
+    # robot, would be shorter); when the robot does not advance, the net velocity along the
+    # mean orientation (zero within noise). The spread comes from the blocks.
+    if advancing:
+        t_end = t0 + max(n_cyc, 1) / f if n_cyc >= 1 else tv[-1]
+        tq = np.linspace(t0, min(t_end, tv[-1] + 1.0 / fps), 513)
+        speed = np.hypot(*_vel(tq).T)
+        summary["U_r_mm_s"] = float(np.trapezoid(speed, tq) / max(tq[-1] - tq[0], 1e-12))
+    else:
+        summary["U_r_mm_s"] = float(v_glob @ o_mean)
     _, summary["U_r_mm_s_err"] = _mean_err(per["U"])
     lam, lam_err = _mean_err(per["lam"])
     summary["wavelength_mm"], summary["wavelength_mm_err"] = lam, lam_err
@@ -412,8 +469,8 @@ def run_kinematics(
     if len(per["f"]) >= 3:
         # local frequency between consecutive blocks from the advance of the tail's phase
         ph = np.unwrap(np.asarray(per["f"]))
-        tm = np.asarray(per["tmid"])
-        f_loc = f + np.diff(ph) / (2 * np.pi * np.diff(tm))
+        t_mid = np.asarray(per["tmid"])  # (not ``tm``: the smooth track's time origin)
+        f_loc = f + np.diff(ph) / (2 * np.pi * np.diff(t_mid))
         summary["f_Hz_err"] = float(np.std(f_loc, ddof=1))
     _, summary["length_mm_err"] = _mean_err(per["len"])
     h = np.asarray(per["head"])
@@ -425,18 +482,16 @@ def run_kinematics(
     if h.size > 1:
         r = min(np.hypot(mc, ms), 1.0)
         summary["heading_deg_err"] = math.degrees(math.sqrt(max(-2 * math.log(r), 0.0)))
-    # per-frame tail lateral displacement, each frame in its (nearest) block's axis frame
-    centres = np.array([axes[i][4] for i in good])
-    vidx = np.flatnonzero(valid)
-    for j, ti in enumerate(tv):
-        bi = block_id[vidx[j]]
-        ax = (
-            axes[bi]
-            if bi >= 0 and axes[bi] is not None
-            else axes[good[np.argmin(abs(centres - ti))]]
-        )
-        ey = ax[1]
-        tail_lat[vidx[j]] = float((P[j, -1] - _pos(ti)[0]) @ ey)
+    # per-frame tail lateral displacement, each frame in its co-moving frame (frames outside
+    # the blocks: the axis of the nearest block when the robot does not advance)
+    if not advancing:
+        inb = np.flatnonzero(block_id >= 0)
+        near = inb[np.clip(np.searchsorted(tv[inb], tv), 0, len(inb) - 1)]
+        left = inb[np.clip(np.searchsorted(tv[inb], tv) - 1, 0, len(inb) - 1)]
+        near = np.where(np.abs(tv[left] - tv) < np.abs(tv[near] - tv), left, near)
+        ex_v = np.where((block_id >= 0)[:, None], ex_v, ex_v[near])
+    ey_v = np.column_stack([-ex_v[:, 1], ex_v[:, 0]])
+    tail_lat[valid] = np.einsum("tk,tk->t", P[:, -1] - track_v, ey_v)
     return summary, per_frame
 
 
