@@ -180,7 +180,24 @@ def _ellipse(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> np.ndarray:
+@dataclass
+class _Envelope:
+    """The grains' plateau level above the floor (grey levels), kept at the reduced
+    resolution it is computed at; :meth:`at` interpolates it at full-resolution pixels as
+    ``cv2.resize`` (bilinear, pixel centres aligned) would."""
+
+    small: np.ndarray
+    shape: tuple[int, int]
+
+    def at(self, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        sh, sw = self.small.shape
+        h, w = self.shape
+        yy = (np.asarray(ys, float) + 0.5) * (sh / h) - 0.5
+        xx = (np.asarray(xs, float) + 0.5) * (sw / w) - 0.5
+        return ndimage.map_coordinates(self.small, [yy, xx], order=1, mode="nearest")
+
+
+def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> tuple[np.ndarray, _Envelope]:
     """Illumination-corrected float32 image (dark floor 0, local grain plateau ~1) and the
     envelope it was divided by (grey levels above the floor)."""
     f = np.asarray(frame)
@@ -203,13 +220,14 @@ def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> np.ndarray:
     env = cv2.GaussianBlur(env, (0, 0), max(1.0, 1.5 * rad))
     good = env[env > 0]
     eps = max(float(np.median(good)) * 0.2 if good.size else 1.0, 1e-6)
+    env = cv2.max(env, float(eps))
+    inv = cv2.divide(1.0, env)  # (the reciprocal at low resolution: a product per pixel)
     if k > 1:
         floor = cv2.resize(floor, (w, h), interpolation=cv2.INTER_LINEAR)
-        env = cv2.resize(env, (w, h), interpolation=cv2.INTER_LINEAR)
-    env = cv2.max(env, float(eps))
+        inv = cv2.resize(inv, (w, h), interpolation=cv2.INTER_LINEAR)
     # (in place: no new full-frame arrays)
-    out = cv2.divide(cv2.subtract(s, floor, dst=s), env, dst=s)
-    return out, env
+    out = cv2.multiply(cv2.subtract(s, floor, dst=s), inv, dst=s)
+    return out, _Envelope(env, (h, w))
 
 
 #: Least contrast of a grain above the dark floor, in noise sigmas.
@@ -309,6 +327,9 @@ _TEXTURE_DEPTH = 0.6
 #: A region whose core is this many times its inscribed disc may have small grains fused to
 #: its side.
 _BUMP_RATIO = 1.08
+#: Least distance to the core's edge of a blob in core pixels no marker reaches, as a
+#: fraction of its scale radius, for it to be a grain.
+_FREE_MIN_THICK = 0.75
 #: Scale-space blurs from this sigma (pixels) on are done at half resolution.
 _LOG_HALF_SIGMA = 3.0
 #: Least LoG scale radius of a blob in a fused region, as a fraction of the region's
@@ -743,7 +764,7 @@ def segment_grains(
     peaks = (dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))
     # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
     # merged below, never joined by connectivity, which can chain a neck to a grain)
-    py_, px_ = np.nonzero(peaks)
+    py_, px_ = np.divmod(np.flatnonzero(peaks), n.shape[1])
     npk = len(px_) + 1
     empty = Segmentation(
         grains=pd.DataFrame(columns=["x_px", "y_px", "r_px", "area_px", "brightness", "level"]),
@@ -790,10 +811,14 @@ def segment_grains(
     # a region a little larger than its inscribed disc may be a grain with a small one
     # fused to its side
     bumpy = core_area > _BUMP_RATIO * disc_area
-    if np.any(bumpy):
+    # core pixels that no marker reaches: a grain whose distance peak was merged into a
+    # neighbour's (small touching grains, fused by the blur into one thick core) lies there;
+    # it is found as a blob too
+    free_w = core_w & (lw == 0)
+    if np.any(bumpy) or free_w.any():
         fused_ids = np.concatenate([[False], bumpy])
         fused_px = np.zeros(n.size, bool)
-        fused_px[where[fused_ids[lw]]] = True
+        fused_px[where[fused_ids[lw] | free_w]] = True
         fused_px = fused_px.reshape(n.shape)
         bx, by, bd, br_, _strength = _log_blobs(n, fused_px, dist, r_min_px, float(kd.max()))
         # blur fuses touching grains only when they are a few pixels across; larger blobs
@@ -840,6 +865,26 @@ def segment_grains(
             kd = np.concatenate([kd[keep_old], bds])
             if method != "seeded":
                 lw = label(kx, ky, kd)
+        # a blob in the unreached core, as thick as its scale (not a thin tail of a grain
+        # beyond its marker's reach), small enough to have been fused by the blur, is a grain
+        bxi, byi = bx.astype(np.intp), by.astype(np.intp)
+        # (and whole in the frame: the response of a disc cut by the frame's edge is not a
+        # disc's)
+        hh, ww = n.shape
+        inframe = (bx >= br_) & (by >= br_) & (bx <= ww - 1 - br_) & (by <= hh - 1 - br_)
+        new = (owner == 0) & small & inframe & (dist[byi, bxi] >= _FREE_MIN_THICK * br_)
+        if new.any():
+            nx, ny, nd = bx[new], by[new], bd[new]
+            if method == "seeded":
+                free = np.flatnonzero(lw == 0)
+                ids = _draw_discs(n.shape, nx, ny, np.maximum(nd - 2.5, 0.0) + 5.5 + 0.25 * nd)
+                got = ids.ravel()[where[free]]
+                lw[free[got > 0]] = len(kx) + got[got > 0]
+            kx = np.concatenate([kx, nx])
+            ky = np.concatenate([ky, ny])
+            kd = np.concatenate([kd, nd])
+            if method != "seeded":
+                lw = label(kx, ky, kd)
     nl = len(kx)
     # per-grain sums over the labelled pixels only (compressed arrays: fast)
     sel = lw > 0
@@ -860,13 +905,12 @@ def segment_grains(
     level = np.concatenate([[0.0], lv]).astype(np.float32)
     bright = np.concatenate([[0.0], br])
     half = nv >= 0.5 * level[lab]
-    lh = lab[half]
+    lh = lab[half].astype(np.intp)  # (bincount wants intp: converted once)
     fh = flat[half]
     area = np.bincount(lh, minlength=nl + 1).astype(float)
-    # sums of the columns and of the flat indices (row * width + column): exact in float64
-    cols = fh % n.shape[1]
+    rows, cols = np.divmod(fh, n.shape[1])
     sx = np.bincount(lh, weights=cols, minlength=nl + 1)
-    sy = (np.bincount(lh, weights=fh, minlength=nl + 1) - sx) / n.shape[1]
+    sy = np.bincount(lh, weights=rows, minlength=nl + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         x = sx / area
         y = sy / area
@@ -876,7 +920,7 @@ def segment_grains(
     cyx = np.clip(np.rint(np.nan_to_num(np.column_stack([y, x]))).astype(int), 0, None)
     cyx[:, 0] = np.minimum(cyx[:, 0], n.shape[0] - 1)
     cyx[:, 1] = np.minimum(cyx[:, 1], n.shape[1] - 1)
-    contrast = level * env[cyx[:, 0], cyx[:, 1]]
+    contrast = level * env.at(cyx[:, 0], cyx[:, 1])
     ok = (area > 0) & (r >= r_min_px) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
     ok[0] = False
     good_ids = np.flatnonzero(ok)
