@@ -153,6 +153,7 @@ def write_sidecar(
     parameters: Mapping[str, Any],
     inputs: Sequence[str | os.PathLike] = (),
     results: Mapping[str, Any] | None = None,
+    checksums: Mapping[str, str] | None = None,
 ) -> Path:
     """Write a run sidecar (``run.json``): parameters, version and input checksums.
 
@@ -168,15 +169,25 @@ def write_sidecar(
         Input files or folders; each is checksummed.
     results : mapping, optional
         Headline results worth having beside the parameters.
+    checksums : mapping, optional
+        Already computed :func:`checksum` values by ``os.fspath(input)`` (e.g. hashed in a
+        thread while the stage ran); the other inputs are hashed here.
     """
     from . import __version__
 
+    known = dict(checksums or {})
     record = {
         "robotrack_version": __version__,
         "command": command,
         "created_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "python": platform.python_version(),
-        "inputs": [{"path": os.fspath(Path(p).resolve()), "checksum": checksum(p)} for p in inputs],
+        "inputs": [
+            {
+                "path": os.fspath(Path(p).resolve()),
+                "checksum": known.get(os.fspath(p)) or checksum(p),
+            }
+            for p in inputs
+        ],
         "parameters": dict(parameters),
     }
     if results is not None:

@@ -561,7 +561,7 @@ def _refine_ends(
 
 
 def _refine(
-    dark: np.ndarray, pts: np.ndarray, radius: np.ndarray, contrast: float, n_iter: int = 3
+    dark: np.ndarray, pts: np.ndarray, radius: np.ndarray, contrast: float, n_iter: int = 2
 ) -> np.ndarray:
     """Move points along their normals to the darkness-weighted centre of the cross-profile.
 

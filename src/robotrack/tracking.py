@@ -388,24 +388,61 @@ def track(
         raise ValueError(f"frames must be 2-D grey images, got shape {first.shape}")
     shape = first.shape
     fill_px = int(np.ceil(2.5 * max(head_diameter_mm, body_diameter_mm) * px_per_mm)) | 1
-    if background is None:
-        background = _load_background(frames, n_background, fill_px)
-    else:
-        background = np.maximum(np.asarray(background, dtype=np.float32), 1e-3)
-        if background.shape != shape:
-            raise ValueError(
-                f"background shape {background.shape} differs from the frames' {shape}"
-            )
+    workers = max(1, int(workers))
+    source = _source(frames)
+    parallel = workers > 1 and n >= 150 * workers and source is not None
+    # start the worker processes first: they import while this one estimates the background
+    pool = _start_pool(workers) if parallel else None
+    try:
+        if background is None:
+            background = _load_background(frames, n_background, fill_px)
+        else:
+            background = np.maximum(np.asarray(background, dtype=np.float32), 1e-3)
+            if background.shape != shape:
+                raise ValueError(
+                    f"background shape {background.shape} differs from the frames' {shape}"
+                )
+        return _track(frames, pool, source, shape, background, n, workers, px_per_mm=px_per_mm,
+                      body_diameter_mm=body_diameter_mm, length_mm=length_mm,
+                      head_diameter_mm=head_diameter_mm, n_points=n_points,
+                      max_interpolated_frames=max_interpolated_frames,
+                      roi_margin_mm=roi_margin_mm, head=head,
+                      length_tolerance=length_tolerance, allow_border=allow_border)  # fmt: skip
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _start_pool(workers: int):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    # "forkserver": forking this process (OpenCV and reader threads may be running) can
+    # deadlock; a fork server that has only imported the tracker forks workers cheaply
+    # (each spawned process would import numpy, OpenCV, SciPy and scikit-image anew, ~0.5 s)
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["robotrack.tracking", "robotrack.readers"])
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    for _ in range(workers):
+        pool.submit(_warm_up)  # spawns the processes now; they import the tracker
+    return pool
+
+
+def _warm_up() -> None:
+    cv2.setNumThreads(1)
+
+
+def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, body_diameter_mm,
+           length_mm, head_diameter_mm, n_points, max_interpolated_frames, roi_margin_mm, head,
+           length_tolerance, allow_border) -> TrackResult:  # fmt: skip
     tracker_kw = dict(
         shape=shape, px_per_mm=px_per_mm, body_diameter_mm=body_diameter_mm,
         length_mm=length_mm, head_diameter_mm=head_diameter_mm, roi_margin_mm=roi_margin_mm,
         n_points=n_points, head=head, allow_border=allow_border,
     )  # fmt: skip
-    workers = max(1, int(workers))
-    source = _source(frames)
-    if workers > 1 and n >= 150 * workers and source is not None:
+    if pool is not None:
         pts, lengths, flags, contrast, chains, n_chains, thresholds = _track_parallel(
-            frames, source, background, tracker_kw, n, workers
+            frames, pool, source, background, tracker_kw, n, workers
         )
     else:
         tracker = _Tracker(background=background, **tracker_kw)
@@ -441,7 +478,7 @@ def track(
         "median_length_px": med,
         "n_interpolated": int(n_interp),
         "blur_sigma_px": _blur_sigma(body_diameter_mm * px_per_mm),
-        "workers": workers if source is not None and n >= 150 * workers else 1,
+        "workers": workers if pool is not None else 1,
     }
     return TrackResult(pts, tracked, flags, lengths, background, info)
 
@@ -494,10 +531,7 @@ def _chunk_worker(args):
     return (*out, tracker.chain + 1)
 
 
-def _track_parallel(frames, source, background, tracker_kw, n, workers):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
+def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
     kind, src = source
     # thresholds from the start of the run, shared by all chunks
     probe = _Tracker(background=background, **tracker_kw)
@@ -511,10 +545,7 @@ def _track_parallel(frames, source, background, tracker_kw, n, workers):
         a, b = int(bounds[j]), int(bounds[j + 1])
         chunk = src if kind == "path" else np.asarray(frames[a:b])
         jobs.append((chunk, kind, a, b, background, tracker_kw, probe.thresholds))
-    # "spawn": forking a process that runs OpenCV / reader threads can deadlock
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        parts = list(ex.map(_chunk_worker, jobs))
+    parts = list(pool.map(_chunk_worker, jobs))
     pts = np.concatenate([p[0] for p in parts])
     lengths = np.concatenate([p[1] for p in parts])
     flags = [f for p in parts for f in p[2]]

@@ -12,6 +12,7 @@ Outputs in ``DIR``: ``summary.csv`` (one row), ``frames.csv`` (one row per frame
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -157,8 +158,6 @@ def run_track(
     """
     from .. import report
     from .. import tracking as _tr
-    from ..kinematics import frame_table, run_kinematics
-    from ..readers import open_recording
 
     allowed = {"f_nominal", "n_points", "head", "max_interpolated_frames", "roi_margin_mm",
                "n_background", "workers", "allow_border"}  # fmt: skip
@@ -166,7 +165,7 @@ def run_track(
     if unknown:
         raise RobotrackError(f"unknown track option(s): {', '.join(sorted(unknown))}")
     cfg = resolve_config(config)
-    robot, tcfg, cam = cfg["robot"], cfg["tracking"], cfg["camera"]
+    tcfg, cam = cfg["tracking"], cfg["camera"]
     n_points = int(options.get("n_points") or tcfg["n_points"])
     max_interp = options.get("max_interpolated_frames")
     max_interp = int(tcfg["max_interpolated_frames"] if max_interp is None else max_interp)
@@ -184,6 +183,35 @@ def run_track(
         raise RobotrackError(f"fps must be positive, got {fps}")
     out = Path(out_dir)
     path = Path(recording)
+    # the input's checksum (run.json) is computed in a thread while the frames are tracked:
+    # hashing releases the GIL and mostly uses a core that the serial parts leave idle
+    with ThreadPoolExecutor(max_workers=1) as hasher:
+        digest = hasher.submit(report.checksum, path)
+        try:
+            row, n_tracked, n_frames, res, out = _run_track(
+                path, out, digest, px=px, fps=fps, cfg=cfg, background=background,
+                figures=figures, n_points=n_points, max_interp=max_interp,
+                roi_margin=roi_margin, head=head, f_nominal=f_nominal, options=options,
+            )  # fmt: skip
+        finally:
+            digest.cancel()
+    if n_tracked == 0:
+        raise RobotrackError(
+            f"no robot was tracked in any of the {n_frames} frames "
+            f"(flags: {', '.join(sorted(set(res.flags)))}; see {out / 'frames.csv'})",
+            path=path,
+        )
+    return row
+
+
+def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points, max_interp,
+               roi_margin, head, f_nominal, options):  # fmt: skip
+    from .. import report
+    from .. import tracking as _tr
+    from ..kinematics import frame_table, run_kinematics
+    from ..readers import open_recording
+
+    robot, cam = cfg["robot"], cfg["camera"]
     with open_recording(path) as rec:
         rate = fps if fps is not None else cam.get("fps")
         rate = rate if rate is not None else rec.fps
@@ -265,16 +293,11 @@ def run_track(
         }
         inputs = [path] + ([Path(background)] if background is not None else [])
         report.write_sidecar(out / "run.json", command="track", parameters=params,
-                             inputs=inputs, results=row)  # fmt: skip
+                             inputs=inputs, results=row,
+                             checksums={os.fspath(path): digest.result()})  # fmt: skip
         if figures:
             _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, out / "figures")
-    if n_tracked == 0:
-        raise RobotrackError(
-            f"no robot was tracked in any of the {n_frames} frames "
-            f"(flags: {', '.join(sorted(set(res.flags)))}; see {out / 'frames.csv'})",
-            path=path,
-        )
-    return row
+    return row, n_tracked, n_frames, res, out
 
 
 def _centerline_table(pts_mm: np.ndarray, t_s: np.ndarray) -> pd.DataFrame:
