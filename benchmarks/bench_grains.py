@@ -10,7 +10,9 @@ Prints three tables:
 3. accuracy against px/mm (8, 10, 12, 20) on our renderer and on the cross-check
    engineer's independent renderer (``benchmarks/xcheck/render.py``: textured beads with
    bright rims and dim edges, angled striations; imported, not edited);
-4. speed on 1024 x 512 frames with about 2000 grains, one process and two processes, and the
+4. the real laser-sheet slice (``../shared/realdata/hydrogel_lasersheet_orbeez``, beads about
+   25 px across, taken as 12 px/mm): detections against the ~110-120 beads visible by eye;
+5. speed on 1024 x 512 frames with about 2000 grains, one process and two processes, and the
    whole stage with one and two worker processes.
 
 Run: ``.venv/bin/python benchmarks/bench_grains.py`` (needs the ``bench`` extra for trackpy).
@@ -225,6 +227,24 @@ def renderer_sweep(name: str, make, scales, phis=(0.2, 0.4, 0.6)) -> None:
                   f"{100 * rerr:+.1f} | {'ok' if ok else 'FAIL'} |", flush=True)  # fmt: skip
 
 
+def real_slice() -> None:
+    """Detections on the real slice (no ground truth: about 110-120 beads by eye)."""
+    from pathlib import Path
+
+    path = (Path(__file__).resolve().parents[1] / ".." / "shared" / "realdata"
+            / "hydrogel_lasersheet_orbeez" / "raw" / "orbeez_slice.tif")  # fmt: skip
+    if not path.exists():
+        print(f"\n(real slice not found at {path})")
+        return
+    import tifffile
+
+    img = tifffile.imread(path)
+    seg = G.segment_grains(img, px_per_mm=12.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    print(f"\n## Real slice (orbeez_slice.tif, {img.shape[1]}x{img.shape[0]} px at 12 px/mm): "
+          f"{len(seg.grains)} detections (about 110-120 beads visible by eye), median r "
+          f"{seg.grains['r_px'].median():.1f} px, grain area fraction {seg.grain_mask.mean():.3f}")  # fmt: skip
+
+
 _SPEED_FRAMES = None
 
 
@@ -342,5 +362,6 @@ if __name__ == "__main__":
     accuracy_and_peer()
     renderer_sweep("robotrack (synth.grains)", _ours_case, (8, 10, 12, 20))
     renderer_sweep("cross-check (benchmarks/xcheck)", _xcheck_case, (8, 10, 12, 20))
+    real_slice()
     speed()
     stage_speed()

@@ -175,6 +175,13 @@ class Segmentation:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def _rowcol(flat: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of flat pixel indices (as ``np.divmod``, faster: NumPy's floor
+    division by a scalar is vectorised, its remainder is not)."""
+    rows = flat // width
+    return rows, flat - rows * width
+
+
 def _ellipse(radius: int) -> np.ndarray:
     radius = max(1, int(radius))
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
@@ -429,7 +436,7 @@ def _log_blobs(
     pf = np.flatnonzero(peak)
     if len(pf) == 0:
         return empty
-    py, px = np.divmod(pf, cw)
+    py, px = _rowcol(pf, cw)
     hy = hx = None
     if gh is not None:
         hy = np.minimum((py + 1) // 2, gh.shape[0] - 1)
@@ -636,7 +643,7 @@ def _fill_texture_holes(
     if not inner.any():
         return core
     sel = inner[lsh]
-    ys, xs = np.divmod(sh[sel], core.shape[1])
+    ys, xs = _rowcol(sh[sel], core.shape[1])
     lv = lsh[sel]
     hole_min = np.full(nl, np.inf, np.float32)
     np.minimum.at(hole_min, lv, n[ys, xs])
@@ -691,7 +698,7 @@ def _relabel_split(
     cand[regs[row] != lw[sp]] = -1
     valid = cand >= 0
     ci = np.where(valid, cand, 0)
-    py, px = np.divmod(where[sp], width)
+    py, px = _rowcol(where[sp], width)
     dd = np.hypot(px[:, None] - bx[ci], py[:, None] - by[ci]) - np.maximum(bd[ci] - offset, 0)
     dd = np.maximum(dd, 0.0)
     dd[~valid] = np.inf
@@ -764,7 +771,7 @@ def segment_grains(
     peaks = (dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))
     # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
     # merged below, never joined by connectivity, which can chain a neck to a grain)
-    py_, px_ = np.divmod(np.flatnonzero(peaks), n.shape[1])
+    py_, px_ = _rowcol(np.flatnonzero(peaks), n.shape[1])
     npk = len(px_) + 1
     empty = Segmentation(
         grains=pd.DataFrame(columns=["x_px", "y_px", "r_px", "area_px", "brightness", "level"]),
@@ -908,7 +915,7 @@ def segment_grains(
     lh = lab[half].astype(np.intp)  # (bincount wants intp: converted once)
     fh = flat[half]
     area = np.bincount(lh, minlength=nl + 1).astype(float)
-    rows, cols = np.divmod(fh, n.shape[1])
+    rows, cols = _rowcol(fh, n.shape[1])
     sx = np.bincount(lh, weights=cols, minlength=nl + 1)
     sy = np.bincount(lh, weights=rows, minlength=nl + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
