@@ -28,6 +28,9 @@ HEAD_TOL_MM = 3.0
 HEADING_TOL_DEG = 10.0
 #: Relative error of the medium area in a box moving with the robot.
 MEDIUM_TOL = 0.10
+#: Relative count error at 8 px/mm (median section radius ~5.5 px: below the resolved
+#: scale, where the stage warns; touching grains are fused by the blur).
+LOWRES_COUNT_TOL = 0.04
 
 CFG = load_config()
 RMIN, RMAX = G.default_radii_mm(CFG)
@@ -342,3 +345,54 @@ def test_dilation_at_points_equals_opencv():
     for radius in (1, 2, 4):
         full = cv2.dilate(img, G._ellipse(radius))
         np.testing.assert_array_equal(G._dilate_at(img, ys, xs, radius), full[ys, xs])
+
+
+def test_low_resolution_counts_touching_small_grains():
+    # at 8 px/mm the distance peaks of touching grains merge; the grains beyond every
+    # marker's reach are found as blobs (without that: 5-6 % low on these renders)
+    ppm = 8.0
+    box = (1.5, 1.5, W / ppm - 1.5, H / ppm - 1.5)
+    n_true = n_det = 0
+    for seed in (3, 4, 5, 6):
+        res = _render(0.4, seed, px_per_mm=ppm)
+        frame = next(iter(res.frames()))
+        t = truth_in_box(res.truth["frames"][0], box, px_per_mm=ppm, shape=(H, W))
+        seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        b = G.Box.from_corners(*box)
+        m = G.box_measure(seg, b.pixel_mask(frame.shape, ppm), b, px_per_mm=ppm)
+        n_true += t["n_grains"]
+        n_det += m["n_grains"]
+    assert abs(n_det - n_true) / n_true <= LOWRES_COUNT_TOL
+
+
+def test_drawn_seed_discs():
+    rng = np.random.default_rng(7)
+    shape = (41, 67)  # non-square
+    x = rng.integers(0, 67, 30).astype(float)
+    y = rng.integers(0, 41, 30).astype(float)
+    rad = rng.uniform(0.0, 6.0, 30)
+    ids = G._draw_discs(shape, x, y, rad)
+    yy, xx = np.mgrid[: shape[0], : shape[1]]
+    for k in range(30):
+        inside = (yy - y[k]) ** 2 + (xx - x[k]) ** 2 <= (rad[k] + 0.4) ** 2
+        # every pixel of the disc is labelled (by this disc or an overlapping one), no
+        # pixel outside every disc is
+        assert (ids[inside] > 0).all()
+        own = ids == k + 1
+        assert not (own & ~inside).any()
+    covered = np.zeros(shape, bool)
+    for k in range(30):
+        covered |= (yy - y[k]) ** 2 + (xx - x[k]) ** 2 <= (rad[k] + 0.4) ** 2
+    assert ((ids > 0) == covered).all()
+
+
+def test_envelope_lookup_equals_opencv_resize():
+    import cv2
+
+    rng = np.random.default_rng(8)
+    small = rng.random((9, 23)).astype(np.float32)
+    shape = (40, 101)
+    full = cv2.resize(small, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+    ys, xs = np.nonzero(np.ones(shape, bool))
+    env = G._Envelope(small, shape)
+    np.testing.assert_allclose(env.at(ys, xs), full[ys, xs], atol=1e-3)

@@ -606,9 +606,7 @@ def _dilate_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, radius: int) -> 
     return v.max(axis=1)
 
 
-def _fill_texture_holes(
-    core: np.ndarray, n: np.ndarray, dist: np.ndarray, thr: float
-) -> np.ndarray:
+def _fill_texture_holes(core: np.ndarray, n: np.ndarray, thr: float) -> np.ndarray:
     """Fill the holes of the core mask that stay above half the level around them.
 
     Internal texture (speckle, a bright rim around a dimmer centre, striations across a dim
@@ -620,7 +618,8 @@ def _fill_texture_holes(
     The brightest level at a hole's edge is above the core threshold ``thr``, so a hole with
     a pixel under ``_TEXTURE_DEPTH * thr`` (a gap to the fluid: most holes) cannot be
     filled; the level and thickness tests are evaluated on the pixels of the other holes
-    only.
+    only. (The thickness test reads an erosion of the core by a disc of radius 4 px, the
+    pixels at least 4 px from the core's edge, instead of a distance transform.)
     """
     # a hole without a deep pixel is a 4-connected component of the shallow holes (above
     # the depth) with no deep pixel beside it: only those components are labelled
@@ -651,9 +650,13 @@ def _fill_texture_holes(
     np.maximum.at(edge_max, lv, _dilate_at(n, ys, xs, 2))
     # and only in grains large enough to show texture: below a few pixels of radius the
     # blur smooths a grain's texture away, and a hole is a gap between grains
-    thick = np.zeros(nl, np.float32)
-    np.maximum.at(thick, lv, _dilate_at(dist, ys, xs, int(_TEXTURE_MIN_PX)))
-    fill = inner & (hole_min >= _TEXTURE_DEPTH * edge_max) & (thick >= _TEXTURE_MIN_PX)
+    rad = int(_TEXTURE_MIN_PX)
+    oy, ox = np.mgrid[-rad + 1 : rad, -rad + 1 : rad]
+    disc = (oy**2 + ox**2 < _TEXTURE_MIN_PX**2).astype(np.uint8)
+    deep_core = cv2.erode(core, disc)  # 1 where the core's distance transform is >= 4 px
+    thick = np.zeros(nl, np.uint8)
+    np.maximum.at(thick, lv, _dilate_at(deep_core, ys, xs, rad).astype(np.uint8))
+    fill = inner & (hole_min >= _TEXTURE_DEPTH * edge_max) & (thick > 0)
     if not fill.any():
         return core
     out = core.copy()
@@ -761,11 +764,8 @@ def segment_grains(
     low = 0.5 * thr
     core = (n > thr).view(np.uint8)
     extent = n > low
+    core = _fill_texture_holes(core, n, thr)
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
-    filled = _fill_texture_holes(core, n, dist, thr)
-    if filled is not core:
-        core = filled
-        dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
     m = max(2, round(0.5 * r_min_px))
     dil = cv2.dilate(dist, _ellipse(m))
     peaks = (dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))
