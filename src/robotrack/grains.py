@@ -281,11 +281,14 @@ def _merge_peaks(
     if len(pairs) == 0:
         return np.arange(n)
     i, j = pairs[:, 0], pairs[:, 1]
-    sep = np.hypot(*(pts[i] - pts[j]).T)
-    dmax = np.maximum(vals[i], vals[j])
-    dmin = np.minimum(vals[i], vals[j])
+    xs, ys = pts[:, 0], pts[:, 1]
+    dx, dy = xs[i] - xs[j], ys[i] - ys[j]
+    sep = np.sqrt(dx * dx + dy * dy)
+    vi, vj = vals[i], vals[j]
+    dmax = np.maximum(vi, vj)
+    dmin = np.minimum(vi, vj)
     close = sep < 0.9 * dmax
-    cand = ~close & (sep < vals[i] + vals[j] + 2.0)
+    cand = ~close & (sep < vi + vj + 2.0)
     merge = close.copy()
     if np.any(cand):
         ci, cj = i[cand], j[cand]
@@ -316,7 +319,7 @@ def _merge_peaks(
         if np.array_equal(nxt, roots):
             break
         roots = nxt
-    return np.unique(roots)
+    return np.flatnonzero(roots == np.arange(n))  # (the roots, sorted: each is its own)
 
 
 _METHODS = {"seeded", "watershed"}
