@@ -32,12 +32,13 @@ paper's quantities in the frame moving with the robot):
 * ``A_b_mm``: RMS distance of a frame's points from their TLS line, averaged over frames.
 * ``wavelength_mm``: λ = 2π / |dφ/dx|, with φ the phase of each point's lateral
   displacement at f (unwrapped along the body) and x its mean axial position (along the
-  axis, not the arc), a straight-line fit over **all** points with equal weights, except
+  axis, not the arc), a straight-line fit over **all** points with equal weights (end
+  points half: trapezoid rule, independent of the number of points), except
   that a point whose amplitude is comparable to its noise (a node, the pivot of a rigid
   rotation: its phase is undetermined) is weighted down by ``|z|² / (|z|² + 9 σ²)``. The
   weight is a smooth function of the data: a hard amplitude cut (e.g. 10 % of the
   largest) makes λ jump when a point crosses it, by a factor of 1.5 for a stroke with a
-  large rigid share. ``v_phi = f λ``, per block, averaged over blocks.
+  large rigid share. λ per block, averaged over blocks; ``v_phi = f λ``.
 * ``U_r_mm_s``: the forward speed in the co-moving frame, the path length of the smooth
   track over the whole cycles divided by their duration (for a straight run, the
   centroid's displacement over whole cycles per unit time); when the robot does not
@@ -215,7 +216,9 @@ def _wavelength(
 ) -> float:
     """λ (mm) from the phase of each point's lateral displacement at f against its axial
     position: a straight-line fit of the phase unwrapped along the body, every point with
-    the same weight as long as its amplitude is well above the noise. A point whose
+    the same weight (the two end points half: the trapezoid rule, so that the fit stands for
+    the integral along the body and does not depend on the number of points) as long as its
+    amplitude is well above the noise. A point whose
     amplitude is comparable to the noise (a node, the pivot of a rigid rotation) has an
     undetermined phase: it is weighted by ``|z|² / (|z|² + 9 σ²)`` (σ² = ``noise2``, the
     noise power of its complex amplitude), i.e. half weight at 3 σ. This weight is a smooth
@@ -227,6 +230,7 @@ def _wavelength(
     n2 = np.zeros_like(a2) if noise2 is None else np.asarray(noise2, float)
     # exactly vanishing amplitudes (noise-free shapes) have no phase at all
     w = a2 / (a2 + 9.0 * n2 + 1e-12 * a2.max())
+    w[[0, -1]] *= 0.5  # trapezoid rule: the fit approximates the integral along the body
     keep = w > 1e-3
     if np.sum(w[keep]) < 3.0:
         return float("inf")
