@@ -182,6 +182,8 @@ def print_table(rows: list[dict]) -> bool:
 
 
 def speed(n_frames: int) -> None:
+    import json
+
     from robotrack.cli.track_cmd import run_track
     from robotrack.readers import open_recording
     from robotrack.synth import render_robot, write_synth
@@ -190,12 +192,14 @@ def speed(n_frames: int) -> None:
     res = render_robot(n_frames=n_frames, fps=100.0, px_per_mm=8.0, width=1024, height=512,
                        f_hz=10.0, amplitude_mm=3.0, speed_mm_s=4.0, noise=3.0, seed=7,
                        motion_blur=False)  # fmt: skip
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         t0 = time.perf_counter()
         write_synth(res, tmp / "run.avi")  # MJPG
         write_synth(res, tmp / "run.tif")
         print(f"  render + write: {time.perf_counter() - t0:.1f} s")
+        del res
         for name in ("run.avi", "run.tif"):
             path = tmp / name
             t0 = time.perf_counter()
@@ -204,17 +208,34 @@ def speed(n_frames: int) -> None:
                 for frame in rec:
                     acc += int(frame[0, 0])
             t_dec = time.perf_counter() - t0
-            t0 = time.perf_counter()
             for workers in (1, 2):
+                out = tmp / f"out_{name}_{workers}"
                 t0 = time.perf_counter()
-                row = run_track(path, tmp / f"out_{name}_{workers}", px_per_mm=8.0, fps=100.0,
-                                figures=False, workers=workers)  # fmt: skip
+                row = run_track(path, out, px_per_mm=8.0, fps=100.0, figures=False,
+                                workers=workers)  # fmt: skip
                 t_trk = time.perf_counter() - t0
-                print(f"  {name}: decode only {t_dec:.2f} s ({n_frames / t_dec:.0f} frames/s); "
-                      f"track with {workers} worker(s) {t_trk:.2f} s "
-                      f"({n_frames / t_trk:.0f} frames/s, {row['n_tracked']}/{n_frames} "
-                      f"tracked); ratio track/decode = {t_trk / t_dec:.2f}")  # fmt: skip
-    print(f"  cores available: {os.cpu_count()}")
+                info = json.loads((out / "run.json").read_text())["parameters"]["tracking_info"]
+                t_pass = info["timing_s"]["frame_pass"]
+                rows.append((name, t_dec, workers, t_trk, t_pass, row["n_tracked"]))
+    print(
+        "  | input | decode only s (frames/s) | workers | `robotrack track` s (frames/s) "
+        "| ratio to decode | frame pass s (frames/s) | pass ratio | tracked |"
+    )
+    print("  |---|---|---|---|---|---|---|---|")
+    for name, t_dec, workers, t_trk, t_pass, n_ok in rows:
+        print(f"  | {name} | {t_dec:.2f} ({n_frames / t_dec:.0f}) | {workers} | {t_trk:.2f} "
+              f"({n_frames / t_trk:.0f}) | {t_trk / t_dec:.2f} | {t_pass:.2f} "
+              f"({n_frames / t_pass:.0f}) | {t_pass / t_dec:.2f} | {n_ok}/{n_frames} |")  # fmt: skip
+    print(
+        "  goals: MJPG ratio <= 1.5; uncompressed (TIFF) >= 1000 frames/s on 2 cores. "
+        "`robotrack track` = the whole stage (background, pass, kinematics, tables, "
+        "run.json with the input's checksum; no figures); frame pass = decoding, "
+        "segmentation and centerlines of every frame"
+    )
+    print(
+        f"  cores available: {os.cpu_count()}; load average at the end: "
+        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}"
+    )
 
 
 def main() -> None:

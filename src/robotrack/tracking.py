@@ -29,6 +29,7 @@ The background is estimated before the pass from an evenly spaced subsample of f
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -393,6 +394,7 @@ def track(
     parallel = workers > 1 and n >= 150 * workers and source is not None
     # start the worker processes first: they import while this one estimates the background
     pool = _start_pool(workers) if parallel else None
+    t0 = time.perf_counter()
     try:
         if background is None:
             background = _load_background(frames, n_background, fill_px)
@@ -402,12 +404,15 @@ def track(
                 raise ValueError(
                     f"background shape {background.shape} differs from the frames' {shape}"
                 )
-        return _track(frames, pool, source, shape, background, n, workers, px_per_mm=px_per_mm,
+        t_background = time.perf_counter() - t0
+        res = _track(frames, pool, source, shape, background, n, workers, px_per_mm=px_per_mm,
                       body_diameter_mm=body_diameter_mm, length_mm=length_mm,
                       head_diameter_mm=head_diameter_mm, n_points=n_points,
                       max_interpolated_frames=max_interpolated_frames,
                       roi_margin_mm=roi_margin_mm, head=head,
                       length_tolerance=length_tolerance, allow_border=allow_border)  # fmt: skip
+        res.info["timing_s"] = {"background": round(t_background, 4), **res.info["timing_s"]}
+        return res
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -440,6 +445,7 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
         length_mm=length_mm, head_diameter_mm=head_diameter_mm, roi_margin_mm=roi_margin_mm,
         n_points=n_points, head=head, allow_border=allow_border,
     )  # fmt: skip
+    t0 = time.perf_counter()
     if pool is not None:
         pts, lengths, flags, contrast, chains, n_chains, thresholds = _track_parallel(
             frames, pool, source, background, tracker_kw, n, workers
@@ -449,6 +455,7 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
         out = _run_chunk(tracker, frames, 0, n)
         pts, lengths, flags, contrast, chains = out
         n_chains, thresholds = tracker.chain + 1, tracker.thresholds
+    t_pass = time.perf_counter() - t0
     tracked = np.isfinite(lengths)
     # Head/tail: each chain is turned as a whole (never a flip inside a chain).
     rules, turned = _orient_chains(pts, chains, contrast, head)
@@ -479,6 +486,9 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
         "n_interpolated": int(n_interp),
         "blur_sigma_px": _blur_sigma(body_diameter_mm * px_per_mm),
         "workers": workers if pool is not None else 1,
+        # wall-clock seconds: the background estimate and the per-frame pass (decoding
+        # included; with workers, from handing out the chunks to joining them)
+        "timing_s": {"frame_pass": round(t_pass, 4)},
     }
     return TrackResult(pts, tracked, flags, lengths, background, info)
 
