@@ -776,15 +776,14 @@ def segment_grains(
     # merged below, never joined by connectivity, which can chain a neck to a grain)
     py_, px_ = _rowcol(np.flatnonzero(peaks), n.shape[1])
     npk = len(px_) + 1
-    empty = Segmentation(
-        grains=pd.DataFrame(columns=["x_px", "y_px", "r_px", "area_px", "brightness", "level"]),
-        grain_mask=np.zeros(n.shape, bool),
-        dark_mask=~extent,
-        normalised=n,
-        threshold=thr,
-    )
     if npk <= 1:
-        return empty
+        return Segmentation(
+            grains=pd.DataFrame(columns=["x_px", "y_px", "r_px", "area_px", "brightness", "level"]),
+            grain_mask=np.zeros(n.shape, bool),
+            dark_mask=~extent,
+            normalised=n,
+            threshold=thr,
+        )
     cents = np.column_stack([px_, py_]).astype(float)
     vals = dist[py_, px_].astype(float)
     keep = _merge_peaks(cents, vals, dist, r_max_px)
