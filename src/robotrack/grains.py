@@ -18,7 +18,10 @@ for dark grains on a bright one):
    markers by the nearest seed disc (an additively weighted Voronoi diagram, OpenCV) or a
    watershed (``skimage.segmentation.watershed``). Regions larger than their inscribed
    disc (small grains fused by the blur) are re-seeded by scale-space (LoG) blobs, with the
-   marker scale tied to the region's inscribed radius so that texture seeds nothing.
+   marker scale tied to the region's inscribed radius so that texture seeds nothing. Core
+   pixels that no marker reaches (a grain whose distance peak was merged into a touching
+   neighbour's) are searched for blobs too: one there, whole in the frame and thick for its
+   scale, is a grain.
 4. **Per grain.** Each grain's own plateau level is measured in its core, and the grain is
    the part of its region above half that level (so bright and dim grains, and blurred
    edges, are measured alike: the half-level contour of a blurred edge lies on the edge).
@@ -127,7 +130,8 @@ SUMMARY_COLUMNS = [
 #: Median grain radius (pixels) below which the count is not reliable and the stage warns:
 #: touching small grains are fused by the blur. Benchmarks on two independent renderers
 #: (benchmarks/bench_grains.py): counts within 2 % at a median radius of 8 px and more;
-#: 3-16 % low at 4.5-6.7 px on textured beads; our plain discs still pass at 7 px.
+#: 2-10 % low at 4.4-5.7 px and within 1 % at 6.5-6.7 px on textured beads; our plain
+#: discs within 1 % at 7 px, 0.6-4 % low at 5-6 px.
 MIN_RESOLVED_RADIUS_PX = 7.5
 
 #: Smallest equivalent radius that can be measured at all, pixels (a disc of 1.8 px radius
