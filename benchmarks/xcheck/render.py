@@ -267,8 +267,27 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
         if e @ hv < 0:
             e = -e
         U = 0.0
+    # the frame moving with the robot (issue 3): track = centroid averaged over the cycle
+    # centred at each instant (removes the periodic sway exactly), axis = direction of the
+    # centroid's displacement over that cycle (turns with a turning robot); a fixed axis
+    # adds the path's bend to the tail's swing (d_turn40: A_r 4.98 instead of 4.53 mm)
+    spc = nt // case.n_cycles
+    half = spc // 2
+    t_ext = np.arange(-half, nt + half + 1) * (T / nt)
+    com_ext = centerline(case, t_ext, n=n_points).mean(axis=1)
+    wts = np.ones(spc + 1)
+    wts[0] = wts[-1] = 0.5
+    wts /= spc
+    track = np.stack([np.convolve(com_ext[:, j], wts, mode="valid") for j in range(2)], 1)[:nt]
+    step = (com_ext[spc:] - com_ext[:-spc])[:nt]
+    if U > 0:
+        e_t = step / np.hypot(step[:, 0], step[:, 1])[:, None]
+        U = float(np.mean(np.hypot(step[:, 0], step[:, 1]))) * f  # path speed
+    else:
+        e_t = np.repeat(e[None, :], nt, axis=0)
+    n_t = np.column_stack([-e_t[:, 1], e_t[:, 0]])
     nrm = np.array([-e[1], e[0]])
-    lat = (p - com[0]) @ nrm  # (nt, n) signed distance from the axis through the start centroid
+    lat = np.einsum("tnk,tk->tn", p - track[:, None, :], n_t)
     tail = lat[:, -1]
     per = tail.reshape(case.n_cycles, -1)
     A_r = float(np.mean(0.5 * (per.max(1) - per.min(1))))
@@ -289,7 +308,7 @@ def robot_truth(case: RobotCase, *, n_points: int = 200, oversample: int = 16) -
     A_b = float(np.mean(_tls_rms(centerline(case, tw, n=2000))))
     A_b_50 = float(np.mean(_tls_rms(centerline(case, tw, n=50))))
     # phase of the lateral displacement at f against mean axial position (co-moving frame)
-    ax = ((p - com[:, None, :]) @ e).mean(axis=0)
+    ax = np.einsum("tnk,tk->tn", p - com[:, None, :], e_t).mean(axis=0)
     Y = (lat * np.exp(-2j * np.pi * f * tt)[:, None]).mean(axis=0)
     amp = np.abs(Y)
     phs = np.unwrap(np.angle(Y))

@@ -223,9 +223,9 @@ def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 16) -> 
         Median of ``frame / background`` over the grid (dimensionless, about 1).
         The robot covers a small part of the field, so the median ignores it.
     """
-    f = frame[::step, ::step].astype(np.float32)
-    b = background[::step, ::step]
-    g = float(np.median(f / b))
+    r = (frame[::step, ::step].astype(np.float32) / background[::step, ::step]).ravel()
+    k = r.size // 2
+    g = float(np.partition(r, k)[k])  # the median (upper one for an even count)
     return g if np.isfinite(g) and g > 0 else 1.0
 
 

@@ -253,13 +253,22 @@ def _phase_wavelength(lat: np.ndarray, axial: np.ndarray, t: np.ndarray, f: floa
     ``lat`` and ``axial`` are (T, N) lateral and axial positions of the centerline points over
     whole cycles (samples uniform, last sample excluded by the caller). The complex amplitude
     of each point at ``f`` gives its phase; unwrapped along the body, the phase is fitted by
-    a straight line against the point's time-mean axial position (points whose amplitude is
-    below 10 % of the largest are left out). λ = 2π / |slope|; ``inf`` when the phase does not
-    advance (rigid rotation)."""
+    a straight line against the point's time-mean axial position (every point with a phase,
+    i.e. a non-vanishing amplitude). λ = 2π / |slope|; ``inf`` when the phase does not
+    advance (a standing pattern: rigid rotation)."""
     z = np.mean(lat * np.exp(-2j * np.pi * f * t)[:, None], axis=0)
     amp = np.abs(z)
-    keep = amp >= 0.1 * amp.max() if amp.max() > 0 else np.zeros_like(amp, bool)
+    # every point counts (the issue's definition); only an exactly vanishing amplitude has no
+    # phase. A 10 % cut made lambda jump when a point crossed it (8 -> 12 % cut: v_phi 1646 ->
+    # 1147 mm/s for a stroke with a rigid share of 0.6)
+    keep = amp > 1e-9 * amp.max() if amp.max() > 0 else np.zeros_like(amp, bool)
     if keep.sum() < 3:
+        return math.inf
+    # a standing pattern (every point in phase or in antiphase with the largest one: a rigid
+    # rotation about a point of the body) has no travelling wave: its phase steps by pi at
+    # the pivot instead of advancing
+    ref = z[int(np.argmax(amp))]
+    if np.all(np.abs((z[keep] * np.conj(ref)).imag) <= 1e-6 * amp[keep] * abs(ref)):
         return math.inf
     phase = np.unwrap(np.angle(z[keep]))
     x = axial.mean(axis=0)[keep]
@@ -311,14 +320,39 @@ def robot_metrics(
         span = max(duration_s, 1e-9)
         n_t = _TRUTH_SAMPLES_PER_CYCLE
     t = np.linspace(0.0, span, n_t + 1)
-    shapes = centerline_at(t)
+    # the frame moving with the robot: shapes from half a cycle before to half a cycle after
+    # the span, so that every instant has the whole cycle centred on it
+    period = 1.0 / f_hz
+    S = n_t // max(n_cyc, 1)  # samples per cycle
+    h = S // 2
+    t_ext = np.concatenate(
+        [t[0] - (np.arange(h, 0, -1) * period / S), t, t[-1] + np.arange(1, h + 1) * period / S]
+    )
+    shapes_ext = centerline_at(t_ext)
+    shapes = shapes_ext[h : h + n_t + 1]
     axis, disp, advancing = _swimming_axis(shapes)
-    normal = np.array([-axis[1], axis[0]])
+    com_ext = shapes_ext.mean(axis=1)
     com = shapes.mean(axis=1)
-    ref = com[:-1].mean(axis=0)
-    rel = shapes[:-1] - ref
-    lat = rel @ normal
-    axial = (shapes[:-1] - com[:-1, None, :]) @ axis
+    if n_cyc >= 1:
+        # track = centroid averaged over the cycle centred at each instant (removes the
+        # periodic recoil exactly); axis = direction of the centroid's displacement over that
+        # cycle (turns with a turning robot)
+        w = np.ones(S + 1)
+        w[0] = w[-1] = 0.5
+        w /= S
+        track = np.stack([np.convolve(com_ext[:, j], w, mode="valid") for j in range(2)], 1)
+        step = com_ext[S:] - com_ext[:-S]
+        if advancing:
+            ax_t = step / np.hypot(step[:, 0], step[:, 1])[:, None]
+            disp = float(np.mean(np.hypot(step[:-1, 0], step[:-1, 1]))) * n_cyc  # path length
+        else:
+            ax_t = np.repeat(axis[None, :], len(t), axis=0)
+    else:
+        track = np.repeat(com[:-1].mean(axis=0)[None, :], len(t), axis=0)
+        ax_t = np.repeat(axis[None, :], len(t), axis=0)
+    nrm_t = np.column_stack([-ax_t[:, 1], ax_t[:, 0]])
+    lat = np.einsum("tnk,tk->tn", shapes[:-1] - track[:-1, None, :], nrm_t[:-1])
+    axial = np.einsum("tnk,tk->tn", shapes[:-1] - com[:-1, None, :], ax_t[:-1])
     tail = lat[:, -1]
     if n_cyc >= 1:
         per = tail.reshape(n_cyc, _TRUTH_SAMPLES_PER_CYCLE)
