@@ -899,11 +899,6 @@ def segment_grains(
             if method != "seeded":
                 lw = label(kx, ky, kd)
     nl = len(kx)
-    # per-grain sums over the labelled pixels only (compressed arrays: fast)
-    sel = lw > 0
-    flat = where[sel]
-    lab = lw[sel]
-    nv = n.ravel()[flat]
     dmax_l = np.zeros(nl + 1)
     dmax_l[1:] = kd
     # each grain's plateau level and raw brightness: box means (3 or 5 px, never wider than
@@ -917,9 +912,13 @@ def segment_grains(
     br = _box_means(raw, kxi, kyi, kd, invert_max=raw_max)
     level = np.concatenate([[0.0], lv]).astype(np.float32)
     bright = np.concatenate([[0.0], br])
-    half = nv >= 0.5 * level[lab]
-    lh = lab[half].astype(np.intp)  # (bincount wants intp: converted once)
-    fh = flat[half]
+    # per-grain sums over the pixels of the extent at or above half their grain's level
+    # (compressed arrays; unlabelled pixels compare against an infinite level)
+    half_level = 0.5 * level
+    half_level[0] = np.inf
+    half = n.ravel()[where] >= half_level[lw]
+    lh = lw[half].astype(np.intp)  # (bincount wants intp: converted once)
+    fh = where[half]
     area = np.bincount(lh, minlength=nl + 1).astype(float)
     rows, cols = _rowcol(fh, n.shape[1])
     sx = np.bincount(lh, weights=cols, minlength=nl + 1)
