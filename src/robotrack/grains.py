@@ -462,16 +462,15 @@ def _log_blobs(
 
 
 def _box_means(
-    img: np.ndarray,
+    imgs: Sequence[np.ndarray],
     xi: np.ndarray,
     yi: np.ndarray,
     d: np.ndarray,
-    *,
-    invert_max: float | None = None,
-) -> np.ndarray:
-    """Mean of ``img`` over a square at each point: 5 px across (3 px for grains of inscribed
-    radius < 5 px, 1 px below 3 px), clipped at the frame's edge."""
-    h, w = img.shape
+) -> list[np.ndarray]:
+    """Mean of each image in ``imgs`` (all of one shape) over a square at each point: 5 px
+    across (3 px for grains of inscribed radius < 5 px, 1 px below 3 px), clipped at the
+    frame's edge. The squares' pixels are indexed once for all the images."""
+    h, w = imgs[0].shape
     half = np.where(d >= 5.0, 2, np.where(d >= 3.0, 1, 0))
     off = np.arange(-2, 3)
     oy, ox = np.meshgrid(off, off, indexing="ij")
@@ -479,10 +478,8 @@ def _box_means(
     use = (np.abs(oy)[None, :] <= half[:, None]) & (np.abs(ox)[None, :] <= half[:, None])
     yy = np.clip(yi[:, None] + oy[None, :], 0, h - 1)
     xx = np.clip(xi[:, None] + ox[None, :], 0, w - 1)
-    vals = img[yy, xx].astype(np.float32)
-    if invert_max is not None:  # inverted grey levels, max - value
-        vals = np.float32(invert_max) - vals
-    return (vals * use).sum(axis=1) / use.sum(axis=1)
+    cnt = use.sum(axis=1)
+    return [(img[yy, xx].astype(np.float32) * use).sum(axis=1) / cnt for img in imgs]
 
 
 def _seed_gap(ids: np.ndarray) -> np.ndarray:
@@ -526,6 +523,33 @@ def _draw_discs(
         o = off[d2 <= k]
         flat_ids[base[sel, None] + o[None, :]] = (sel + 1).astype(np.int32)[:, None]
     return ids[m : m + h, m : m + w]
+
+
+def _disc_pixels(
+    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, rad: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices of the pixels of discs (as :func:`_draw_discs` fills them, clipped to
+    the frame) and the index of the disc each belongs to."""
+    h, w = shape
+    if len(x) == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    xi = np.clip(np.rint(x).astype(np.intp), 0, w - 1)
+    yi = np.clip(np.rint(y).astype(np.intp), 0, h - 1)
+    key = np.floor((np.asarray(rad, float) + 0.4) ** 2).astype(np.intp)
+    m = int(math.isqrt(int(key.max())))
+    oy, ox = np.mgrid[-m : m + 1, -m : m + 1]
+    oy, ox = oy.ravel(), ox.ravel()
+    d2 = oy**2 + ox**2
+    flats, owners = [], []
+    for k in np.unique(key).tolist():
+        sel = np.flatnonzero(key == k)
+        use = d2 <= k
+        yy = yi[sel, None] + oy[None, use]
+        xx = xi[sel, None] + ox[None, use]
+        ok = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+        flats.append((yy * w + xx)[ok])
+        owners.append(np.broadcast_to(sel[:, None], yy.shape)[ok])
+    return np.concatenate(flats), np.concatenate(owners)
 
 
 def _apollonius_labels(
@@ -889,10 +913,12 @@ def segment_grains(
         if new.any():
             nx, ny, nd = bx[new], by[new], bd[new]
             if method == "seeded":
-                free = np.flatnonzero(lw == 0)
-                ids = _draw_discs(n.shape, nx, ny, np.maximum(nd - 2.5, 0.0) + 5.5 + 0.25 * nd)
-                got = ids.ravel()[where[free]]
-                lw[free[got > 0]] = len(kx) + got[got > 0]
+                # the unlabelled extent pixels within each new seed's reach (its disc's
+                # pixels looked up in the sorted extent indices: no pass over the frame)
+                fl, who = _disc_pixels(n.shape, nx, ny, np.maximum(nd - 2.5, 0.0) + 5.5 + 0.25 * nd)
+                pos = np.minimum(np.searchsorted(where, fl), max(where.size - 1, 0))
+                hit = (where[pos] == fl) & (lw[pos] == 0)
+                lw[pos[hit]] = len(kx) + 1 + who[hit]
             kx = np.concatenate([kx, nx])
             ky = np.concatenate([ky, ny])
             kd = np.concatenate([kd, nd])
@@ -908,8 +934,9 @@ def segment_grains(
     # (the raw frame is read at the boxes only, not converted whole)
     raw = np.asarray(frame)
     raw_max = float(raw.max()) if invert else None
-    lv = _box_means(n, kxi, kyi, kd)
-    br = _box_means(raw, kxi, kyi, kd, invert_max=raw_max)
+    lv, br = _box_means([n, raw], kxi, kyi, kd)
+    if raw_max is not None:  # inverted grey levels, max - value
+        br = np.float32(raw_max) - br
     level = np.concatenate([[0.0], lv]).astype(np.float32)
     bright = np.concatenate([[0.0], br])
     # per-grain sums over the pixels of the extent at or above half their grain's level
