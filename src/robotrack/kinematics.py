@@ -186,17 +186,44 @@ def dominant_frequency(
     yd = y - np.polyval(np.polyfit(tc, y, 2), tc)
     if np.std(yd) <= 0:
         return float("nan")
-    n_grid = int(np.clip(10 * (f_hi - f_lo) * span, 200, 20000))
-    freqs = np.linspace(f_lo, f_hi, n_grid)
-    power = _lomb_scargle(tc, yd - yd.mean(), 2 * np.pi * freqs)
-    j = int(np.argmax(power))
-    step = freqs[1] - freqs[0]
-    lo, hi = max(freqs[j] - 2 * step, f_lo), min(freqs[j] + 2 * step, f_hi)
+    coarse = _fft_peak(t, yd - yd.mean(), dt, f_lo, f_hi)
+    if coarse is None:  # irregular sampling: Lomb-Scargle on a grid
+        n_grid = int(np.clip(10 * (f_hi - f_lo) * span, 200, 20000))
+        freqs = np.linspace(f_lo, f_hi, n_grid)
+        power = _lomb_scargle(tc, yd - yd.mean(), 2 * np.pi * freqs)
+        j = int(np.argmax(power))
+        peak, step = float(freqs[j]), float(freqs[1] - freqs[0])
+    else:
+        peak, step = coarse
+    lo, hi = max(peak - 2 * step, f_lo), min(peak + 2 * step, f_hi)
     res = minimize_scalar(
         lambda f: _ls_rss(tc, y, f), bounds=(lo, hi), method="bounded",
-        options={"xatol": 1e-7 * max(freqs[j], 1e-3)},
+        options={"xatol": 1e-7 * max(peak, 1e-3)},
     )  # fmt: skip
     return float(res.x)
+
+
+def _fft_peak(
+    t: np.ndarray, y: np.ndarray, dt: float, f_lo: float, f_hi: float
+) -> tuple[float, float] | None:
+    """Coarse spectral peak of samples on a regular grid (a few missing): the periodogram of
+    the series with the missing samples interpolated, zero-padded 10x (the Lomb-Scargle
+    periodogram of regular samples, ~100x cheaper). Returns (frequency, grid step) in Hz, or
+    ``None`` when the samples are not on a grid of step ``dt`` or more than 10 % are missing.
+    """
+    k = (t - t[0]) / dt
+    ki = np.round(k).astype(np.int64)
+    if np.max(np.abs(k - ki)) > 1e-3 or ki[-1] + 1 > 1.1 * t.size:
+        return None
+    grid = np.interp(np.arange(ki[-1] + 1), ki, y)
+    n_pad = 1 << int(math.ceil(math.log2(10 * grid.size)))
+    power = np.abs(np.fft.rfft(grid, n=n_pad)) ** 2
+    freqs = np.fft.rfftfreq(n_pad, d=dt)
+    band = np.flatnonzero((freqs >= f_lo) & (freqs <= f_hi))
+    if band.size == 0:
+        return None
+    j = int(band[np.argmax(power[band])])
+    return float(freqs[j]), float(freqs[1] - freqs[0])
 
 
 def _n_harm(fps: float, f: float, n_harmonics: int) -> int:
