@@ -391,24 +391,22 @@ def _suppress(px: np.ndarray, py: np.ndarray, rr: np.ndarray) -> np.ndarray:
 def _log_blobs(
     n: np.ndarray, region: np.ndarray, dist: np.ndarray, r_min_px: float, r_max_px: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Bright blobs in ``region``: maxima over space and scale of the scale-normalised
-    Laplacian of Gaussian (sigma = r / sqrt(2) for radii r from ``r_min_px`` to
-    ``r_max_px``). Returns x, y (pixels), a radius for the seeds and the blob's scale
-    radius (pixels) and its strength (the normalised LoG response)."""
+    """Bright blobs in ``region`` (sorted flat pixel indices): maxima over space and scale
+    of the scale-normalised Laplacian of Gaussian (sigma = r / sqrt(2) for radii r from
+    ``r_min_px`` to ``r_max_px``). Returns x, y (pixels), a radius for the seeds and the
+    blob's scale radius (pixels) and its strength (the normalised LoG response)."""
     radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
     empty = (np.zeros(0),) * 5
+    if region.size == 0:
+        return empty
     # only in the bounding box of the fused regions, with a margin of three sigmas; the
     # scales are blurred incrementally (each blur adds to the previous one: short kernels)
-    rows = np.flatnonzero(region.any(axis=1))
-    cols = np.flatnonzero(region.any(axis=0))
-    if rows.size == 0:
-        return empty
-    pad = int(math.ceil(3 * radii[-1] / math.sqrt(2.0)))
     h, w = n.shape
-    ya, yb = max(0, rows[0] - pad), min(h, rows[-1] + 1 + pad)
-    xa, xb = max(0, cols[0] - pad), min(w, cols[-1] + 1 + pad)
+    rows, cols = _rowcol(region, w)
+    pad = int(math.ceil(3 * radii[-1] / math.sqrt(2.0)))
+    ya, yb = max(0, int(rows[0]) - pad), min(h, int(rows[-1]) + 1 + pad)
+    xa, xb = max(0, int(cols.min()) - pad), min(w, int(cols.max()) + 1 + pad)
     g = np.ascontiguousarray(n[ya:yb, xa:xb])
-    reg = np.ascontiguousarray(region[ya:yb, xa:xb])
     # the running maximum over scales with cv2.max (one pass per scale); the scale of each
     # peak is looked up afterwards in the kept responses, at the peaks only
     resps = []  # (response, half resolution?)
@@ -439,11 +437,16 @@ def _log_blobs(
     if besth is not None:
         up = np.ascontiguousarray(cv2.pyrUp(besth)[:ch, :cw])
         best = up if best is None else cv2.max(best, up, dst=best)
-    peak = (best >= cv2.dilate(best, _ellipse(2))) & reg & (best > 0.15)
+    peak = (best >= cv2.dilate(best, _ellipse(2))) & (best > 0.15)
     pf = np.flatnonzero(peak)
+    py, px = _rowcol(pf, cw)
+    # (only the peaks in the region: looked up in its sorted pixel indices)
+    full = (py + ya) * w + (px + xa)
+    pos = np.minimum(np.searchsorted(region, full), region.size - 1)
+    inreg = region[pos] == full
+    py, px, pf = py[inreg], px[inreg], pf[inreg]
     if len(pf) == 0:
         return empty
-    py, px = _rowcol(pf, cw)
     hy = hx = None
     if gh is not None:
         hy = np.minimum((py + 1) // 2, gh.shape[0] - 1)
@@ -854,10 +857,8 @@ def segment_grains(
     free_w = core_w & (lw == 0)
     if np.any(bumpy) or free_w.any():
         fused_ids = np.concatenate([[False], bumpy])
-        fused_px = np.zeros(n.size, bool)
-        fused_px[where[fused_ids[lw] | free_w]] = True
-        fused_px = fused_px.reshape(n.shape)
-        bx, by, bd, br_, _strength = _log_blobs(n, fused_px, dist, r_min_px, float(kd.max()))
+        fused_flat = where[fused_ids[lw] | free_w]  # (sorted, as ``where``)
+        bx, by, bd, br_, _strength = _log_blobs(n, fused_flat, dist, r_min_px, float(kd.max()))
         # blur fuses touching grains only when they are a few pixels across; larger blobs
         # inside a region are its texture or striations, not grains. A blob is a grain when
         # it is about as large as the region's inscribed disc (fused grains of one size),
