@@ -736,7 +736,10 @@ def _relabel_split(
     valid = cand >= 0
     ci = np.where(valid, cand, 0)
     py, px = _rowcol(where[sp], width)
-    dd = np.hypot(px[:, None] - bx[ci], py[:, None] - by[ci]) - np.maximum(bd[ci] - offset, 0)
+    # (float32: the pixels times the region's blobs make the largest arrays of the frame)
+    dx = px.astype(np.float32)[:, None] - bx.astype(np.float32)[ci]
+    dy = py.astype(np.float32)[:, None] - by.astype(np.float32)[ci]
+    dd = np.sqrt(dx * dx + dy * dy) - np.maximum(bd.astype(np.float32)[ci] - offset, 0)
     dd = np.maximum(dd, 0.0)
     dd[~valid] = np.inf
     j = dd.argmin(axis=1)
