@@ -214,10 +214,15 @@ def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> tuple[np.nda
     f = np.asarray(frame)
     if f.ndim != 2:
         raise RobotrackError(f"expected a 2-D grey frame, got shape {f.shape}")
-    f = f.astype(np.float32)
+    if f.dtype not in (np.uint8, np.uint16, np.int16, np.float32):
+        f = f.astype(np.float32)
+    # the light smoothing straight from the frame's own type into float32 (the Gaussian
+    # kernel cv2.GaussianBlur takes for sigma 0.8 in float32: the same output, one pass
+    # fewer); inverting after it is the same as before it (the kernel sums to 1)
+    ker = cv2.getGaussianKernel(7, 0.8, cv2.CV_32F)
+    s = cv2.sepFilter2D(np.ascontiguousarray(f), cv2.CV_32F, ker, ker)
     if invert:
-        f = float(f.max()) - f
-    s = cv2.GaussianBlur(f, (0, 0), 0.8)
+        s = cv2.subtract(float(f.max()), s, dst=s)
     h, w = s.shape
     k = max(1, int(r_max_px // 3))
     sw, sh = max(1, w // k), max(1, h // k)
