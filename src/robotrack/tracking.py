@@ -29,6 +29,7 @@ The background is estimated before the pass from an evenly spaced subsample of f
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -392,10 +393,15 @@ def track(
     workers = max(1, int(workers))
     source = _source(frames)
     parallel = workers > 1 and n >= 150 * workers and source is not None
-    # start the worker processes first: they import while this one estimates the background
-    pool = _start_pool(workers) if parallel else None
+    # start the worker processes first (from a thread: starting the fork server blocks until
+    # it has imported the tracker), so that they import while this one estimates the
+    # background
+    starter = _PoolStarter(workers) if parallel else None
+    pool = None
     t0 = time.perf_counter()
     try:
+        if starter is not None:
+            starter.start()
         if background is None:
             background = _load_background(frames, n_background, fill_px)
         else:
@@ -405,6 +411,8 @@ def track(
                     f"background shape {background.shape} differs from the frames' {shape}"
                 )
         t_background = time.perf_counter() - t0
+        if starter is not None:
+            pool = starter.result()
         res = _track(frames, pool, source, shape, background, n, workers, px_per_mm=px_per_mm,
                       body_diameter_mm=body_diameter_mm, length_mm=length_mm,
                       head_diameter_mm=head_diameter_mm, n_points=n_points,
@@ -414,23 +422,43 @@ def track(
         res.info["timing_s"] = {"background": round(t_background, 4), **res.info["timing_s"]}
         return res
     finally:
+        if starter is not None and pool is None:
+            pool = starter.result(raise_errors=False)
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _start_pool(workers: int):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+class _PoolStarter(threading.Thread):
+    """Creates the worker pool in the background; :meth:`result` joins and returns it."""
 
-    # "forkserver": forking this process (OpenCV and reader threads may be running) can
-    # deadlock; a fork server that has only imported the tracker forks workers cheaply
-    # (each spawned process would import numpy, OpenCV, SciPy and scikit-image anew, ~0.5 s)
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["robotrack.tracking", "robotrack.readers"])
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    for _ in range(workers):
-        pool.submit(_warm_up)  # spawns the processes now; they import the tracker
-    return pool
+    def __init__(self, workers: int) -> None:
+        super().__init__(name="robotrack-pool-starter", daemon=True)
+        self.workers = workers
+        self.pool = None
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        try:
+            # "forkserver": forking this process (OpenCV and reader threads may be running)
+            # can deadlock; a fork server that has only imported the tracker forks workers
+            # cheaply (each spawned process would import numpy, OpenCV, SciPy and
+            # scikit-image anew, ~0.5 s)
+            ctx = mp.get_context("forkserver")
+            ctx.set_forkserver_preload(["robotrack.tracking", "robotrack.readers"])
+            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+            for _ in range(self.workers):
+                self.pool.submit(_warm_up)  # spawns the processes now
+        except BaseException as exc:  # re-raised in the caller's thread
+            self.error = exc
+
+    def result(self, *, raise_errors: bool = True):
+        self.join()
+        if self.error is not None and raise_errors:
+            raise self.error
+        return self.pool
 
 
 def _warm_up() -> None:

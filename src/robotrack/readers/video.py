@@ -15,8 +15,10 @@ from ._base import Recording
 __all__ = ["VideoRecording"]
 
 # Forward gaps up to this many frames are skipped with grab() instead of a (slow,
-# sometimes inexact) seek.
-_MAX_GRAB_GAP = 64
+# sometimes inexact) seek. grab() still decodes (~1 ms for a 1024x512 MJPG frame) while a
+# seek costs ~15-20 frames' worth, so longer gaps (a sparse subsample such as the
+# background's) are cheaper to seek.
+_MAX_GRAB_GAP = 16
 
 
 def _to_gray(frame: np.ndarray) -> np.ndarray:
