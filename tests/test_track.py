@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from robotrack import RobotrackError, tracking
+from robotrack import RobotrackError, report, tracking
 from robotrack.cli import main
 from robotrack.cli.track_cmd import CENTERLINE_COLUMNS, FRAME_COLUMNS, SUMMARY_COLUMNS, run_track
 from robotrack.config import load_config
@@ -155,6 +155,8 @@ def test_cli_end_to_end(tiny_avi, tmp_path):
     assert np.hypot(*(head - np.asarray(res.truth["head_mm"][0]))) < D_MM
     run = json.loads((out / "run.json").read_text())
     assert run["command"] == "track" and run["inputs"][0]["checksum"].startswith("sha256:")
+    # hashed in a thread while tracking: the same digest as hashing the file afterwards
+    assert run["inputs"][0]["checksum"] == report.checksum(path)
     # the magnet's contrast decides the head, recorded in both files
     assert summary.loc[0, "head_rule"] == "magnet" == run["results"]["head_rule"]
     assert run["parameters"]["tracking_info"]["head_rules"][0]["rule"] == "magnet"
