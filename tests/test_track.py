@@ -361,3 +361,18 @@ def test_self_contact_is_flagged(rng):
     )
     assert set(tr.flags) == {"self_contact"}
     assert not tr.tracked.any()
+
+
+def test_real_phantom_cine_without_a_robot(realdata, tmp_path, capsys):
+    """A real Phantom recording (a scene with no robot): read through the .cine reader, every
+    frame flagged, one clear line and exit status 2, the tables still written."""
+    path = realdata / "cine_phantom_samples" / "CineFiles_jl" / "dt_test.cine"
+    out = tmp_path / "o"
+    with pytest.raises(SystemExit) as exc:
+        main(["track", str(path), "--out", str(out), "--px-per-mm", "6", "--no-figures"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dt_test.cine" in err[0] and "no robot" in err[0]
+    frames = pd.read_csv(out / "frames.csv")
+    assert len(frames) == 101 and not frames["tracked"].any()
+    assert json.loads((out / "run.json").read_text())["parameters"]["fps"] == pytest.approx(24.0)
