@@ -300,6 +300,14 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
     return row, n_tracked, n_frames, res, out
 
 
+def _available_cores() -> int:
+    """Cores this process may run on (a cluster job's allocation, not the node's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def _centerline_table(pts_mm: np.ndarray, t_s: np.ndarray) -> pd.DataFrame:
     ok = np.flatnonzero(np.isfinite(pts_mm).all(axis=(1, 2)))
     n = pts_mm.shape[1]
@@ -398,16 +406,16 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
               "image.")  # fmt: skip
 @click.option("--max-interpolated-frames", type=int, default=None,
               help="Longest gap of failed frames filled by interpolation.")  # fmt: skip
-@click.option("--workers", type=int, default=1, show_default=True,
+@click.option("--workers", type=int, default=0, show_default=True,
               help="Processes tracking chunks of the recording in parallel "
-              "(0 = one per core, at most 4).")  # fmt: skip
+              "(0 = one per available core, at most 4; 1 = a single streaming pass).")  # fmt: skip
 @click.option("--allow-border", is_flag=True,
               help="Measure frames whose silhouette touches the frame's edge (still flagged "
               "touches_border); by default they are failures.")  # fmt: skip
 def command(recording, out_dir, px_per_mm, fps, config, background, no_figures, f_nominal,
             n_points, head, max_interpolated_frames, workers, allow_border) -> None:  # fmt: skip
     if workers <= 0:
-        workers = max(1, min(os.cpu_count() or 1, 4))
+        workers = max(1, min(_available_cores(), 4))
     row = run_track(
         recording, out_dir, px_per_mm=px_per_mm, fps=fps, config=config, background=background,
         figures=not no_figures, f_nominal=f_nominal, n_points=n_points, head=head,
