@@ -323,6 +323,41 @@ def test_colour_video_becomes_gray(tmp_path):
         np.testing.assert_array_equal(_crop(rec[3]), frames[3][:, :, 0])
 
 
+MJPG_DECODER_TOL = 3  # grey levels: luma decoded directly vs FFmpeg's BGR -> gray
+
+
+def test_mjpg_read_as_jpeg_packets(tmp_path, monkeypatch):
+    """MJPG frames come from the encoded packets (decoded straight to gray), agree with
+    FFmpeg's decoding, in any access order; a packet that fails falls back to FFmpeg."""
+    path = write_recording(tmp_path / "m.avi", _smooth_frames(), fps=FPS)
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    ffmpeg = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        ffmpeg.append(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    with open_recording(path) as rec:
+        assert rec.metadata["decoder"] == "jpeg-packets" and rec.metadata["codec"] == "MJPG"
+        seq = list(rec)
+        assert len(seq) == len(ffmpeg) == N_FRAMES
+        for a, b in zip(seq, ffmpeg):
+            assert np.abs(a.astype(int) - b).max() <= MJPG_DECODER_TOL
+        for i in (6, 2, 5, 0, 1, 5, 5, 3):  # backwards, repeats: exactly the sequential frames
+            np.testing.assert_array_equal(rec[i], seq[i])
+    import robotrack.readers.video as video_mod
+
+    real_read = video_mod._RawJPEG.read
+    monkeypatch.setattr(video_mod._RawJPEG, "read",
+                        lambda self, i: None if i == 4 else real_read(self, i))  # fmt: skip
+    with open_recording(path) as rec:
+        got = list(rec)
+        assert rec._src.raw is None  # gave up on the packets at frame 4
+        np.testing.assert_array_equal(got[4], ffmpeg[4])
+        np.testing.assert_array_equal(got[-1], ffmpeg[-1])
+
+
 # -- folder specifics ----------------------------------------------------------------------
 def test_folder_natural_sort(tmp_path):
     for k in (10, 2, 1):
