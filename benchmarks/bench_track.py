@@ -208,6 +208,19 @@ def speed(n_frames: int) -> None:
                 for frame in rec:
                     acc += int(frame[0, 0])
             t_dec = time.perf_counter() - t0
+            t_cv = None
+            if name.endswith(".avi"):  # the usual way: OpenCV's decoding to BGR, then gray
+                import cv2
+
+                t0 = time.perf_counter()
+                cap = cv2.VideoCapture(str(path))
+                while True:
+                    ok, frame = cap.read()
+                    if not ok:
+                        break
+                    cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+                cap.release()
+                t_cv = time.perf_counter() - t0
             for workers in (1, 2):
                 out = tmp / f"out_{name}_{workers}"
                 t0 = time.perf_counter()
@@ -216,18 +229,21 @@ def speed(n_frames: int) -> None:
                 t_trk = time.perf_counter() - t0
                 info = json.loads((out / "run.json").read_text())["parameters"]["tracking_info"]
                 t_pass = info["timing_s"]["frame_pass"]
-                rows.append((name, t_dec, workers, t_trk, t_pass, row["n_tracked"]))
-    print(
-        "  | input | decode only s (frames/s) | workers | `robotrack track` s (frames/s) "
-        "| ratio to decode | frame pass s (frames/s) | pass ratio | tracked |"
-    )
-    print("  |---|---|---|---|---|---|---|---|")
-    for name, t_dec, workers, t_trk, t_pass, n_ok in rows:
-        print(f"  | {name} | {t_dec:.2f} ({n_frames / t_dec:.0f}) | {workers} | {t_trk:.2f} "
-              f"({n_frames / t_trk:.0f}) | {t_trk / t_dec:.2f} | {t_pass:.2f} "
-              f"({n_frames / t_pass:.0f}) | {t_pass / t_dec:.2f} | {n_ok}/{n_frames} |")  # fmt: skip
+                rows.append((name, t_dec, t_cv, workers, t_trk, t_pass, row["n_tracked"]))
+    print("  | input | decode only s (frames/s): robotrack reader; OpenCV BGR+gray | workers "
+          "| `robotrack track` s (frames/s) | ratio to decode: reader; OpenCV "
+          "| frame pass s (frames/s) | tracked |")  # fmt: skip
+    print("  |---|---|---|---|---|---|---|")
+    for name, t_dec, t_cv, workers, t_trk, t_pass, n_ok in rows:
+        cv_dec = f"; {t_cv:.2f} ({n_frames / t_cv:.0f})" if t_cv else ""
+        cv_ratio = f"; {t_trk / t_cv:.2f}" if t_cv else ""
+        print(f"  | {name} | {t_dec:.2f} ({n_frames / t_dec:.0f}){cv_dec} | {workers} "
+              f"| {t_trk:.2f} ({n_frames / t_trk:.0f}) | {t_trk / t_dec:.2f}{cv_ratio} "
+              f"| {t_pass:.2f} ({n_frames / t_pass:.0f}) | {n_ok}/{n_frames} |")  # fmt: skip
     print(
         "  goals: MJPG ratio <= 1.5; uncompressed (TIFF) >= 1000 frames/s on 2 cores. "
+        "robotrack's reader decodes MJPG packets straight to gray (about 2x OpenCV's "
+        "BGR decoding + conversion), which makes the first ratio stricter. "
         "`robotrack track` = the whole stage (background, pass, kinematics, tables, "
         "run.json with the input's checksum; no figures); frame pass = decoding, "
         "segmentation and centerlines of every frame"
