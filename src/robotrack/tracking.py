@@ -475,7 +475,7 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
     )  # fmt: skip
     t0 = time.perf_counter()
     if pool is not None:
-        pts, lengths, flags, contrast, chains, n_chains, thresholds = _track_parallel(
+        pts, lengths, flags, contrast, chains, n_chains, thresholds, chunk_times = _track_parallel(
             frames, pool, source, background, tracker_kw, n, workers
         )
     else:
@@ -483,6 +483,7 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
         out = _run_chunk(tracker, frames, 0, n)
         pts, lengths, flags, contrast, chains = out
         n_chains, thresholds = tracker.chain + 1, tracker.thresholds
+        chunk_times = None
     t_pass = time.perf_counter() - t0
     tracked = np.isfinite(lengths)
     # Head/tail: each chain is turned as a whole (never a flip inside a chain).
@@ -516,7 +517,11 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
         "workers": workers if pool is not None else 1,
         # wall-clock seconds: the background estimate and the per-frame pass (decoding
         # included; with workers, from handing out the chunks to joining them)
-        "timing_s": {"frame_pass": round(t_pass, 4)},
+        # (and per worker chunk: its frames, CPU and wall seconds)
+        "timing_s": {
+            "frame_pass": round(t_pass, 4),
+            **({"chunks": chunk_times} if chunk_times else {}),
+        },
     }
     return TrackResult(pts, tracked, flags, lengths, background, info)
 
@@ -555,6 +560,7 @@ def _source(frames) -> tuple[str, Any] | None:
 
 def _chunk_worker(args):
     source, kind, a, b, background, tracker_kw, thresholds = args
+    cpu0, wall0 = time.process_time(), time.perf_counter()
     cv2.setNumThreads(1)
     tracker = _Tracker(background=background, **tracker_kw)
     tracker.thresholds = thresholds
@@ -566,7 +572,9 @@ def _chunk_worker(args):
             out = _run_chunk(tracker, rec, a, b)
     else:  # the chunk itself was sent
         out = _run_chunk(tracker, source, 0, len(source))
-    return (*out, tracker.chain + 1)
+    timing = {"frames": b - a, "cpu_s": round(time.process_time() - cpu0, 4),
+              "wall_s": round(time.perf_counter() - wall0, 4)}  # fmt: skip
+    return (*out, tracker.chain + 1, timing)
 
 
 def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
@@ -615,7 +623,7 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
             contrast[sel] = -contrast[sel]
         chains[sel] = c1
     n_chains = len(np.unique(chains[chains >= 0]))
-    return pts, lengths, flags, contrast, chains, n_chains, probe.thresholds
+    return pts, lengths, flags, contrast, chains, n_chains, probe.thresholds, [p[6] for p in parts]
 
 
 def _orient_chains(pts, chains, contrast, head: str):
