@@ -446,8 +446,11 @@ class _PoolStarter(threading.Thread):
             # can deadlock; a fork server that has only imported the tracker forks workers
             # cheaply (each spawned process would import numpy, OpenCV, SciPy and
             # scikit-image anew, ~0.5 s)
-            ctx = mp.get_context("forkserver")
-            ctx.set_forkserver_preload(["robotrack.tracking", "robotrack.readers"])
+            if "forkserver" in mp.get_all_start_methods():
+                ctx = mp.get_context("forkserver")
+                ctx.set_forkserver_preload(["robotrack.tracking", "robotrack.readers"])
+            else:  # Windows: no fork server
+                ctx = mp.get_context("spawn")
             self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
             for _ in range(self.workers):
                 self.pool.submit(_warm_up)  # spawns the processes now
