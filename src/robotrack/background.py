@@ -62,6 +62,7 @@ def estimate_background(
     percentile: float = 90.0,
     fill_size_px: int = 61,
     dark_fraction: float = 0.08,
+    min_fill_area_px: float = 0.0,
 ) -> np.ndarray:
     """Estimate the back-light from a subsample of frames.
 
@@ -82,6 +83,13 @@ def estimate_background(
     dark_fraction : float
         A pixel of the percentile image darker than the closing by more than this
         fraction of the closing is treated as covered by the robot in most frames.
+    min_fill_area_px : float
+        Dark patches (8-connected) smaller than this, pixels, that are at least half as
+        dark in the brightest frame of the subsample (per-pixel maximum) as in the
+        percentile image are static dust: they are kept in the background
+        instead of filled (a filled speck is a dark spot in every darkness image). A robot
+        dwelling over a patch uncovers it in some frames, and a robot held still is not
+        smaller than its smallest plausible silhouette. 0 fills every patch.
 
     Returns
     -------
@@ -129,6 +137,23 @@ def estimate_background(
     # (low-order polynomial: vignetting, gradients) estimates of the back-light
     surface = _poly_surface(smooth)
     dark = (smooth < closed * (1.0 - dark_fraction)) & (smooth < surface * (1.0 - dark_fraction))
+    if min_fill_area_px > 0 and dark.any():
+        # static dust: a small patch about as dark in the brightest frame as in the
+        # percentile image (a robot dwelling over a patch uncovers it now and then; a robot
+        # held still is not small)
+        top = cv2.GaussianBlur(
+            stack.max(axis=0).astype(np.float32), (0, 0), sigmaX=1.5,
+            borderType=cv2.BORDER_REPLICATE,
+        )  # fmt: skip
+        top_bg = cv2.morphologyEx(top, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_REPLICATE)
+        depth = 1.0 - smooth / closed
+        depth_top = 1.0 - top / top_bg
+        n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(dark.view(np.uint8), connectivity=8)
+        s_depth = np.bincount(lab[dark], weights=depth[dark], minlength=n_lab)
+        s_top = np.bincount(lab[dark], weights=depth_top[dark], minlength=n_lab)
+        dust = (stats[:, cv2.CC_STAT_AREA] < min_fill_area_px) & (2.0 * s_top >= s_depth)
+        dust[0] = False
+        dark &= ~dust[lab]
     if not dark.any():
         return np.maximum(temporal, 1e-3)
     grow = max(3, size // 8) | 1

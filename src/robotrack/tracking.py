@@ -112,10 +112,20 @@ def _gauss(img: np.ndarray, sigma: float) -> np.ndarray:
     return cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, borderType=cv2.BORDER_REPLICATE)
 
 
-def _load_background(frames: Sequence[np.ndarray], n_samples: int, fill_px: int) -> np.ndarray:
+def _load_background(
+    frames: Sequence[np.ndarray], n_samples: int, fill_px: int, min_area_px: float = 0.0
+) -> np.ndarray:
     idx = _bg.sample_indices(len(frames), n_samples=n_samples)
     stack = np.stack([np.asarray(frames[int(i)]) for i in idx])  # native dtype: faster sort
-    return _bg.estimate_background(stack, method="auto", fill_size_px=fill_px)
+    return _bg.estimate_background(
+        stack, method="auto", fill_size_px=fill_px, min_fill_area_px=min_area_px
+    )
+
+
+def _min_area_px(px_per_mm: float, body_diameter_mm: float, length_mm: float) -> float:
+    """Smallest silhouette taken for the robot, pixels (also the smallest dark patch of the
+    background that is filled as a static robot rather than kept as dust)."""
+    return max(15.0, 0.08 * length_mm * body_diameter_mm * px_per_mm * px_per_mm)
 
 
 def estimate_scale(
@@ -179,8 +189,7 @@ class _Tracker:
         self.d_px = body_diameter_mm * k
         self.L_px = length_mm * k
         self.sigma = _blur_sigma(self.d_px)
-        area = self.L_px * self.d_px
-        self.min_area = max(15.0, 0.08 * area)
+        self.min_area = _min_area_px(k, body_diameter_mm, length_mm)
         self.max_area = 6.0 * self.L_px * max(head_diameter_mm, body_diameter_mm) * k
         self.margin = int(np.ceil(roi_margin_mm * k))
         self.n_points = n_points
@@ -403,7 +412,9 @@ def track(
         if starter is not None:
             starter.start()
         if background is None:
-            background = _load_background(frames, n_background, fill_px)
+            # a dark patch smaller than the smallest silhouette is static dust, not the robot
+            min_area = _min_area_px(px_per_mm, body_diameter_mm, length_mm)
+            background = _load_background(frames, n_background, fill_px, min_area)
         else:
             background = np.maximum(np.asarray(background, dtype=np.float32), 1e-3)
             if background.shape != shape:
