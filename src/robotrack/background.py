@@ -28,6 +28,7 @@ __all__ = [
     "darkness",
     "estimate_background",
     "frame_gain",
+    "mask_background",
     "sample_indices",
 ]
 
@@ -228,6 +229,77 @@ def _order_statistic(stack: np.ndarray, k: int) -> np.ndarray:
             np.copyto(res, cand, where=count >= need)
         out[r0 : r0 + rows] = res
     return out
+
+
+def mask_background(
+    frames: np.ndarray | Sequence[np.ndarray],
+    background: np.ndarray,
+    *,
+    margin_px: float,
+    blur_sigma_px: float = 1.0,
+    n_sigma: float = 2.5,
+    min_samples: int = 5,
+) -> np.ndarray:
+    """Second pass: the back-light from the frames in which the robot does not cover a pixel.
+
+    A high per-pixel percentile is biased where the robot covers a pixel in most of the
+    subsample (a slow swimmer dwells over its path's axis): of the bare samples only the
+    few brightest are left above the percentile, and a faint body's samples sit within the
+    noise of the rest, so the estimate there is too dark by a fraction of the body's
+    contrast, which biases every centerline away from that band. Here each frame of the
+    subsample is normalised for flicker (:func:`frame_gain`), whatever is darker than
+    ``n_sigma`` noise deviations in its (blurred) darkness against ``background`` is masked
+    and grown by ``margin_px``, and the back-light is the per-pixel median of the unmasked
+    samples. Pixels with fewer than ``min_samples`` of them (covered nearly all the time)
+    keep ``background``.
+
+    Parameters
+    ----------
+    frames : array (k, h, w) or sequence of 2-D arrays
+        The subsample, grey levels.
+    background : ndarray (h, w)
+        First estimate (:func:`estimate_background`), same grey levels.
+    margin_px : float
+        Growth of the masks, pixels (blur and edge of the body).
+    blur_sigma_px : float
+        Gaussian blur of the darkness before thresholding, pixels.
+    n_sigma : float
+        Threshold in robust noise deviations of each frame's darkness.
+    min_samples : int
+        Fewest unmasked samples for a per-pixel median.
+
+    Returns
+    -------
+    ndarray of float32, shape (h, w)
+        Background grey levels, strictly positive.
+    """
+    stack = np.asarray(frames if isinstance(frames, np.ndarray) else np.stack(list(frames)))
+    bg = np.maximum(np.asarray(background, np.float32), 1e-3)
+    k = stack.shape[0]
+    if stack.ndim != 3 or k < min_samples:
+        return bg
+    inv = (1.0 / bg).astype(np.float32)
+    rad = max(int(round(margin_px)), 1)
+    grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rad + 1, 2 * rad + 1))
+    vals = np.empty((k, *bg.shape), np.float32)
+    for j in range(k):
+        g = frame_gain(stack[j], bg)
+        f = stack[j].astype(np.float32) * np.float32(1.0 / g)
+        d = 1.0 - f * inv
+        d = cv2.GaussianBlur(d, (0, 0), sigmaX=blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+        grid = d[::4, ::4].ravel()
+        sig = 1.4826 * float(np.median(np.abs(grid - np.median(grid))))
+        covered = cv2.dilate((d > n_sigma * max(sig, 1e-4)).view(np.uint8), grow)
+        f[covered.view(bool)] = np.inf
+        vals[j] = f
+    vals.sort(axis=0)
+    cnt = np.isfinite(vals).sum(axis=0)
+    lo = np.maximum((cnt - 1) // 2, 0)[None]
+    hi = np.maximum(cnt // 2, 0)[None]
+    med = 0.5 * (np.take_along_axis(vals, lo, 0)[0] + np.take_along_axis(vals, hi, 0)[0])
+    bad = cnt < min_samples
+    med[bad] = bg[bad]
+    return np.maximum(med.astype(np.float32), 1e-3)
 
 
 def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 16) -> float:

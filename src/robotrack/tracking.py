@@ -113,13 +113,23 @@ def _gauss(img: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def _load_background(
-    frames: Sequence[np.ndarray], n_samples: int, fill_px: int, min_area_px: float = 0.0
+    frames: Sequence[np.ndarray],
+    n_samples: int,
+    fill_px: int,
+    min_area_px: float = 0.0,
+    d_px: float | None = None,
 ) -> np.ndarray:
     idx = _bg.sample_indices(len(frames), n_samples=n_samples)
     stack = np.stack([np.asarray(frames[int(i)]) for i in idx])  # native dtype: faster sort
-    return _bg.estimate_background(
+    bg = _bg.estimate_background(
         stack, method="auto", fill_size_px=fill_px, min_fill_area_px=min_area_px
     )
+    if d_px is None:
+        return bg
+    # second pass: the median of the samples in which the robot does not cover a pixel
+    # (masks grown by the blur and 0.15 body diameter)
+    sigma = _blur_sigma(d_px)
+    return _bg.mask_background(stack, bg, margin_px=0.15 * d_px, blur_sigma_px=sigma)
 
 
 def _min_area_px(px_per_mm: float, body_diameter_mm: float, length_mm: float) -> float:
@@ -414,7 +424,9 @@ def track(
         if background is None:
             # a dark patch smaller than the smallest silhouette is static dust, not the robot
             min_area = _min_area_px(px_per_mm, body_diameter_mm, length_mm)
-            background = _load_background(frames, n_background, fill_px, min_area)
+            background = _load_background(
+                frames, n_background, fill_px, min_area, d_px=body_diameter_mm * px_per_mm
+            )
         else:
             background = np.maximum(np.asarray(background, dtype=np.float32), 1e-3)
             if background.shape != shape:
