@@ -24,6 +24,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from .segment import noise_sigma
+
 __all__ = [
     "darkness",
     "estimate_background",
@@ -285,10 +287,9 @@ def mask_background(
     for j in range(k):
         g = frame_gain(stack[j], bg)
         f = stack[j].astype(np.float32) * np.float32(1.0 / g)
-        d = 1.0 - f * inv
+        d = darkness(stack[j], inv, gain=g, reciprocal=True)
         d = cv2.GaussianBlur(d, (0, 0), sigmaX=blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-        grid = d[::4, ::4].ravel()
-        sig = 1.4826 * float(np.median(np.abs(grid - np.median(grid))))
+        sig = noise_sigma(d, step=4)
         covered = cv2.dilate((d > n_sigma * max(sig, 1e-4)).view(np.uint8), grow)
         f[covered.view(bool)] = np.inf
         vals[j] = f
