@@ -121,6 +121,11 @@ def _unit_grid(n: int) -> np.ndarray:
     return _unit_grid_cached(int(n))
 
 
+def _cross_offsets(r_e: float) -> np.ndarray:
+    """41 offsets across the body, pixels: ±(1.6 radii + 2 px), for an end's cross-profile."""
+    return (_unit_grid(41) * 2.0 - 1.0) * (1.6 * r_e + 2)
+
+
 def _median(a: np.ndarray) -> float:
     """Median of a small 1-D array (``np.median`` without its per-call overhead)."""
     a = np.ravel(a)
@@ -362,7 +367,7 @@ def _steer(
     the last bit is a straight continuation. Returns the last point and direction, pixels.
     """
     step = max(0.5 * r_e, 0.5)
-    offs = (_unit_grid(41) * 2.0 - 1.0) * (1.6 * r_e + 2)
+    offs = _cross_offsets(r_e)
     d_off = float(offs[1] - offs[0])
     px, py = float(p[0]), float(p[1])
     ux, uy = float(u[0]), float(u[1])
@@ -548,7 +553,7 @@ def _refine_ends(
         u /= max(np.hypot(*u), 1e-9)
         nrm = np.array([-u[1], u[0]])
         station = tip - u * 0.6 * r_e
-        offs = (_unit_grid(41) * 2.0 - 1.0) * (1.6 * r_e + 2)
+        offs = _cross_offsets(r_e)
         prof = _sample(dark, station[0] + nrm[0] * offs, station[1] + nrm[1] * offs)
         wts = _unit_weights(prof, contrast)
         tot = float(wts.sum())
