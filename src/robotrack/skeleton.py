@@ -25,11 +25,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
+import numba
 import numpy as np
-from scipy.ndimage import maximum_filter1d
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from skimage.morphology import skeletonize
@@ -89,83 +88,7 @@ def resample_curve(points: np.ndarray, n: int) -> np.ndarray:
     ndarray (n, 2)
         Same unit; the first and last points are kept.
     """
-    points = np.asarray(points, dtype=float)
-    d = points[1:] - points[:-1]
-    seg = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    s = np.empty(len(points))
-    s[0] = 0.0
-    np.cumsum(seg, out=s[1:])
-    if s[-1] <= 0:
-        return np.repeat(points[:1], n, axis=0)
-    if seg.min(initial=np.inf) <= 1e-9:
-        keep = np.empty(len(points), bool)
-        keep[0] = True
-        keep[1:] = seg > 1e-9
-        s, points = s[keep], points[keep]
-    u = _unit_grid(n) * s[-1]
-    out = np.empty((n, 2))
-    out[:, 0] = np.interp(u, s, points[:, 0])
-    out[:, 1] = np.interp(u, s, points[:, 1])
-    return out
-
-
-@lru_cache(maxsize=256)
-def _unit_grid_cached(n: int) -> np.ndarray:
-    g = np.linspace(0.0, 1.0, n)
-    g.flags.writeable = False
-    return g
-
-
-def _unit_grid(n: int) -> np.ndarray:
-    """``linspace(0, 1, n)`` (cached, read-only)."""
-    return _unit_grid_cached(int(n))
-
-
-def _cross_offsets(r_e: float) -> np.ndarray:
-    """41 offsets across the body, pixels: ±(1.6 radii + 2 px), for an end's cross-profile."""
-    return (_unit_grid(41) * 2.0 - 1.0) * (1.6 * r_e + 2)
-
-
-def _median(a: np.ndarray) -> float:
-    """Median of a small 1-D array (``np.median`` without its per-call overhead)."""
-    a = np.ravel(a)
-    n = a.size
-    if n == 0:
-        return float("nan")
-    h = n // 2
-    if n % 2:
-        return float(np.partition(a, h)[h])
-    p = np.partition(a, (h - 1, h))
-    return 0.5 * (float(p[h - 1]) + float(p[h]))
-
-
-def _unit_weights(prof: np.ndarray, contrast: float) -> np.ndarray:
-    """Soft silhouette of a profile: 0 below 0.3, 1 above 0.7 of the body contrast."""
-    w = (prof - np.float32(0.3 * contrast)) * np.float32(1.0 / (0.4 * contrast))
-    np.maximum(w, 0.0, out=w)
-    np.minimum(w, 1.0, out=w)
-    return w
-
-
-def _tangents(pts: np.ndarray) -> np.ndarray:
-    """Unit tangents of a polyline (central differences, one-sided at the ends)."""
-    t = np.empty_like(pts)
-    t[1:-1] = pts[2:] - pts[:-2]
-    t[0] = pts[1] - pts[0]
-    t[-1] = pts[-1] - pts[-2]
-    norm = np.sqrt(t[:, 0] * t[:, 0] + t[:, 1] * t[:, 1])
-    t /= np.maximum(norm, 1e-9)[:, None]
-    return t
-
-
-def _end_tangent(ss: np.ndarray, p: np.ndarray, deg: int) -> np.ndarray:
-    """Unit tangent at ``s = 0`` of a least-squares polynomial of degree ``deg`` fitted to
-    points ``p`` (k, 2) against arc length ``ss`` (k,) (the end is at 0)."""
-    v = np.vander(ss, deg + 1)
-    coef = np.linalg.solve(v.T @ v, v.T @ p)  # rows: highest power first
-    u = coef[-2].copy()
-    u /= max(float(np.hypot(u[0], u[1])), 1e-9)
-    return u
+    return _resample_nb(np.ascontiguousarray(points, dtype=float), int(n))
 
 
 def tls_rms(points: np.ndarray) -> float:
@@ -258,152 +181,462 @@ def _simple_path(skel: np.ndarray, nb: np.ndarray) -> np.ndarray | None:
     return np.column_stack([seg[:, 1], seg[:, 0]])
 
 
-def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``img`` (float32) at (x=col, y=row); 0 outside. Same shape as
-    ``x``, float32."""
-    shape = np.shape(x)
-    mx = np.asarray(x, np.float32).reshape(1, -1)
-    my = np.asarray(y, np.float32).reshape(1, -1)
-    src = img if img.dtype == np.float32 else img.astype(np.float32)
-    out = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return out.reshape(shape)
+def _simple_path(skel: np.ndarray, nb: np.ndarray) -> np.ndarray | None:
+    """Ordered pixels of a skeleton that is a single open curve (no junction), by tracing
+    its contour (OpenCV) from one end to the other; ``None`` for any other skeleton."""
+    on = skel.view(np.uint8) > 0
+    deg = nb[on]
+    if deg.size < 3 or np.any(deg >= 4) or np.count_nonzero(deg == 2) != 2:
+        return None
+    contours, _ = cv2.findContours(skel.view(np.uint8).copy(), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)  # fmt: skip
+    if len(contours) != 1:
+        return None
+    c = contours[0][:, 0, :]  # (x, y)
+    ends = np.flatnonzero(nb[c[:, 1], c[:, 0]] == 2)
+    if ends.size < 2:
+        return None
+    a, b = int(ends[0]), int(ends[1])
+    seg = c[a : b + 1]
+    if len(seg) != deg.size:
+        return None
+    return np.column_stack([seg[:, 1], seg[:, 0]])
 
 
-@lru_cache(maxsize=64)
-def _savgol_parts(window: int, order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Savitzky-Golay interior weights (correlation kernel of the centre value, a column)
-    and the hat matrix of the polynomial fit to a window (used for the half-windows at both
-    ends, like ``mode="interp"``)."""
-    u = np.arange(window, dtype=float) - (window - 1) / 2
-    v = np.vander(u, order + 1)
-    hat = v @ np.linalg.pinv(v)
-    weights = hat[window // 2].reshape(-1, 1).copy()
-    return weights, hat
+# ---------------------------------------------------------------------------------------
+# Compiled kernels (numba). One frame's centerline is a few hundred small steps (profiles
+# across the body, arc-length resampling, short polynomial fits); as numpy calls their
+# per-call overhead was ~1.4 ms a frame, compiled they take a fraction of that. Each kernel
+# follows the step of the same name described in the module docstring.
+
+_JIT = {"cache": True, "nogil": True}
 
 
-def _arc(points: np.ndarray) -> np.ndarray:
-    d = points[1:] - points[:-1]
-    s = np.empty(len(points))
+@numba.njit(**_JIT)
+def _bil(img, x, y):
+    """Bilinear sample of ``img`` at (x=col, y=row), pixel centres at integers; 0 outside
+    (as ``cv2.remap`` with INTER_LINEAR and a constant 0 border)."""
+    h, w = img.shape
+    if not (x > -1.0 and x < w and y > -1.0 and y < h):  # also NaN
+        return 0.0
+    x0 = int(math.floor(x))
+    y0 = int(math.floor(y))
+    fx = x - x0
+    fy = y - y0
+    v00 = v01 = v10 = v11 = 0.0
+    if y0 >= 0:
+        if x0 >= 0:
+            v00 = img[y0, x0]
+        if x0 + 1 < w:
+            v01 = img[y0, x0 + 1]
+    if y0 + 1 < h:
+        if x0 >= 0:
+            v10 = img[y0 + 1, x0]
+        if x0 + 1 < w:
+            v11 = img[y0 + 1, x0 + 1]
+    return (v00 * (1.0 - fx) + v01 * fx) * (1.0 - fy) + (v10 * (1.0 - fx) + v11 * fx) * fy
+
+
+@numba.njit(**_JIT)
+def _bil_points(img, pts, dx, dy):
+    """Samples of ``img`` at the points ``pts`` (n, 2) shifted by (dx, dy) pixels."""
+    out = np.empty(pts.shape[0])
+    for i in range(pts.shape[0]):
+        out[i] = _bil(img, pts[i, 0] + dx, pts[i, 1] + dy)
+    return out
+
+
+@numba.njit(**_JIT)
+def _arc_nb(p):
+    s = np.empty(p.shape[0])
     s[0] = 0.0
-    np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=s[1:])
+    for i in range(1, p.shape[0]):
+        s[i] = s[i - 1] + math.hypot(p[i, 0] - p[i - 1, 0], p[i, 1] - p[i - 1, 1])
     return s
 
 
-def _extend_end(
-    dark: np.ndarray,
-    pts: np.ndarray,
-    reach: float,
-    level: float,
-    back: float,
-    *,
-    steer_r: float = 0.0,
-    contrast: float = 1.0,
-) -> np.ndarray:
-    """Points continuing ``pts`` beyond its end to where darkness drops below ``level``.
-
-    The direction is the end tangent of a quadratic fitted (against arc length) to the
-    last ``back`` pixels; with ``steer_r`` > 0 the silhouette's mid-line is first followed
-    towards the tip (:func:`_steer`, steps of half a radius), and only the last bit is a
-    straight line along the current tangent. No polynomial is extrapolated: a quadratic
-    continuation curls a free (straight) tail tip back, -2 to -5 % of its lateral swing
-    on the independent cross-check renderer, a cubic one overshoots and is noisy. The tip
-    is where the darkness falls to half the local plateau (at least ``level``), sub-pixel
-    by linear interpolation. Returns (m, 2) points, the last one on the boundary,
-    possibly none.
-    """
-    s = _arc(pts)
-    total = s[-1]
-    sel = s >= total - back
-    if sel.sum() < 3:
-        sel = np.zeros(len(pts), bool)
-        sel[-3:] = True
-    ss = s[sel] - total
-    deg = 2 if sel.sum() >= 5 else 1
-    t = np.arange(0.0, reach, 0.25)
-    # tangent at the end of the fit, continued as a straight line from the path's end
-    scale = max(float(-ss[0]), 1e-9)  # conditioning: fit against s / scale
-    u = _end_tangent(ss / scale, pts[sel], deg)
-    end = pts[-1].astype(float)
-    if steer_r > 0:
-        p0, u0 = _steer(dark, end, u, steer_r, contrast, 3.0 * steer_r + 2.0)
-        out = _march(dark, p0, u0, t, level)
-        if out is not None:
-            return np.vstack([end, out])
-    out = _march(dark, end, u, t, level)
-    return np.zeros((0, 2)) if out is None else out
+@numba.njit(**_JIT)
+def _resample_nb(p, n):
+    """``n`` points equidistant in arc length along the polyline ``p`` (ends kept)."""
+    m = p.shape[0]
+    out = np.empty((n, 2))
+    s = _arc_nb(p)
+    total = s[m - 1]
+    if m == 1 or total <= 0.0:
+        for k in range(n):
+            out[k, 0] = p[0, 0]
+            out[k, 1] = p[0, 1]
+        return out
+    j = 0
+    for k in range(n):
+        u = total * k / (n - 1) if n > 1 else 0.0
+        while j < m - 2 and s[j + 1] < u:
+            j += 1
+        seg = s[j + 1] - s[j]
+        t = (u - s[j]) / seg if seg > 1e-9 else 1.0
+        t = min(max(t, 0.0), 1.0)
+        out[k, 0] = p[j, 0] + t * (p[j + 1, 0] - p[j, 0])
+        out[k, 1] = p[j, 1] + t * (p[j + 1, 1] - p[j, 1])
+    out[n - 1, 0] = p[m - 1, 0]
+    out[n - 1, 1] = p[m - 1, 1]
+    return out
 
 
-def _march(
-    dark: np.ndarray, p0: np.ndarray, u: np.ndarray, t: np.ndarray, level: float
-) -> np.ndarray | None:
-    """Points ``p0 + t u`` up to where the darkness falls to half its running maximum (at
-    least ``level``), the last one sub-pixel; ``None`` when ``p0`` is already outside."""
-    xs = p0[0] + t * u[0]
-    ys = p0[1] + t * u[1]
-    vals = _sample(dark, xs, ys)
-    plateau = np.maximum.accumulate(vals)
-    below = np.flatnonzero(vals < np.maximum(0.5 * plateau, level))
-    if below.size == 0:
-        return np.column_stack([xs[1:], ys[1:]])
-    k = int(below[0])
-    if k == 0:
-        return None
-    level = max(0.5 * plateau[k], level)
-    v0, v1 = vals[k - 1], vals[k]
-    frac = (v0 - level) / (v0 - v1) if v0 != v1 else 0.0
-    tip = [xs[k - 1] + frac * (xs[k] - xs[k - 1]), ys[k - 1] + frac * (ys[k] - ys[k - 1])]
-    return np.vstack([np.column_stack([xs[1:k], ys[1:k]]), tip])
+@numba.njit(**_JIT)
+def _savgol_hat(win, order):
+    """Hat matrix (win, win) of the least-squares polynomial of degree ``order`` over a
+    window of ``win`` equally spaced samples (row i: weights giving the fit at sample i)."""
+    v = np.empty((win, order + 1))
+    for i in range(win):
+        u = (i - (win - 1) / 2.0) / ((win - 1) / 2.0)  # scaled to [-1, 1]: conditioning
+        for k in range(order + 1):
+            v[i, k] = u ** (order - k)
+    a = v.T @ v
+    return v @ np.linalg.solve(a, v.T)
 
 
-def _steer(
-    dark: np.ndarray, p: np.ndarray, u: np.ndarray, r_e: float, contrast: float, reach: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Follow the silhouette's mid-line from ``p`` (direction ``u``) towards the tip.
+@numba.njit(**_JIT)
+def _smooth_nb(p, window):
+    """Cubic Savitzky-Golay smoothing along a polyline; the half-windows at both ends are
+    the window's polynomial fit (as ``scipy.signal.savgol_filter(mode="interp")``)."""
+    m = p.shape[0]
+    lim = m - 1 if (m - 1) % 2 == 1 else m - 2
+    win = min(window | 1, lim)
+    if win < 5:
+        return p.copy()
+    hat = _savgol_hat(win, 3)
+    h = win // 2
+    out = np.empty_like(p)
+    for i in range(h, m - h):
+        ax = 0.0
+        ay = 0.0
+        for j in range(win):
+            ax += hat[h, j] * p[i - h + j, 0]
+            ay += hat[h, j] * p[i - h + j, 1]
+        out[i, 0] = ax
+        out[i, 1] = ay
+    for i in range(h):
+        ax = ay = bx = by = 0.0
+        for j in range(win):
+            ax += hat[i, j] * p[j, 0]
+            ay += hat[i, j] * p[j, 1]
+            bx += hat[win - h + i, j] * p[m - win + j, 0]
+            by += hat[win - h + i, j] * p[m - win + j, 1]
+        out[i, 0] = ax
+        out[i, 1] = ay
+        out[m - h + i, 0] = bx
+        out[m - h + i, 1] = by
+    return out
 
-    Steps of half a radius; at each step the point is moved to the middle of the soft
-    silhouette's chord perpendicular to the current direction, and the direction is the
-    chord of the last step. Stops where the chord is narrower than one radius (about 0.13
-    radius from a round tip) or the ridge is fainter than half the body contrast, so only
-    the last bit is a straight continuation. Returns the last point and direction, pixels.
-    """
+
+@numba.njit(**_JIT)
+def _tangents_nb(p):
+    n = p.shape[0]
+    t = np.empty_like(p)
+    for i in range(n):
+        a = max(i - 1, 0)
+        b = min(i + 1, n - 1)
+        tx = p[b, 0] - p[a, 0]
+        ty = p[b, 1] - p[a, 1]
+        norm = max(math.hypot(tx, ty), 1e-9)
+        t[i, 0] = tx / norm
+        t[i, 1] = ty / norm
+    return t
+
+
+@numba.njit(**_JIT)
+def _soft(v, contrast):
+    """Soft silhouette of a darkness value: 0 below 0.3, 1 above 0.7 of the body contrast."""
+    return min(max((v - 0.3 * contrast) / (0.4 * contrast), 0.0), 1.0)
+
+
+@numba.njit(**_JIT)
+def _chord_shift(dark, qx, qy, nx, ny, half, n_off, contrast):
+    """Across the body at (qx, qy) along the unit normal (nx, ny), offsets -half..half in
+    ``n_off`` steps: (centroid offset of the soft silhouette, its total weight x step,
+    maximum darkness). The centroid is the middle of the chord, pixels."""
+    tot = 0.0
+    acc = 0.0
+    peak = -1e30
+    d_off = 2.0 * half / (n_off - 1)
+    for k in range(n_off):
+        o = -half + k * d_off
+        v = _bil(dark, qx + nx * o, qy + ny * o)
+        peak = max(peak, v)
+        w = _soft(v, contrast)
+        tot += w
+        acc += w * o
+    shift = acc / tot if tot > 0.0 else 0.0
+    return shift, tot * d_off, peak
+
+
+@numba.njit(**_JIT)
+def _refine_nb(dark, pts, radius, contrast, n_iter):
+    """Move points along their normals to the middle of the soft silhouette's chord."""
+    n = pts.shape[0]
+    halfw = np.empty(n)
+    hmax = 0.0
+    for i in range(n):  # maximum filter over 11 points ("nearest" edges), 1.3 r + 2
+        r = radius[i]
+        for j in range(max(i - 5, 0), min(i + 6, n)):
+            r = max(r, radius[j])
+        halfw[i] = 1.3 * r + 2.0
+        hmax = max(hmax, halfw[i])
+    n_off = int(math.ceil(2.0 * hmax / 0.5)) | 1
+    win = max(5, (n // 10) | 1)
+    for _ in range(n_iter):
+        tan = _tangents_nb(_smooth_nb(pts, win) if n >= 9 else pts)
+        new = np.empty_like(pts)
+        for i in range(n):
+            nx, ny = -tan[i, 1], tan[i, 0]
+            shift, _w, _p = _chord_shift(dark, pts[i, 0], pts[i, 1], nx, ny, halfw[i], n_off,
+                                         contrast)  # fmt: skip
+            lim = 0.6 * halfw[i]
+            shift = min(max(shift, -lim), lim)
+            new[i, 0] = pts[i, 0] + nx * shift
+            new[i, 1] = pts[i, 1] + ny * shift
+        if n >= 9:
+            new = _smooth_nb(new, 5)
+        pts = _resample_nb(new, n)
+    return pts
+
+
+@numba.njit(**_JIT)
+def _end_tangent_nb(ss, p, deg):
+    """Unit tangent at s = 0 of the least-squares polynomial of degree ``deg`` through the
+    points ``p`` (k, 2) against arc length ``ss`` (k,), the end at 0."""
+    k = ss.shape[0]
+    v = np.empty((k, deg + 1))
+    for i in range(k):
+        for j in range(deg + 1):
+            v[i, j] = ss[i] ** (deg - j)
+    coef = np.linalg.solve(v.T @ v, v.T @ p)
+    ux, uy = coef[deg - 1, 0], coef[deg - 1, 1]
+    norm = max(math.hypot(ux, uy), 1e-9)
+    return ux / norm, uy / norm
+
+
+@numba.njit(**_JIT)
+def _march_nb(dark, px, py, ux, uy, reach, level):
+    """Points (px, py) + t (ux, uy), t = 0.25, 0.5, ... < reach, up to where the darkness
+    falls below half its running maximum (at least ``level``), the last one sub-pixel on
+    that crossing. Returns (points, ok); ok is False when (px, py) is already outside."""
+    n_t = int(math.ceil(reach / 0.25))
+    xs = np.empty(n_t)
+    ys = np.empty(n_t)
+    vals = np.empty(n_t)
+    plateau = -1e30
+    for k in range(n_t):
+        t = 0.25 * k
+        xs[k] = px + t * ux
+        ys[k] = py + t * uy
+        vals[k] = _bil(dark, xs[k], ys[k])
+        plateau = max(plateau, vals[k])
+        if vals[k] < max(0.5 * plateau, level):
+            if k == 0:
+                return np.zeros((0, 2)), False
+            lev = max(0.5 * plateau, level)
+            v0, v1 = vals[k - 1], vals[k]
+            frac = (v0 - lev) / (v0 - v1) if v0 != v1 else 0.0
+            out = np.empty((k, 2))
+            for j in range(1, k):
+                out[j - 1, 0] = xs[j]
+                out[j - 1, 1] = ys[j]
+            out[k - 1, 0] = xs[k - 1] + frac * (xs[k] - xs[k - 1])
+            out[k - 1, 1] = ys[k - 1] + frac * (ys[k] - ys[k - 1])
+            return out, True
+    out = np.empty((max(n_t - 1, 0), 2))
+    for j in range(1, n_t):
+        out[j - 1, 0] = xs[j]
+        out[j - 1, 1] = ys[j]
+    return out, True
+
+
+@numba.njit(**_JIT)
+def _steer_nb(dark, px, py, ux, uy, r_e, contrast, reach):
+    """Follow the silhouette's mid-line from (px, py), direction (ux, uy), towards the tip
+    in steps of half a radius; stops where the chord is narrower than one radius or the
+    ridge fainter than half the body contrast. Returns the last point and direction."""
     step = max(0.5 * r_e, 0.5)
-    offs = _cross_offsets(r_e)
-    d_off = float(offs[1] - offs[0])
-    px, py = float(p[0]), float(p[1])
-    ux, uy = float(u[0]), float(u[1])
+    half = 1.6 * r_e + 2.0
     walked = 0.0
     while walked < reach:
         qx, qy = px + step * ux, py + step * uy
         nx, ny = -uy, ux
-        prof = _sample(dark, qx + nx * offs, qy + ny * offs)
-        wts = _unit_weights(prof, contrast)
-        tot = float(wts.sum())
-        if tot * d_off < r_e or float(prof.max()) < 0.5 * contrast:
+        shift, width, peak = _chord_shift(dark, qx, qy, nx, ny, half, 41, contrast)
+        if width < r_e or peak < 0.5 * contrast:
             break
-        shift = min(max(float(wts @ offs) / tot, -0.5 * step), 0.5 * step)
+        shift = min(max(shift, -0.5 * step), 0.5 * step)
         qx, qy = qx + nx * shift, qy + ny * shift
         vx, vy = qx - px, qy - py
         norm = max(math.hypot(vx, vy), 1e-9)
         ux, uy = vx / norm, vy / norm
         px, py = qx, qy
         walked += step
-    return np.array([px, py]), np.array([ux, uy])
+    return px, py, ux, uy
 
 
-def _smooth(points: np.ndarray, window: int) -> np.ndarray:
-    """Cubic Savitzky-Golay smoothing along a polyline (ends fitted, as ``mode="interp"``)."""
-    m = len(points)
-    win = min(window | 1, m - 1 if (m - 1) % 2 == 1 else m - 2)
-    if win < 5:
-        return points
-    weights, hat = _savgol_parts(win, 3)
-    points = np.ascontiguousarray(points, dtype=float)
-    # interior: correlation with the centre weights, edges replicated (like mode="nearest")
-    out = cv2.filter2D(points, -1, weights, borderType=cv2.BORDER_REPLICATE)
-    h = win // 2
-    out[:h] = hat[:h] @ points[:win]
-    out[-h:] = hat[-h:] @ points[-win:]
+@numba.njit(**_JIT)
+def _extend_end_nb(dark, pts, reach, level, back, steer_r, contrast):
+    """Points continuing ``pts`` beyond its last point to the silhouette's boundary (see
+    :func:`_extend_end`)."""
+    m = pts.shape[0]
+    s = _arc_nb(pts)
+    total = s[m - 1]
+    first = m
+    for i in range(m):
+        if s[i] >= total - back:
+            first = i
+            break
+    if m - first < 3:
+        first = max(m - 3, 0)
+    k = m - first
+    deg = 2 if k >= 5 else 1
+    scale = max(total - s[first], 1e-9)
+    ss = np.empty(k)
+    for i in range(k):
+        ss[i] = (s[first + i] - total) / scale
+    ux, uy = _end_tangent_nb(ss, pts[first:], deg)
+    ex, ey = pts[m - 1, 0], pts[m - 1, 1]
+    if steer_r > 0.0:
+        px, py, vx, vy = _steer_nb(dark, ex, ey, ux, uy, steer_r, contrast, 3.0 * steer_r + 2.0)
+        out, ok = _march_nb(dark, px, py, vx, vy, reach, level)
+        if ok:
+            full = np.empty((out.shape[0] + 1, 2))
+            full[0, 0] = ex
+            full[0, 1] = ey
+            full[1:] = out
+            return full
+    out, ok = _march_nb(dark, ex, ey, ux, uy, reach, level)
     return out
+
+
+@numba.njit(**_JIT)
+def _refine_ends_nb(dark, pts, r_first, r_last, contrast):
+    """Move each extrapolated end sideways onto the middle of the silhouette near its tip
+    (profile 0.6 radius inside the tip; points within two radii shifted, tapering)."""
+    n = pts.shape[0]
+    out = pts.copy()
+    s = _arc_nb(pts)
+    total = s[n - 1]
+    for end in range(2):
+        r_e = max(r_last if end == 1 else r_first, 1.0)
+        if end == 1:
+            tx, ty = pts[n - 1, 0], pts[n - 1, 1]
+            ux, uy = tx - pts[n - 2, 0], ty - pts[n - 2, 1]
+        else:
+            tx, ty = pts[0, 0], pts[0, 1]
+            ux, uy = tx - pts[1, 0], ty - pts[1, 1]
+        norm = max(math.hypot(ux, uy), 1e-9)
+        ux, uy = ux / norm, uy / norm
+        nx, ny = -uy, ux
+        shift, width, _p = _chord_shift(dark, tx - ux * 0.6 * r_e, ty - uy * 0.6 * r_e, nx, ny,
+                                        1.6 * r_e + 2.0, 41, contrast)  # fmt: skip
+        if width <= 0.0:
+            continue
+        shift = min(max(shift, -r_e), r_e)
+        for i in range(n):
+            dist = total - s[i] if end == 1 else s[i]
+            taper = min(max(1.0 - dist / (2.0 * r_e), 0.0), 1.0)
+            out[i, 0] += taper * nx * shift
+            out[i, 1] += taper * ny * shift
+    return out
+
+
+@numba.njit(**_JIT)
+def _centerline_nb(path_rc, junction, dt, dark, r0, c0, n_points, refine, end_fraction):
+    """Steps 3-5 of the module docstring on a skeleton path.
+
+    ``path_rc`` (m, 2) int: (row, col) of the longest path in the padded box; ``junction``
+    (m,) bool: path pixels that are skeleton junctions; ``dt`` float32: distance transform
+    of the padded silhouette; ``dark`` float32: darkness image; (r0, c0): the box's offset
+    in ``dark``. Returns (points (n_points, 2), length, radius (n_points,), score_first,
+    score_last, ok), pixels of ``dark``.
+    """
+    m0 = path_rc.shape[0]
+    pts = np.empty((m0, 2))
+    rad_path = np.empty(m0)
+    for i in range(m0):
+        pts[i, 0] = path_rc[i, 1] + c0 - 1
+        pts[i, 1] = path_rc[i, 0] + r0 - 1
+        rad_path[i] = dt[path_rc[i, 0], path_rc[i, 1]]
+    fail = (np.zeros((n_points, 2)), 0.0, np.zeros(n_points), 0.0, 0.0, False)
+    r_med = max(np.median(rad_path), 1.0)
+    s = _arc_nb(pts)
+    total = s[m0 - 1]
+    if total < 2.0:
+        return fail
+    junction_s = s[junction]
+    # resample the pixel path at ~1 px spacing
+    m = max(int(math.ceil(total)) + 1, 8)
+    pts = _resample_nb(pts, m)
+    rad = np.interp(np.linspace(0.0, total, m), s, rad_path)
+    # trim the ends (forks and bends of the thinning): the largest radius near each end,
+    # or back to a junction within three such radii of the end
+    step = total / (m - 1)
+    n_end = max(3, int(round(3.0 * r_med / step)))
+    n_end = min(n_end, m)
+    trims = np.zeros(2, np.int64)
+    for j in range(2):
+        r_max = rad[:n_end].max() if j == 0 else rad[m - n_end :].max()
+        cut = r_max
+        for js in junction_s:
+            d_end = js if j == 0 else total - js
+            if d_end <= 3.0 * r_max:
+                cut = max(cut, d_end)
+        trims[j] = int(round(min(cut, total / 5.0) / step))
+    a, b = trims[0], m - trims[1]
+    if b - a >= 5:
+        pts = pts[a:b].copy()
+        rad = rad[a:b].copy()
+    pts = _smooth_nb(pts, int(round(4.0 * r_med / step)))
+    if refine:
+        # sub-pixel ridge of the trimmed path, before extending it
+        n_st = int(min(max(_arc_nb(pts)[-1] / max(2.0, 0.5 * r_med), 12.0), 150.0))
+        pts = _resample_nb(pts, n_st)
+        rad_st = np.maximum(_bil_points(dt, pts, 1.0 - c0, 1.0 - r0), 1.0)
+        contrast = np.median(_bil_points(dark, pts, 0.0, 0.0))
+        pts = _refine_nb(dark, pts, rad_st, max(contrast, 1e-3), 2)
+        rad = np.maximum(_bil_points(dt, pts, 1.0 - c0, 1.0 - r0), 1.0)
+    ridge = _bil_points(dark, pts, 0.0, 0.0)
+    n = pts.shape[0]
+    k = min(max(3, n // 8), n)
+    # a slender end (not wider than the body: a tail) is followed along its mid-line to the
+    # tip; a wide end (the magnet, a fish's head with its eyes) is met by the tangent
+    r_body = np.median(rad)
+    r_max_all = rad.max()
+    parts = []
+    for end in range(2):
+        if end == 0:
+            seg_pts = pts[::-1].copy()
+            r_e = max(np.median(rad[:k]), 1.0)
+            level = 0.25 * np.median(ridge[:k])
+        else:
+            seg_pts = pts
+            r_e = max(np.median(rad[n - k :]), 1.0)
+            level = 0.25 * np.median(ridge[n - k :])
+        reach = 4.0 * max(r_e, r_max_all) + 4.0
+        steer_r = r_e if (refine and r_e <= 1.1 * r_body) else 0.0
+        parts.append(_extend_end_nb(dark, seg_pts, reach, level, 3.0 * r_e + 2.0, steer_r,
+                                    max(4.0 * level, 1e-3)))  # fmt: skip
+    e0, e1 = parts[0], parts[1]
+    curve = np.empty((e0.shape[0] + n + e1.shape[0], 2))
+    for i in range(e0.shape[0]):
+        curve[i] = e0[e0.shape[0] - 1 - i]
+    curve[e0.shape[0] : e0.shape[0] + n] = pts
+    curve[e0.shape[0] + n :] = e1
+    out = _resample_nb(curve, n_points)
+    if refine:
+        contrast = np.median(ridge)
+        out = _refine_ends_nb(dark, out, np.median(rad[:k]), np.median(rad[n - k :]),
+                              max(contrast, 1e-3))  # fmt: skip
+    length = _arc_nb(out)[-1]
+    radius = _bil_points(dt, out, 1.0 - c0, 1.0 - r0)
+    peak = _bil_points(dark, out, 0.0, 0.0)
+    ke = min(max(2, int(round(end_fraction * n_points))), n_points)
+    s0 = radius[:ke].mean() * peak[:ke].mean()
+    s1 = radius[n_points - ke :].mean() * peak[n_points - ke :].mean()
+    return out, length, radius, s0, s1, True
 
 
 def extract_centerline(
@@ -450,154 +683,14 @@ def extract_centerline(
     if len(path_rc) < 3:
         return None
     dt = cv2.distanceTransform(pad.view(np.uint8), cv2.DIST_L2, 5)
-    rad_path = dt[path_rc[:, 0], path_rc[:, 1]].astype(float)
-    pts = np.column_stack([path_rc[:, 1] + c0 - 1, path_rc[:, 0] + r0 - 1]).astype(float)
-    r_med = _median(rad_path) if rad_path.size else 1.0
-    r_med = max(r_med, 1.0)
-    # Resample the pixel path at ~1 px spacing and smooth it.
-    s = _arc(pts)
-    total = s[-1]
-    if total < 2.0:
-        return None
     # junctions of the skeleton on the path (a fork near an end: the corners of the
     # magnet, the eyes of a fish): the path is cut back to the junction at each end
-    junction_s = s[nb[path_rc[:, 0], path_rc[:, 1]] >= 4]
-    m = max(int(np.ceil(total)) + 1, 8)
-    pts = resample_curve(pts, m)
-    rad = np.interp(np.linspace(0, s[-1], m), s, rad_path)
-    # Trim the ends (forks and bends of the thinning): the largest radius near each end,
-    # or back to a junction within three such radii of the end.
-    step = total / (m - 1)
-    n_end = max(3, int(round(3.0 * r_med / step)))
-    trim = []
-    for j, ends in enumerate((rad[:n_end], rad[::-1][:n_end])):
-        r_max = float(np.max(ends))
-        cut = r_max
-        from_end = junction_s if j == 0 else total - junction_s
-        near = from_end[from_end <= 3.0 * r_max]
-        if near.size:
-            cut = max(cut, float(near.max()))
-        trim.append(int(round(min(cut, total / 5.0) / step)))
-    a, b = trim[0], m - trim[1]
-    if b - a >= 5:
-        pts, rad = pts[a:b], rad[a:b]
-    pts = _smooth(pts, int(round(4.0 * r_med / step)))
-    if refine:
-        # sub-pixel ridge of the trimmed path, before extending it (every station has a
-        # full cross-profile there)
-        n_st = int(np.clip(_arc(pts)[-1] / max(2.0, 0.5 * r_med), 12, 150))
-        pts = resample_curve(pts, n_st)
-        rad_st = _sample(dt, pts[:, 0] - c0 + 1, pts[:, 1] - r0 + 1)
-        contrast = _median(_sample(dark, pts[:, 0], pts[:, 1]))
-        pts = _refine(dark, pts, np.maximum(rad_st, 1.0), max(contrast, 1e-3))
-        rad = np.maximum(_sample(dt, pts[:, 0] - c0 + 1, pts[:, 1] - r0 + 1), 1.0)
-    # Local contrast for the end levels (ridge darkness near each end).
-    ridge = _sample(dark, pts[:, 0], pts[:, 1])
-    k = max(3, len(pts) // 8)
-    # a slender end (not wider than the body: a tail) is followed along its mid-line to
-    # the tip; a wide end (the magnet, a fish's head with its eyes) is met by the tangent
-    r_body = _median(rad)
-    ends = []
-    for seg_pts, seg_rad, seg_ridge in (
-        (pts[::-1], rad[::-1], ridge[::-1]),
-        (pts, rad, ridge),
-    ):
-        r_e = max(_median(seg_rad[-k:]), 1.0)
-        level = 0.25 * _median(seg_ridge[-k:])
-        reach = 4.0 * max(r_e, float(np.max(seg_rad))) + 4.0
-        ends.append(
-            _extend_end(
-                dark,
-                seg_pts,
-                reach,
-                level,
-                back=3.0 * r_e + 2.0,
-                steer_r=r_e if refine and r_e <= 1.1 * r_body else 0.0,
-                contrast=max(4.0 * level, 1e-3),
-            )
-        )
-    curve = np.vstack([ends[0][::-1], pts, ends[1]])
-    out = resample_curve(curve, n_points)
-    if refine:
-        contrast = _median(ridge)
-        r_ends = (_median(rad[:k]), _median(rad[-k:]))
-        out = _refine_ends(dark, out, r_ends, max(contrast, 1e-3))
-    length = float(_arc(out)[-1])
-    radius = _sample(dt, out[:, 0] - c0 + 1, out[:, 1] - r0 + 1)
-    peak = _sample(dark, out[:, 0], out[:, 1])
-    ke = max(2, int(round(end_fraction * n_points)))
-    s0 = float(np.mean(radius[:ke]) * np.mean(peak[:ke]))
-    s1 = float(np.mean(radius[-ke:]) * np.mean(peak[-ke:]))
-    return Centerline(out, length, radius, (s0, s1))
-
-
-def _refine_ends(
-    dark: np.ndarray, pts: np.ndarray, r_ends: tuple[float, float], contrast: float
-) -> np.ndarray:
-    """Move each extrapolated end sideways onto the middle of the silhouette near the tip.
-
-    The cross-profile is taken 0.6 radius inside the tip, perpendicular to the end's
-    tangent; the points within about two radii of the tip are shifted by the measured
-    offset, tapering to zero.
-    """
-    out = pts.copy()
-    s = _arc(pts)
-    total = s[-1]
-    for end, r_e in ((0, r_ends[0]), (1, r_ends[1])):
-        r_e = max(r_e, 1.0)
-        p = pts if end == 1 else pts[::-1]
-        dist_from_tip = total - s if end == 1 else s
-        dist_from_tip = dist_from_tip if end == 1 else dist_from_tip
-        tip = p[-1]
-        u = p[-1] - p[-2]
-        u /= max(np.hypot(*u), 1e-9)
-        nrm = np.array([-u[1], u[0]])
-        station = tip - u * 0.6 * r_e
-        offs = _cross_offsets(r_e)
-        prof = _sample(dark, station[0] + nrm[0] * offs, station[1] + nrm[1] * offs)
-        wts = _unit_weights(prof, contrast)
-        tot = float(wts.sum())
-        if tot <= 0:
-            continue
-        shift = min(max(float(wts @ offs) / tot, -r_e), r_e)
-        taper = np.clip(1.0 - dist_from_tip / (2.0 * r_e), 0.0, 1.0)
-        out += taper[:, None] * nrm[None, :] * shift
-    return out
-
-
-def _refine(
-    dark: np.ndarray, pts: np.ndarray, radius: np.ndarray, contrast: float, n_iter: int = 2
-) -> np.ndarray:
-    """Move points along their normals to the darkness-weighted centre of the cross-profile.
-
-    Parameters are pixel coordinates (x, y) of a polyline, the local radius at each point
-    (pixels) and the body's darkness contrast (dimensionless). Each iteration recomputes the normals, so a profile that starts oblique (a
-    skeleton bent into a corner of the magnet) turns towards the perpendicular.
-    """
-    n = len(pts)
-    local = maximum_filter1d(radius, size=11, mode="nearest")
-    halfw = 1.3 * local + 2.0
-    n_off = int(np.ceil(2 * float(halfw.max()) / 0.5)) | 1
-    unit = _unit_grid(n_off) * 2.0 - 1.0
-    offs = unit[None, :] * halfw[:, None]
-    win = max(5, (n // 10) | 1)
-    for _ in range(n_iter):
-        tan = _tangents(_smooth(pts, win) if n >= 9 else pts)
-        nrm = np.empty_like(tan)
-        nrm[:, 0] = -tan[:, 1]
-        nrm[:, 1] = tan[:, 0]
-        xs = pts[:, 0, None] + nrm[:, 0, None] * offs
-        ys = pts[:, 1, None] + nrm[:, 1, None] * offs
-        prof = _sample(dark, xs, ys)
-        # soft silhouette (0 below 0.3, 1 above 0.7 of the body contrast): its centroid is
-        # the middle of the chord, not pulled towards the darker magnet
-        wts = _unit_weights(prof, contrast)
-        tot = wts.sum(axis=1, dtype=float)
-        shift = np.where(tot > 0, (wts * offs).sum(axis=1) / np.maximum(tot, 1e-12), 0.0)
-        lim = 0.6 * halfw
-        shift = np.minimum(np.maximum(shift, -lim), lim)
-        new = pts + nrm * shift[:, None]
-        if n >= 9:
-            new = _smooth(new, 5)
-        pts = resample_curve(new, n)
-    return pts
+    junction = nb[path_rc[:, 0], path_rc[:, 1]] >= 4
+    out, length, radius, s0, s1, ok = _centerline_nb(
+        np.ascontiguousarray(path_rc, dtype=np.int64), junction, dt,
+        np.ascontiguousarray(dark, dtype=np.float32), int(r0), int(c0), int(n_points),
+        bool(refine), float(end_fraction),
+    )  # fmt: skip
+    if not ok:
+        return None
+    return Centerline(out, float(length), radius, (float(s0), float(s1)))
