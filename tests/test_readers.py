@@ -765,6 +765,26 @@ def test_error_corrupt_tiff_and_npy(tmp_path):
         open_recording(tmp_path / "flat.npy")
 
 
+def test_contiguous_tiff_read_at_offsets_and_truncation(tmp_path, rng):
+    """A contiguous uncompressed stack is read at computed offsets (no page parsing), same
+    frames as tifffile; one cut short is refused when opened."""
+    frames = rng.integers(0, 65535, (5, *SHAPE), dtype=np.uint16)
+    path = tmp_path / "s.tif"
+    tifffile.imwrite(path, frames, byteorder=">")  # big-endian: the reader converts
+    with open_recording(path, fps=5) as rec:
+        assert rec._block is not None and rec.dtype == np.uint16
+        for i in (4, 0, 2):
+            np.testing.assert_array_equal(rec[i], frames[i])
+            assert rec[i].dtype.isnative
+    with tifffile.TiffFile(path) as tif:
+        end = tif.series[0].dataoffset + 3 * frames[0].nbytes  # two and a half frames
+    cut = tmp_path / "cut.tif"
+    cut.write_bytes(path.read_bytes()[: end - frames[0].nbytes // 2])
+    with pytest.raises(RobotrackError, match="truncated") as exc:
+        open_recording(cut, fps=5)
+    _one_line(exc, cut)
+
+
 # -- cine layouts of other cameras / older software, crafted from a written file ----------------
 def _layout(path: Path):
     from robotrack.readers import _cine_format as F

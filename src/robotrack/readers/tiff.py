@@ -44,9 +44,11 @@ _MAX_SIDE = 1 << 16  # pixels; larger pages are treated as corrupt
 class TiffRecording(Recording):
     """A multi-page TIFF: each page is a frame, read on demand with tifffile.
 
-    A stack stored as one contiguous block behind a single page (ImageJ files beyond 4 GB,
-    tifffile "shaped" volumes) is memory-mapped instead. Pages tifffile cannot decode
-    (compressions that need the optional imagecodecs package) are read with OpenCV.
+    An uncompressed stack stored as one contiguous block (what tifffile, ImageJ and most
+    camera software write; also ImageJ files beyond 4 GB, whose frames have no pages of their
+    own) is read frame by frame at computed offsets: no page header is parsed per frame and
+    nothing stays mapped. Pages tifffile cannot decode (compressions that need the optional
+    imagecodecs package) are read with OpenCV.
     """
 
     format = "tiff"
@@ -55,6 +57,8 @@ class TiffRecording(Recording):
         path = Path(path)
         self._tif = None
         self._volume = None
+        self._block: tuple[int, np.dtype, tuple[int, ...]] | None = None
+        self._fh = None
         try:
             tif = tifffile.TiffFile(path)
         except Exception as exc:  # tifffile raises many types on corrupt input
@@ -106,12 +110,21 @@ class TiffRecording(Recording):
         n = n_pages
         series = tif.series[0] if tif.series else None
         lead = series.shape[: -3 if colour else -2] if series is not None else ()
-        if series is not None and len(series.pages) < int(np.prod(lead)):
-            # one contiguous block behind fewer pages than frames: memory-map the series
-            try:
-                mm = tifffile.memmap(path, series=0, mode="r")
-            except Exception:  # compressed: decode once (small files only do this)
-                mm = series.asarray()
+        offset = getattr(series, "dataoffset", None) if series is not None else None
+        frame_shape = tuple(series.shape[-3:] if colour else series.shape[-2:]) if series else ()
+        n_lead = int(np.prod(lead))
+        if offset is not None and frame_shape[:2] == (h, w) and n_lead >= n_pages:
+            # one contiguous uncompressed block: frame i starts at offset + i * frame bytes
+            dtype = np.dtype(series.dtype).newbyteorder(tif.byteorder)
+            n = n_lead
+            self._block = (int(offset), dtype, frame_shape)
+            self._fh = open(path, "rb")  # closed in _close_source
+            size = os.fstat(self._fh.fileno()).st_size
+            if offset + n * dtype.itemsize * int(np.prod(frame_shape)) > size:
+                raise RobotrackError("truncated TIFF file: the image data ends early", path=path)
+        elif series is not None and len(series.pages) < int(np.prod(lead)):
+            # fewer pages than frames but not one plain block: decode the series once
+            mm = series.asarray()
             self._volume = mm.reshape(-1, *mm.shape[-3:] if colour else mm.shape[-2:])
             n = self._volume.shape[0]
         elif len(shape) == 3 and not colour:  # a single page holding a volume
@@ -153,8 +166,29 @@ class TiffRecording(Recording):
                 img = img[:, :, 2::-1] if img.shape[2] >= 3 else img
             return img
 
+    def _frame_from_block(self, index: int) -> np.ndarray:
+        offset, dtype, shape = self._block
+        out = np.empty(shape, dtype)
+        view = memoryview(out).cast("B")
+        pos = offset + index * view.nbytes
+        if hasattr(os, "preadv"):  # one copy, no shared file position
+            got = os.preadv(self._fh.fileno(), [view], pos)
+        else:
+            self._fh.seek(pos)
+            got = self._fh.readinto(view)
+        if got != view.nbytes:
+            raise RobotrackError(f"truncated TIFF file: frame {index}", path=self.path)
+        return out
+
     def _read(self, index: int) -> np.ndarray:
-        arr = np.asarray(self._volume[index]) if self._volume is not None else self._page(index)
+        if self._block is not None:
+            arr = self._frame_from_block(index)
+            if arr.ndim == 2 and arr.dtype == self.dtype:
+                return arr  # already a fresh array of the recording's dtype
+        elif self._volume is not None:
+            arr = np.asarray(self._volume[index])
+        else:
+            arr = self._page(index)
         if arr.ndim not in (2, 3) or tuple(arr.shape[:2]) != self.frame_shape:
             raise RobotrackError(
                 f"page {index} has shape {arr.shape}, the first page is "
@@ -166,6 +200,10 @@ class TiffRecording(Recording):
 
     def _close_source(self) -> None:
         self._volume = None
+        self._block = None
+        if getattr(self, "_fh", None) is not None:
+            self._fh.close()
+            self._fh = None
         if getattr(self, "_tif", None) is not None:
             self._tif.close()
             self._tif = None
