@@ -365,25 +365,27 @@ def test_low_resolution_counts_touching_small_grains():
     assert abs(n_det - n_true) / n_true <= LOWRES_COUNT_TOL
 
 
-def test_drawn_seed_discs():
+def test_seed_labels_are_the_nearest_seed_disc():
+    # every extent pixel within a seed's reach goes to the seed disc whose edge is nearest
+    # (brute force over all seeds); pixels out of every reach, or off the extent, stay 0
     rng = np.random.default_rng(7)
     shape = (41, 67)  # non-square
+    ext = (rng.random(shape) < 0.8).astype(np.uint8)
     x = rng.integers(0, 67, 30).astype(float)
     y = rng.integers(0, 41, 30).astype(float)
-    rad = rng.uniform(0.0, 6.0, 30)
-    ids = G._draw_discs(shape, x, y, rad)
+    d = rng.uniform(0.5, 7.0, 30)
+    lab = G._seed_labels(ext, x, y, d)
     yy, xx = np.mgrid[: shape[0], : shape[1]]
-    for k in range(30):
-        inside = (yy - y[k]) ** 2 + (xx - x[k]) ** 2 <= (rad[k] + 0.4) ** 2
-        # every pixel of the disc is labelled (by this disc or an overlapping one), no
-        # pixel outside every disc is
-        assert (ids[inside] > 0).all()
-        own = ids == k + 1
-        assert not (own & ~inside).any()
-    covered = np.zeros(shape, bool)
-    for k in range(30):
-        covered |= (yy - y[k]) ** 2 + (xx - x[k]) ** 2 <= (rad[k] + 0.4) ** 2
-    assert ((ids > 0) == covered).all()
+    rad = np.maximum(d - G._SEED_OFFSET, 0.0) + 0.4
+    reach = G._SEED_OFFSET + 3.0 + 0.25 * d
+    e = np.hypot(yy[None] - y[:, None, None], xx[None] - x[:, None, None]) - rad[:, None, None]
+    e = np.maximum(e, 0.0)
+    e[e > reach[:, None, None]] = np.inf
+    best = e.min(axis=0)
+    covered = np.isfinite(best) & (ext > 0)
+    assert ((lab > 0) == covered).all()
+    got = np.take_along_axis(e, np.maximum(lab - 1, 0)[None], axis=0)[0]
+    np.testing.assert_allclose(got[covered], best[covered], atol=1e-5)
 
 
 def test_envelope_lookup_equals_opencv_resize():

@@ -37,6 +37,7 @@ Coordinates: pixel (row r, column c) has its centre at ``(x, y) = (c, r) / px_pe
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Sequence
@@ -44,6 +45,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
+import numba
 import numpy as np
 import pandas as pd
 from scipy import ndimage
@@ -191,6 +193,319 @@ def _ellipse(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
+# --------------------------------------------------------------------------- kernels
+# Compiled per-frame kernels (numba, GIL-free). Each replaces a chain of whole-frame numpy
+# passes (boolean indexing, fancy indexing of flat pixel lists, bincounts) by one pass over
+# the frame or over each grain's window; they are called with fixed dtypes (int32 labels,
+# uint8 masks, float32 images, int64 / float64 per-grain arrays), one compilation each.
+
+_JIT = {"cache": True, "nogil": True}
+
+
+@numba.njit(**_JIT)
+def _nb_local_maxima(img, thr, oy, ox):
+    """Raster-ordered (rows, cols) of the pixels of ``img`` at or above ``thr`` that are
+    at least every neighbour at the offsets ``(oy, ox)`` inside the frame (``img >=
+    cv2.dilate(img, element)`` with those offsets as the element)."""
+    h, w = img.shape
+    rows = np.empty(1024, np.int64)
+    cols = np.empty(1024, np.int64)
+    k = 0
+    for y in range(h):
+        for x in range(w):
+            v = img[y, x]
+            if v < thr:
+                continue
+            ok = True
+            for t in range(oy.size):
+                yy = y + oy[t]
+                xx = x + ox[t]
+                if 0 <= yy < h and 0 <= xx < w and img[yy, xx] > v:
+                    ok = False
+                    break
+            if ok:
+                if k == rows.size:
+                    rows = np.concatenate((rows, np.empty(k, np.int64)))
+                    cols = np.concatenate((cols, np.empty(k, np.int64)))
+                rows[k] = y
+                cols[k] = x
+                k += 1
+    return rows[:k], cols[:k]
+
+
+@numba.njit(**_JIT)
+def _nb_bilinear(img, x, y):
+    """Bilinear sample of ``img`` at column ``x``, row ``y`` (inside the frame)."""
+    h, w = img.shape
+    x0 = min(max(int(math.floor(x)), 0), w - 1)
+    y0 = min(max(int(math.floor(y)), 0), h - 1)
+    x1 = min(x0 + 1, w - 1)
+    y1 = min(y0 + 1, h - 1)
+    fx = x - x0
+    fy = y - y0
+    top = img[y0, x0] * (1.0 - fx) + img[y0, x1] * fx
+    bot = img[y1, x0] * (1.0 - fx) + img[y1, x1] * fx
+    return top * (1.0 - fy) + bot * fy
+
+
+@numba.njit(**_JIT)
+def _nb_merged_children(xs, ys, vals, dist, reach):
+    """Which distance peaks merge into a larger one (see :func:`_merge_peaks`): pairs closer
+    than ``reach`` (a grid of cells ``reach`` wide), merged when closer than 0.9 of the
+    larger value, or when within the sum of their values plus 2 px and the distance
+    transform along the segment between them stays at 0.8 of the smaller value or more."""
+    n = xs.size
+    child = np.zeros(n, np.bool_)
+    if n < 2:
+        return child
+    cell = max(reach, 1.0)
+    cx = (xs / cell).astype(np.int64)
+    cy = (ys / cell).astype(np.int64)
+    ncx = int(cx.max()) + 1
+    ncy = int(cy.max()) + 1
+    key = cy * ncx + cx
+    order = np.argsort(key, kind="mergesort")
+    start = np.zeros(ncx * ncy + 1, np.int64)
+    for i in range(n):
+        start[key[i] + 1] += 1
+    for c in range(ncx * ncy):
+        start[c + 1] += start[c]
+    r2 = reach * reach
+    for i in range(n):
+        for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ncy)):
+            for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, ncx)):
+                c = gy * ncx + gx
+                for t in range(start[c], start[c + 1]):
+                    j = order[t]
+                    if j <= i:
+                        continue
+                    dx = xs[i] - xs[j]
+                    dy = ys[i] - ys[j]
+                    s2 = dx * dx + dy * dy
+                    if s2 > r2:
+                        continue
+                    sep = math.sqrt(s2)
+                    vi = vals[i]
+                    vj = vals[j]
+                    dmax = max(vi, vj)
+                    dmin = min(vi, vj)
+                    merge = sep < 0.9 * dmax
+                    if not merge and sep < vi + vj + 2.0:
+                        saddle = np.inf
+                        for q in range(1, 8):
+                            f = q / 8.0
+                            v = _nb_bilinear(dist, xs[i] - dx * f, ys[i] - dy * f)
+                            saddle = min(saddle, v)
+                        merge = saddle >= 0.8 * dmin
+                    if merge:
+                        # the smaller peak (the later one of equal peaks) is the child
+                        if vi < vj or (vi == vj and i > j):
+                            child[i] = True
+                        else:
+                            child[j] = True
+    return child
+
+
+@numba.njit(**_JIT)
+def _nb_seed_labels(ext, xs, ys, rad, reach):
+    """Nearest-seed-disc labels (int32, 0 none) of the extent pixels: pixel ``p`` goes to the
+    seed ``k`` (label ``k + 1``) whose disc (centre ``xs[k], ys[k]``, radius ``rad[k]``) has
+    the nearest edge, among the seeds whose edge is within ``reach[k]`` of ``p``. Exact
+    Euclidean distances, one window per seed."""
+    h, w = ext.shape
+    lab = np.zeros((h, w), np.int32)
+    best = np.full((h, w), np.inf, np.float32)
+    for k in range(xs.size):
+        cx = xs[k]
+        cy = ys[k]
+        rk = rad[k]
+        lim = rk + reach[k]
+        m = int(lim) + 1
+        lim2 = lim * lim
+        for y in range(max(cy - m, 0), min(cy + m + 1, h)):
+            dy = y - cy
+            for x in range(max(cx - m, 0), min(cx + m + 1, w)):
+                if ext[y, x] == 0:
+                    continue
+                dx = x - cx
+                d2 = dx * dx + dy * dy
+                if d2 > lim2:
+                    continue
+                e = math.sqrt(d2) - rk
+                if e < 0.0:
+                    e = 0.0
+                if e < best[y, x]:
+                    best[y, x] = e
+                    lab[y, x] = k + 1
+    return lab
+
+
+@numba.njit(**_JIT)
+def _nb_label_counts(lab, mask, nl1):
+    """Pixels of each label (0..nl1-1) where ``mask`` is set."""
+    cnt = np.zeros(nl1, np.int64)
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            if mask[y, x]:
+                cnt[lab[y, x]] += 1
+    return cnt
+
+
+@numba.njit(**_JIT)
+def _nb_fused_region(lab, core, fused_lut):
+    """The pixels of the regions flagged in ``fused_lut`` and the core pixels no label
+    reaches (uint8 mask), with their bounding box ``(y0, y1, x0, x1)`` (end exclusive;
+    empty: y0 >= y1)."""
+    h, w = lab.shape
+    out = np.zeros((h, w), np.uint8)
+    y0, y1, x0, x1 = h, 0, w, 0
+    for y in range(h):
+        for x in range(w):
+            lv = lab[y, x]
+            if fused_lut[lv] or (lv == 0 and core[y, x]):
+                out[y, x] = 1
+                y0 = min(y0, y)
+                y1 = y + 1
+                x0 = min(x0, x)
+                x1 = max(x1, x + 1)
+    return out, np.array([y0, y1, x0, x1], np.int64)
+
+
+@numba.njit(**_JIT)
+def _nb_relabel_split(lab, split, newid, start, order, bx, by, brad, breach, n_keep):
+    """Labels after replacing the markers of the ``split`` regions by their blobs: other
+    regions are renumbered by ``newid``; a split region's pixel goes to the nearest seed
+    disc among the region's own blobs (``order[start[L]:start[L + 1]]``), within that blob's
+    reach (label ``n_keep + 1 + j`` for blob ``j``; 0 beyond)."""
+    h, w = lab.shape
+    out = np.zeros((h, w), np.int32)
+    for y in range(h):
+        for x in range(w):
+            lv = lab[y, x]
+            if lv == 0:
+                continue
+            if not split[lv]:
+                out[y, x] = newid[lv]
+                continue
+            bd = np.inf
+            bj = -1
+            for t in range(start[lv], start[lv + 1]):
+                j = order[t]
+                dx = x - bx[j]
+                dy = y - by[j]
+                d = math.sqrt(dx * dx + dy * dy) - brad[j]
+                if d < 0.0:
+                    d = 0.0
+                if d < bd:
+                    bd = d
+                    bj = j
+            if bj >= 0 and bd <= breach[bj]:
+                out[y, x] = n_keep + 1 + bj
+    return out
+
+
+@numba.njit(**_JIT)
+def _nb_assign_free(lab, ext, xs, ys, rad, first):
+    """Give the unlabelled extent pixels within ``rad[k]`` (+ 0.4 px) of seed ``k`` to it
+    (label ``first + k``; in place; a later seed takes pixels an earlier new seed took)."""
+    h, w = lab.shape
+    for k in range(xs.size):
+        r = rad[k] + 0.4
+        key = math.floor(r * r)
+        m = int(math.sqrt(key))
+        for y in range(max(ys[k] - m, 0), min(ys[k] + m + 1, h)):
+            dy = y - ys[k]
+            for x in range(max(xs[k] - m, 0), min(xs[k] + m + 1, w)):
+                dx = x - xs[k]
+                if dx * dx + dy * dy > key or not ext[y, x]:
+                    continue
+                if lab[y, x] == 0 or lab[y, x] >= first:
+                    lab[y, x] = first + k
+
+
+@numba.njit(**_JIT)
+def _nb_half_sums(lab, n, half_level, nl1):
+    """Per label: pixels at or above its half level, and their column and row sums; the
+    label image of those pixels (0 elsewhere)."""
+    h, w = lab.shape
+    area = np.zeros(nl1)
+    sx = np.zeros(nl1)
+    sy = np.zeros(nl1)
+    hl = np.zeros((h, w), np.int32)
+    for y in range(h):
+        for x in range(w):
+            lv = lab[y, x]
+            if lv == 0 or n[y, x] < half_level[lv]:
+                continue
+            hl[y, x] = lv
+            area[lv] += 1.0
+            sx[lv] += x
+            sy[lv] += y
+    return area, sx, sy, hl
+
+
+@numba.njit(**_JIT)
+def _nb_lut_mask(lab, lut):
+    """``lut[lab]`` for a boolean look-up table (a boolean image)."""
+    h, w = lab.shape
+    out = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = lut[lab[y, x]]
+    return out
+
+
+@numba.njit(**_JIT)
+def _nb_laplacian_max(g, scale, best, idx, s, first):
+    """The scale-normalised response ``scale * laplacian(g)`` (4-neighbour, reflected edges,
+    as ``cv2.Laplacian`` with ksize 1) folded into a running maximum ``best`` and the index
+    ``idx`` of the scale that gave it (the first scale wins ties); in place."""
+    h, w = g.shape
+    for y in range(h):
+        ya = y - 1 if y > 0 else min(1, h - 1)
+        yb = y + 1 if y < h - 1 else max(h - 2, 0)
+        for x in range(w):
+            xa = x - 1 if x > 0 else min(1, w - 1)
+            xb = x + 1 if x < w - 1 else max(w - 2, 0)
+            c = g[y, x]
+            r = (g[ya, x] + g[yb, x] + g[y, xa] + g[y, xb] - 4.0 * c) * scale
+            if first or r > best[y, x]:
+                best[y, x] = r
+                idx[y, x] = s
+
+
+@numba.njit(**_JIT)
+def _nb_region_peaks(best, region, y0, x0, thr, oy, ox):
+    """Raster-ordered (rows, cols) in ``best`` (a window at ``(y0, x0)`` of the frame) of
+    the pixels above ``thr`` in ``region`` (a frame-sized mask) that are at least every
+    neighbour at the offsets ``(oy, ox)`` inside the window."""
+    h, w = best.shape
+    rows = np.empty(1024, np.int64)
+    cols = np.empty(1024, np.int64)
+    k = 0
+    for y in range(h):
+        for x in range(w):
+            v = best[y, x]
+            if not v > thr or not region[y + y0, x + x0]:
+                continue
+            ok = True
+            for t in range(oy.size):
+                yy = y + oy[t]
+                xx = x + ox[t]
+                if 0 <= yy < h and 0 <= xx < w and best[yy, xx] > v:
+                    ok = False
+                    break
+            if ok:
+                if k == rows.size:
+                    rows = np.concatenate((rows, np.empty(k, np.int64)))
+                    cols = np.concatenate((cols, np.empty(k, np.int64)))
+                rows[k] = y
+                cols[k] = x
+                k += 1
+    return rows[:k], cols[:k]
+
+
 @dataclass
 class _Envelope:
     """The grains' plateau level above the floor (grey levels), kept at the reduced
@@ -278,57 +593,29 @@ def _otsu(values: np.ndarray) -> float:
 def _merge_peaks(
     pts: np.ndarray, vals: np.ndarray, dist: np.ndarray, r_max_px: float
 ) -> np.ndarray:
-    """Indices of peaks kept after merging peaks of one grain."""
+    """Indices of peaks kept after merging peaks of one grain.
+
+    Two distance peaks (``pts``: x, y pixels; ``vals``: their distance values, pixels) are
+    one grain when closer than 0.9 of the larger value, or when they are within the sum of
+    their values plus 2 px and the distance transform ``dist`` does not drop below 0.8 of
+    the smaller value along the segment between them (sampled at 7 points); the smaller
+    peak of such a pair is dropped (never transitively through a small peak: a noise peak at
+    a neck does not join the two grains it touches). Compiled: :func:`_nb_merged_children`.
+    """
     n = len(pts)
     if n < 2:
         return np.arange(n)
-    tree = cKDTree(pts)
     # (pairs farther apart than twice the largest value plus 2 px can neither be close nor
-    # candidates below)
+    # candidates)
     reach = min(2.2 * r_max_px, 2.0 * float(vals.max()) + 2.0)
-    pairs = tree.query_pairs(reach, output_type="ndarray")
-    if len(pairs) == 0:
-        return np.arange(n)
-    i, j = pairs[:, 0], pairs[:, 1]
-    xs, ys = pts[:, 0], pts[:, 1]
-    dx, dy = xs[i] - xs[j], ys[i] - ys[j]
-    sep = np.sqrt(dx * dx + dy * dy)
-    vi, vj = vals[i], vals[j]
-    dmax = np.maximum(vi, vj)
-    dmin = np.minimum(vi, vj)
-    close = sep < 0.9 * dmax
-    cand = ~close & (sep < vi + vj + 2.0)
-    merge = close.copy()
-    if np.any(cand):
-        ci, cj = i[cand], j[cand]
-        ts = np.linspace(0.0, 1.0, 9)[1:-1]
-        px = pts[ci, 0, None] + (pts[cj, 0] - pts[ci, 0])[:, None] * ts
-        py = pts[ci, 1, None] + (pts[cj, 1] - pts[ci, 1])[:, None] * ts
-        along = ndimage.map_coordinates(dist, [py.ravel(), px.ravel()], order=1)
-        saddle = along.reshape(px.shape).min(axis=1)
-        merge[np.flatnonzero(cand)] = saddle >= 0.8 * dmin[cand]
-    # each smaller peak joins its largest mergeable neighbour (never transitively through
-    # a small peak: a noise peak at a neck must not join the two grains it touches)
-    mi, mj = i[merge], j[merge]
-    small_first = (vals[mi] < vals[mj]) | ((vals[mi] == vals[mj]) & (mi > mj))
-    child = np.where(small_first, mi, mj)
-    par = np.where(small_first, mj, mi)
-    parent = np.arange(n)
-    if child.size:
-        # per child, the first of its largest parents (sorted by child, then value
-        # descending, stable: the order of the pairs breaks ties)
-        o = np.lexsort((-vals[par], child))
-        c_s = child[o]
-        first = np.ones(c_s.size, bool)
-        first[1:] = c_s[1:] != c_s[:-1]
-        parent[c_s[first]] = par[o][first]
-    roots = parent.copy()
-    for _ in range(64):
-        nxt = parent[roots]
-        if np.array_equal(nxt, roots):
-            break
-        roots = nxt
-    return np.flatnonzero(roots == np.arange(n))  # (the roots, sorted: each is its own)
+    child = _nb_merged_children(
+        np.ascontiguousarray(pts[:, 0], np.float64),
+        np.ascontiguousarray(pts[:, 1], np.float64),
+        np.ascontiguousarray(vals, np.float64),
+        dist,
+        float(reach),
+    )
+    return np.flatnonzero(~child)
 
 
 _METHODS = {"seeded", "watershed"}
@@ -393,40 +680,52 @@ def _suppress(px: np.ndarray, py: np.ndarray, rr: np.ndarray) -> np.ndarray:
     return keep
 
 
+@functools.lru_cache(maxsize=16)
+def _offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column offsets (int64) of the pixels of :func:`_ellipse`."""
+    oy, ox = np.nonzero(_ellipse(radius))
+    return (oy - radius).astype(np.int64), (ox - radius).astype(np.int64)
+
+
 def _log_blobs(
-    n: np.ndarray, region: np.ndarray, dist: np.ndarray, r_min_px: float, r_max_px: float
+    n: np.ndarray,
+    region: np.ndarray,
+    bbox: np.ndarray,
+    dist: np.ndarray,
+    r_min_px: float,
+    r_max_px: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Bright blobs in ``region`` (sorted flat pixel indices): maxima over space and scale
-    of the scale-normalised Laplacian of Gaussian (sigma = r / sqrt(2) for radii r from
-    ``r_min_px`` to ``r_max_px``). Returns x, y (pixels), a radius for the seeds and the
-    blob's scale radius (pixels) and its strength (the normalised LoG response)."""
+    """Bright blobs in ``region`` (uint8 mask, bounding box ``bbox`` = y0, y1, x0, x1): maxima
+    over space and scale of the scale-normalised Laplacian of Gaussian (sigma = r / sqrt(2)
+    for radii r from ``r_min_px`` to ``r_max_px``). Returns x, y (pixels), a radius for the
+    seeds and the blob's scale radius (pixels) and its strength (the normalised LoG
+    response)."""
     radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
     empty = (np.zeros(0),) * 5
-    if region.size == 0:
+    ya, yb, xa, xb = (int(v) for v in bbox)
+    if ya >= yb:
         return empty
     # only in the bounding box of the fused regions, with a margin of three sigmas; the
     # scales are blurred incrementally (each blur adds to the previous one: short kernels)
     h, w = n.shape
-    rows, cols = _rowcol(region, w)
     pad = int(math.ceil(3 * radii[-1] / math.sqrt(2.0)))
-    ya, yb = max(0, int(rows[0]) - pad), min(h, int(rows[-1]) + 1 + pad)
-    xa, xb = max(0, int(cols.min()) - pad), min(w, int(cols.max()) + 1 + pad)
+    ya, yb = max(0, ya - pad), min(h, yb + pad)
+    xa, xb = max(0, xa - pad), min(w, xb + pad)
     g = np.ascontiguousarray(n[ya:yb, xa:xb])
-    # the running maximum over scales with cv2.max (one pass per scale); the scale of each
-    # peak is looked up afterwards in the kept responses, at the peaks only
-    resps = []  # (response, half resolution?)
-    best = None
-    besth = None  # the running maximum of the half-resolution scales
-    sig_prev = 0.0
-    gh = None  # the half-resolution copy for the large scales
     ch, cw = g.shape
-    for r in radii:
+    # the running maximum over scales and the scale that gave it (one compiled pass per
+    # scale: Laplacian, maximum and arg-maximum), at full and at half resolution
+    best = np.empty((ch, cw), np.float32)
+    idx = np.zeros((ch, cw), np.uint8)
+    besth = idxh = gh = None
+    n_full = n_half = 0
+    sig_prev = 0.0
+    for s, r in enumerate(radii):
         sig = r / math.sqrt(2.0)
         if sig < _LOG_HALF_SIGMA:
             g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
-            resp = cv2.Laplacian(g, cv2.CV_32F, scale=-(sig**2))
-            resps.append((resp, False))
-            best = resp.copy() if best is None else cv2.max(best, resp, dst=best)
+            _nb_laplacian_max(g, np.float32(-(sig**2)), best, idx, s, n_full == 0)
+            n_full += 1
         else:
             # large scales at half resolution (the grain scale: a blob of sigma >= 3 px is
             # sampled well at half the pixels; pyrDown's own blur is sigma 1 px); their
@@ -434,32 +733,31 @@ def _log_blobs(
             if gh is None:
                 gh = cv2.pyrDown(g)
                 sig_prev = math.sqrt(sig_prev**2 + 1.0)
+                besth = np.empty(gh.shape, np.float32)
+                idxh = np.zeros(gh.shape, np.uint8)
             gh = cv2.GaussianBlur(gh, (0, 0), 0.5 * math.sqrt(max(sig**2 - sig_prev**2, 0.01)))
-            resp = cv2.Laplacian(gh, cv2.CV_32F, scale=-(sig**2) / 4.0)
-            resps.append((resp, True))
-            besth = resp.copy() if besth is None else cv2.max(besth, resp, dst=besth)
+            _nb_laplacian_max(gh, np.float32(-(sig**2) / 4.0), besth, idxh, s, n_half == 0)
+            n_half += 1
         sig_prev = sig
-    if besth is not None:
+    if n_half:
         up = np.ascontiguousarray(cv2.pyrUp(besth)[:ch, :cw])
-        best = up if best is None else cv2.max(best, up, dst=best)
-    peak = (best >= cv2.dilate(best, _ellipse(2))) & (best > 0.15)
-    pf = np.flatnonzero(peak)
-    py, px = _rowcol(pf, cw)
-    # (only the peaks in the region: looked up in its sorted pixel indices)
-    full = (py + ya) * w + (px + xa)
-    pos = np.minimum(np.searchsorted(region, full), region.size - 1)
-    inreg = region[pos] == full
-    py, px, pf = py[inreg], px[inreg], pf[inreg]
-    if len(pf) == 0:
+        comb = cv2.max(best, up) if n_full else up
+    else:
+        comb = best
+    oy, ox = _offsets(2)
+    py, px = _nb_region_peaks(comb, region, ya, xa, 0.15, oy, ox)
+    if len(py) == 0:
         return empty
-    hy = hx = None
-    if gh is not None:
+    # each peak's scale: of the larger of the full- and half-resolution maxima at it (the
+    # full-resolution scales, the smaller ones, win ties)
+    si = idx[py, px]
+    if n_half:
         hy = np.minimum((py + 1) // 2, gh.shape[0] - 1)
         hx = np.minimum((px + 1) // 2, gh.shape[1] - 1)
-    at = np.stack([rp[hy, hx] if half else rp[py, px] for rp, half in resps])
-    # (the first scale wins ties, as with a running maximum updated on strictly better)
-    rr = radii[at.argmax(axis=0)].astype(np.float32).astype(float)
-    strength = best[py, px].astype(float)
+        sh = idxh[hy, hx]
+        si = np.where(best[py, px] >= besth[hy, hx], si, sh) if n_full else sh
+    rr = radii[si].astype(np.float32).astype(float)
+    strength = comb[py, px].astype(float)
     py, px = py + ya, px + xa
     order = np.argsort(-strength)
     px, py, rr, strength = px[order], py[order], rr[order], strength[order]
@@ -490,145 +788,69 @@ def _box_means(
     return [(img[yy, xx].astype(np.float32) * use).sum(axis=1) / cnt for img in imgs]
 
 
-def _seed_gap(ids: np.ndarray) -> np.ndarray:
-    """Pixels of ``ids`` (seed labels, 0 none) next to a pixel of another seed (the later
-    one of each touching pair in raster order, 8-connected)."""
-    shape = ids.shape
-    gap = np.zeros(shape, bool)
-    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = ids[: shape[0] - dy, max(0, -dx) : shape[1] - max(0, dx)]
-        b = ids[dy:, max(0, dx) : shape[1] - max(0, -dx) or None]
-        touch = (a != b) & (a != 0) & (b != 0)
-        gap[dy:, max(0, dx) : shape[1] - max(0, -dx) or None] |= touch
-    return gap
+#: Seeds are the grains' inscribed discs shrunk by this many pixels.
+_SEED_OFFSET = 2.5
 
 
-def _draw_discs(
-    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, rad: np.ndarray
-) -> np.ndarray:
-    """Label image (int32, 0 background) with disc ``k + 1`` of radius ``rad[k]`` (pixels) at
-    pixel ``(x[k], y[k])`` (rounded): the pixels within ``rad + 0.4`` of the centre (about as
-    ``cv2.circle`` fills them). Where discs overlap, one of them wins. Vectorised over the
-    discs whose radii cover the same pixel offsets (no Python loop over grains)."""
-    h, w = shape
-    if len(x) == 0:
-        return np.zeros(shape, np.int32)
-    xi = np.clip(np.rint(x).astype(np.intp), 0, w - 1)
-    yi = np.clip(np.rint(y).astype(np.intp), 0, h - 1)
-    # the offsets (dy, dx) of a disc are those with dy**2 + dx**2 <= (rad + 0.4)**2: discs
-    # with the same floor of that bound share them
-    key = np.floor((np.asarray(rad, float) + 0.4) ** 2).astype(np.intp)
-    m = int(math.isqrt(int(key.max())))
-    wp = w + 2 * m
-    ids = np.zeros((h + 2 * m, wp), np.int32)  # padded: discs need no clipping
-    flat_ids = ids.ravel()
-    base = (yi + m) * wp + (xi + m)
-    oy, ox = np.mgrid[-m : m + 1, -m : m + 1]
-    d2 = (oy**2 + ox**2).ravel()
-    off = (oy * wp + ox).ravel()
-    for k in np.unique(key).tolist():
-        sel = np.flatnonzero(key == k)
-        o = off[d2 <= k]
-        flat_ids[base[sel, None] + o[None, :]] = (sel + 1).astype(np.int32)[:, None]
-    return ids[m : m + h, m : m + w]
+def _seed_labels(ext: np.ndarray, x: np.ndarray, y: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Divide the extent mask (uint8) among grains by the nearest seed disc; returns the label
+    image (int32, grain ``k`` is ``k + 1``, 0 none).
 
-
-def _disc_pixels(
-    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, rad: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Flat indices of the pixels of discs (as :func:`_draw_discs` fills them, clipped to
-    the frame) and the index of the disc each belongs to."""
-    h, w = shape
-    if len(x) == 0:
-        return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    xi = np.clip(np.rint(x).astype(np.intp), 0, w - 1)
-    yi = np.clip(np.rint(y).astype(np.intp), 0, h - 1)
-    key = np.floor((np.asarray(rad, float) + 0.4) ** 2).astype(np.intp)
-    m = int(math.isqrt(int(key.max())))
-    oy, ox = np.mgrid[-m : m + 1, -m : m + 1]
-    oy, ox = oy.ravel(), ox.ravel()
-    d2 = oy**2 + ox**2
-    flats, owners = [], []
-    for k in np.unique(key).tolist():
-        sel = np.flatnonzero(key == k)
-        use = d2 <= k
-        yy = yi[sel, None] + oy[None, use]
-        xx = xi[sel, None] + ox[None, use]
-        ok = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
-        flats.append((yy * w + xx)[ok])
-        owners.append(np.broadcast_to(sel[:, None], yy.shape)[ok])
-    return np.concatenate(flats), np.concatenate(owners)
-
-
-def _apollonius_labels(
-    shape: tuple[int, int], x: np.ndarray, y: np.ndarray, d: np.ndarray, where: np.ndarray
-) -> np.ndarray:
-    """Divide the extent mask (flat indices ``where``) among grains by the nearest seed disc
-    (OpenCV, one pass); returns the label of each pixel in ``where`` (0: none).
-
-    Each grain's seed is a disc at its marker, of its inscribed radius less a constant; a
+    Each grain's seed is a disc at its marker, of its inscribed radius ``d`` less a constant
+    (and 0.4 px, so that the disc is the pixels a drawn disc of that radius would cover); a
     pixel goes to the seed whose edge is nearest. With a constant offset the boundary
     between two touching discs of any sizes passes through their contact point (an
     additively weighted Voronoi diagram), so polydisperse neighbours are split where they
-    touch, not half way between their centres. Pixels farther than the offset plus a few
-    pixels from every seed stay unassigned.
+    touch, not half way between their centres. Pixels farther than the offset plus
+    ``3 + d / 4`` pixels from every seed's edge stay unassigned. Exact distances in one
+    compiled pass over each seed's window (:func:`_nb_seed_labels`).
     """
-    offset = 2.5
-    rad = np.maximum(np.asarray(d, float) - offset, 0.0)
-    ids = _draw_discs(shape, np.asarray(x), np.asarray(y), rad)
-    ri = np.rint(rad * 16).astype(int)
-    # a one-pixel gap wherever two seeds touch, so each seed is its own component; seeds
-    # can touch only where two seed discs come within two pixels of each other, so the gap
-    # is computed in the windows round those pairs only
-    seeds = (ids == 0).view(np.uint8)  # 0 on the seeds
-    if len(x) > 1:
-        cx = np.asarray(x, float)
-        cy = np.asarray(y, float)
-        rs = np.asarray(ri, float) / 16.0
-        tree = cKDTree(np.column_stack([cx, cy]))
-        pairs = tree.query_pairs(2.0 * float(rs.max()) + 3.0, output_type="ndarray")
-        if len(pairs):
-            pi, pj = pairs[:, 0], pairs[:, 1]
-            near = np.hypot(cx[pi] - cx[pj], cy[pi] - cy[pj]) <= rs[pi] + rs[pj] + 3.0
-            for a_, b_ in pairs[near]:
-                ext = max(rs[a_], rs[b_]) + 3.0
-                y0 = max(0, int(math.floor(min(cy[a_], cy[b_]) - ext)))
-                y1 = min(shape[0], int(math.ceil(max(cy[a_], cy[b_]) + ext)) + 1)
-                x0 = max(0, int(math.floor(min(cx[a_], cx[b_]) - ext)))
-                x1 = min(shape[1], int(math.ceil(max(cx[a_], cx[b_]) + ext)) + 1)
-                seeds[y0:y1, x0:x1] |= _seed_gap(ids[y0:y1, x0:x1]).view(np.uint8)
+    h, w = ext.shape
     if len(x) == 0:
-        return np.zeros(where.size, np.int32)
-    # seeds are disjoint discs (shrunk by the offset): one connected component each, found
-    # through its marker's pixel; seeds that touch (flattened soft grains) need the slower
-    # per-pixel labelling
-    xi0 = np.clip(np.rint(np.asarray(x)).astype(np.intp), 0, shape[1] - 1)
-    yi0 = np.clip(np.rint(np.asarray(y)).astype(np.intp), 0, shape[0] - 1)
-    dist, lab = cv2.distanceTransformWithLabels(
-        seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP
+        return np.zeros((h, w), np.int32)
+    d = np.asarray(d, np.float64)
+    xi = np.clip(np.rint(np.asarray(x)), 0, w - 1).astype(np.int64)
+    yi = np.clip(np.rint(np.asarray(y)), 0, h - 1).astype(np.int64)
+    rad = np.maximum(d - _SEED_OFFSET, 0.0) + 0.4
+    reach = _SEED_OFFSET + 3.0 + 0.25 * d
+    return _nb_seed_labels(ext, xi, yi, rad, reach)
+
+
+def _relabel_split(
+    lab: np.ndarray,
+    split: np.ndarray,
+    keep_old: np.ndarray,
+    bx: np.ndarray,
+    by: np.ndarray,
+    bd: np.ndarray,
+    bown: np.ndarray,
+) -> np.ndarray:
+    """Labels after replacing the markers of the ``split`` regions by their blobs.
+
+    Regions not split keep their pixels (renumbered in order); the pixels of a split region
+    are divided among that region's own blobs (``bown``: the region of each blob) by the
+    nearest seed disc, as in :func:`_seed_labels` but among the region's few blobs only.
+    Blob ``j`` gets label ``n_keep + 1 + j``.
+    """
+    n_keep = int(keep_old.sum())
+    newid = np.zeros(split.size, np.int32)
+    newid[1:][keep_old] = np.arange(1, n_keep + 1, dtype=np.int32)
+    bown = np.asarray(bown, np.int64)
+    order = np.argsort(bown, kind="stable")
+    start = np.searchsorted(bown[order], np.arange(split.size + 1)).astype(np.int64)
+    bd = np.asarray(bd, np.float64)
+    return _nb_relabel_split(
+        lab,
+        np.ascontiguousarray(split, np.bool_),
+        newid,
+        start,
+        order.astype(np.int64),
+        np.asarray(bx, np.float64),
+        np.asarray(by, np.float64),
+        np.maximum(bd - _SEED_OFFSET, 0.0),
+        _SEED_OFFSET + 3.0 + 0.25 * bd,
+        n_keep,
     )
-    comp = lab[yi0, xi0]
-    ok_seed = (ids[yi0, xi0] == np.arange(1, len(x) + 1)) & (seeds[yi0, xi0] == 0)
-    if ok_seed.all() and np.unique(comp).size == comp.size:
-        lut = np.zeros(int(lab.max()) + 1, np.int32)
-        lut[comp] = np.arange(1, len(x) + 1, dtype=np.int32)
-    else:
-        zero = np.flatnonzero(ids)  # the seeds' pixels in raster order: the label numbers
-        dist, lab = cv2.distanceTransformWithLabels(
-            seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
-        )
-        lut = np.empty(zero.size + 1, np.int32)
-        lut[0] = 0
-        lut[1:] = ids.ravel()[zero]
-    reach = np.concatenate([[0.0], offset + 3.0 + 0.25 * np.asarray(d)]).astype(np.float32)
-    lw = lut[lab.ravel()[where]]
-    # (every reach is at least offset + 3: only the pixels farther than that are tested)
-    far = (dist > np.float32(offset + 3.0)).ravel()[where]
-    fi = np.flatnonzero(far)
-    if fi.size:
-        fl = lw[fi]
-        lw[fi[dist.ravel()[where[fi]] > reach[fl]]] = 0
-    return lw
 
 
 def _dilate_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, radius: int) -> np.ndarray:
@@ -703,60 +925,6 @@ def _fill_texture_holes(core: np.ndarray, n: np.ndarray, thr: float) -> np.ndarr
     return out
 
 
-def _relabel_split(
-    lw: np.ndarray,
-    where: np.ndarray,
-    width: int,
-    split: np.ndarray,
-    keep_old: np.ndarray,
-    bx: np.ndarray,
-    by: np.ndarray,
-    bd: np.ndarray,
-    bown: np.ndarray,
-) -> np.ndarray:
-    """Labels after replacing the markers of the ``split`` regions by their blobs.
-
-    Regions not split keep their pixels (renumbered in order); the pixels of a split region
-    are divided among that region's own blobs by the nearest seed disc, as in
-    :func:`_apollonius_labels` but vectorised over the region's few blobs instead of a
-    second pass over the frame. Blob ``j`` gets label ``n_keep + 1 + j``.
-    """
-    offset = 2.5
-    newid = np.zeros(split.size, np.int32)
-    newid[1:][keep_old] = np.arange(1, int(keep_old.sum()) + 1, dtype=np.int32)
-    out = newid[lw]
-    sp = np.flatnonzero(split[lw])
-    if sp.size == 0 or bx.size == 0:
-        return out
-    order = np.argsort(bown, kind="stable")
-    own_s = bown[order]
-    regs, first, inv = np.unique(own_s, return_index=True, return_inverse=True)
-    slot = np.arange(own_s.size) - first[inv]
-    table = np.full((regs.size, int(slot.max()) + 1), -1, np.intp)
-    table[inv, slot] = order
-    row = np.searchsorted(regs, lw[sp])
-    row = np.minimum(row, regs.size - 1)
-    cand = table[row]
-    cand[regs[row] != lw[sp]] = -1
-    valid = cand >= 0
-    ci = np.where(valid, cand, 0)
-    py, px = _rowcol(where[sp], width)
-    # (float32: the pixels times the region's blobs make the largest arrays of the frame)
-    dx = px.astype(np.float32)[:, None] - bx.astype(np.float32)[ci]
-    dy = py.astype(np.float32)[:, None] - by.astype(np.float32)[ci]
-    dd = np.sqrt(dx * dx + dy * dy) - np.maximum(bd.astype(np.float32)[ci] - offset, 0)
-    dd = np.maximum(dd, 0.0)
-    dd[~valid] = np.inf
-    j = dd.argmin(axis=1)
-    rows = np.arange(sp.size)
-    best = cand[rows, j]
-    dbest = dd[rows, j]
-    reach = offset + 3.0 + 0.25 * bd[np.maximum(best, 0)]
-    n_keep = int(keep_old.sum())
-    out[sp] = np.where((best >= 0) & (dbest <= reach), n_keep + 1 + best, 0)
-    return out
-
-
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -809,11 +977,10 @@ def segment_grains(
     core = _fill_texture_holes(core, n, thr)
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
     m = max(2, round(0.5 * r_min_px))
-    dil = cv2.dilate(dist, _ellipse(m))
-    peaks = (dist >= dil) & (dist >= max(1.0, 0.6 * r_min_px))
     # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
     # merged below, never joined by connectivity, which can chain a neck to a grain)
-    py_, px_ = _rowcol(np.flatnonzero(peaks), n.shape[1])
+    oy, ox = _offsets(m)
+    py_, px_ = _nb_local_maxima(dist, np.float32(max(1.0, 0.6 * r_min_px)), oy, ox)
     npk = len(px_) + 1
     if npk <= 1:
         return Segmentation(
@@ -827,8 +994,7 @@ def segment_grains(
     vals = dist[py_, px_].astype(float)
     keep = _merge_peaks(cents, vals, dist, r_max_px)
     kx, ky, kd = cents[keep, 0], cents[keep, 1], vals[keep]
-    where = np.flatnonzero(extent.ravel())
-    core_w = core.ravel()[where].view(bool)
+    ext8 = extent.view(np.uint8)
 
     def label(kx, ky, kd):
         if method == "watershed":
@@ -839,14 +1005,14 @@ def segment_grains(
             my = np.clip(np.rint(ky).astype(np.intp), 0, n.shape[0] - 1)
             markers[my, mx] = np.arange(1, len(kx) + 1)
             markers[~extent] = 0  # markers must lie in the extent mask
-            dist_ext = cv2.distanceTransform(extent.view(np.uint8), cv2.DIST_L2, 5)
-            return watershed(-dist_ext, markers, mask=extent).ravel()[where]
-        return _apollonius_labels(n.shape, kx, ky, kd, where)
+            dist_ext = cv2.distanceTransform(ext8, cv2.DIST_L2, 5)
+            return watershed(-dist_ext, markers, mask=extent).astype(np.int32)
+        return _seed_labels(ext8, kx, ky, kd)
 
-    lw = label(kx, ky, kd)
+    lab = label(kx, ky, kd)
     # regions far larger than their inscribed disc are touching grains fused by the blur
     # (small grains in a dense bed): find their grains as scale-space (LoG) blobs instead
-    core_area = np.bincount(lw[core_w], minlength=len(kx) + 1)[1:]
+    core_area = _nb_label_counts(lab, core, len(kx) + 1)[1:]
     # (the inscribed radius here is that of the core with thin dark streaks closed, so
     # that striations across a grain do not make it look fused)
     closed = cv2.morphologyEx(core, cv2.MORPH_CLOSE, _ellipse(1))
@@ -862,21 +1028,18 @@ def segment_grains(
     # core pixels that no marker reaches: a grain whose distance peak was merged into a
     # neighbour's (small touching grains, fused by the blur into one thick core) lies there;
     # it is found as a blob too
-    free_w = core_w & (lw == 0)
-    if np.any(bumpy) or free_w.any():
-        fused_ids = np.concatenate([[False], bumpy])
-        fused_flat = where[fused_ids[lw] | free_w]  # (sorted, as ``where``)
-        bx, by, bd, br_, _strength = _log_blobs(n, fused_flat, dist, r_min_px, float(kd.max()))
+    region, bbox = _nb_fused_region(lab, core, np.concatenate([[False], bumpy]))
+    if bbox[0] < bbox[1]:
+        bx, by, bd, br_, _strength = _log_blobs(n, region, bbox, dist, r_min_px, float(kd.max()))
         # blur fuses touching grains only when they are a few pixels across; larger blobs
         # inside a region are its texture or striations, not grains. A blob is a grain when
         # it is about as large as the region's inscribed disc (fused grains of one size),
         # or when it is too small to be texture (under _TEXTURE_MIN_PX: the blur smooths
         # texture that fine away) and lies outside that disc (a small grain fused to a
         # larger one's side); a small blob inside a larger grain's disc is its texture.
-        # the region under each blob (0: none), looked up in the compressed labels
-        bflat = by.astype(np.intp) * n.shape[1] + bx.astype(np.intp)
-        pos = np.minimum(np.searchsorted(where, bflat), max(where.size - 1, 0))
-        owner = np.where(where[pos] == bflat, lw[pos], 0) if where.size else bflat * 0
+        # the region under each blob (0: none)
+        bxi, byi = bx.astype(np.intp), by.astype(np.intp)
+        owner = lab[byi, bxi].astype(np.intp)
         dk0 = np.concatenate([[0.0], dk])
         sep = np.hypot(
             bx - np.concatenate([[0.0], kx])[owner], by - np.concatenate([[0.0], ky])[owner]
@@ -905,15 +1068,14 @@ def segment_grains(
             bown = np.concatenate([owner[use], aid + 1])
             keep_old = ~split[1:]
             if method == "seeded":
-                lw = _relabel_split(lw, where, n.shape[1], split, keep_old, bxs, bys, bds, bown)
+                lab = _relabel_split(lab, split, keep_old, bxs, bys, bds, bown)
             kx = np.concatenate([kx[keep_old], bxs])
             ky = np.concatenate([ky[keep_old], bys])
             kd = np.concatenate([kd[keep_old], bds])
             if method != "seeded":
-                lw = label(kx, ky, kd)
+                lab = label(kx, ky, kd)
         # a blob in the unreached core, as thick as its scale (not a thin tail of a grain
         # beyond its marker's reach), small enough to have been fused by the blur, is a grain
-        bxi, byi = bx.astype(np.intp), by.astype(np.intp)
         # (and whole in the frame: the response of a disc cut by the frame's edge is not a
         # disc's)
         hh, ww = n.shape
@@ -922,17 +1084,20 @@ def segment_grains(
         if new.any():
             nx, ny, nd = bx[new], by[new], bd[new]
             if method == "seeded":
-                # the unlabelled extent pixels within each new seed's reach (its disc's
-                # pixels looked up in the sorted extent indices: no pass over the frame)
-                fl, who = _disc_pixels(n.shape, nx, ny, np.maximum(nd - 2.5, 0.0) + 5.5 + 0.25 * nd)
-                pos = np.minimum(np.searchsorted(where, fl), max(where.size - 1, 0))
-                hit = (where[pos] == fl) & (lw[pos] == 0)
-                lw[pos[hit]] = len(kx) + 1 + who[hit]
+                # the unlabelled extent pixels within each new seed's reach
+                _nb_assign_free(
+                    lab,
+                    ext8,
+                    bxi[new].astype(np.int64),
+                    byi[new].astype(np.int64),
+                    np.maximum(nd - _SEED_OFFSET, 0.0) + _SEED_OFFSET + 3.0 + 0.25 * nd,
+                    len(kx) + 1,
+                )
             kx = np.concatenate([kx, nx])
             ky = np.concatenate([ky, ny])
             kd = np.concatenate([kd, nd])
             if method != "seeded":
-                lw = label(kx, ky, kd)
+                lab = label(kx, ky, kd)
     nl = len(kx)
     dmax_l = np.zeros(nl + 1)
     dmax_l[1:] = kd
@@ -948,17 +1113,10 @@ def segment_grains(
         br = np.float32(raw_max) - br
     level = np.concatenate([[0.0], lv]).astype(np.float32)
     bright = np.concatenate([[0.0], br])
-    # per-grain sums over the pixels of the extent at or above half their grain's level
-    # (compressed arrays; unlabelled pixels compare against an infinite level)
+    # per-grain sums over the pixels of each region at or above half its grain's level
     half_level = 0.5 * level
     half_level[0] = np.inf
-    half = n.ravel()[where] >= half_level[lw]
-    lh = lw[half].astype(np.intp)  # (bincount wants intp: converted once)
-    fh = where[half]
-    area = np.bincount(lh, minlength=nl + 1).astype(float)
-    rows, cols = _rowcol(fh, n.shape[1])
-    sx = np.bincount(lh, weights=cols, minlength=nl + 1)
-    sy = np.bincount(lh, weights=rows, minlength=nl + 1)
+    area, sx, sy, hl = _nb_half_sums(lab, n, half_level, nl + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         x = sx / area
         y = sy / area
@@ -972,11 +1130,7 @@ def segment_grains(
     ok = (area > 0) & (r >= r_min_px) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
     ok[0] = False
     good_ids = np.flatnonzero(ok)
-    accepted = np.zeros(nl + 1, bool)
-    accepted[good_ids] = True
-    grain_mask = np.zeros(n.size, bool)
-    grain_mask[fh[accepted[lh]]] = True
-    grain_mask = grain_mask.reshape(n.shape)
+    grain_mask = _nb_lut_mask(hl, ok)
     grains = pd.DataFrame(
         {
             "x_px": x[good_ids],
@@ -993,7 +1147,7 @@ def segment_grains(
         dark_mask=~extent,
         normalised=n,
         threshold=thr,
-        extra={"half_pixels": fh, "half_labels": lh, "dmax": dmax_l, "accepted": accepted},
+        extra={"half_labels": hl, "dmax": dmax_l, "accepted": ok},
     )
 
 
@@ -1014,20 +1168,17 @@ def polarity_score(seg: Segmentation) -> float:
     if len(seg.grains) == 0:
         return 0.0
     accepted = seg.extra["accepted"]
-    fh, lh = seg.extra["half_pixels"], seg.extra["half_labels"]
+    hl = seg.extra["half_labels"]
     # a median needs no more than a few hundred grains: every k-th grain of at least 12
     # pixels, spread over the frame (the convex hulls are the slow part)
-    area = np.bincount(lh, minlength=accepted.size)
+    area = np.bincount(hl.ravel(), minlength=accepted.size)
     ids = np.flatnonzero(accepted & (area >= 12))
     if ids.size > _POLARITY_SAMPLE:
         ids = ids[:: int(math.ceil(ids.size / _POLARITY_SAMPLE))]
-    accepted = np.zeros_like(accepted)
-    accepted[ids] = True
-    keep = accepted[lh]
-    lab = np.zeros(seg.grain_mask.size, np.int32)
-    lab[fh[keep]] = lh[keep]
-    lab = lab.reshape(seg.grain_mask.shape)
-    sol = [p.solidity for p in regionprops(lab) if accepted[p.label] and p.area >= 12]
+    sel = np.zeros(accepted.size, bool)
+    sel[ids] = True
+    lab = np.where(sel[hl], hl, 0)
+    sol = [p.solidity for p in regionprops(lab) if p.area >= 12]
     return float(np.median(sol)) if sol else 0.0
 
 
