@@ -5,9 +5,9 @@ tight box) and the darkness image around it and returns an ordered curve of ``n_
 points equidistant in arc length:
 
 1. ``skimage.morphology.skeletonize`` thins the silhouette (on the tight box only);
-2. the skeleton pixels become a graph (8-neighbours, weights 1 and sqrt 2) and the longest
-   geodesic path is found with two Dijkstra sweeps (``scipy.sparse.csgraph``) - spurs and
-   side branches are dropped by construction;
+2. the longest geodesic path through the skeleton pixels (8-neighbours, steps 1 and
+   sqrt 2) is found with two Dijkstra sweeps - spurs and side branches are dropped by
+   construction;
 3. about one body radius is trimmed at each end (thinning forks and bends there) and each
    end is continued to the silhouette's boundary: the mid-line of the silhouette is
    followed in half-radius steps (chord centres), then a straight line along the local
@@ -19,18 +19,20 @@ points equidistant in arc length:
 5. for ordering, each end gets a score: mean half-width times mean darkness over the last
    ``end_fraction`` of the length. The robot's head (magnet and thickened neck) is the
    wider, darker end.
+
+Steps 2-5 are compiled with numba (``_*_nb`` kernels below): as numpy calls, their few
+hundred small operations a frame cost ~1.4 ms in call overhead alone.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 
 import cv2
 import numba
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 from skimage.morphology import skeletonize
 
 __all__ = [
@@ -109,11 +111,9 @@ def tls_rms(points: np.ndarray) -> float:
     return float(np.sqrt(max(np.linalg.eigvalsh(cov)[0], 0.0)))
 
 
-_OFFSETS = ((0, 1, 1.0), (1, -1, np.sqrt(2)), (1, 0, 1.0), (1, 1, np.sqrt(2)))
-
-
 def longest_path(skel: np.ndarray) -> np.ndarray:
-    """Longest geodesic path through a skeleton (two Dijkstra sweeps).
+    """Longest geodesic path through a skeleton (two Dijkstra sweeps, 8-neighbour steps of
+    1 and sqrt 2 pixels): spurs and side branches are dropped by construction.
 
     Parameters
     ----------
@@ -125,82 +125,7 @@ def longest_path(skel: np.ndarray) -> np.ndarray:
     ndarray (m, 2) of int
         ``(row, col)`` of the path's pixels in order; empty when the skeleton is empty.
     """
-    rr, cc = np.nonzero(skel)
-    n = rr.size
-    if n == 0:
-        return np.zeros((0, 2), int)
-    if n == 1:
-        return np.array([[rr[0], cc[0]]])
-    h, w = skel.shape
-    index = np.full((h + 2, w + 2), -1, np.int64)
-    index[rr + 1, cc + 1] = np.arange(n)
-    src, dst, wts = [], [], []
-    for dr, dc, wt in _OFFSETS:
-        nb = index[rr + 1 + dr, cc + 1 + dc]
-        ok = nb >= 0
-        src.append(np.flatnonzero(ok))
-        dst.append(nb[ok])
-        wts.append(np.full(int(ok.sum()), wt))
-    src, dst, wts = np.concatenate(src), np.concatenate(dst), np.concatenate(wts)
-    graph = csr_matrix((wts, (src, dst)), shape=(n, n))
-    d0 = dijkstra(graph, directed=False, indices=0)
-    d0[~np.isfinite(d0)] = -1
-    a = int(np.argmax(d0))
-    da, pred = dijkstra(graph, directed=False, indices=a, return_predecessors=True)
-    da[~np.isfinite(da)] = -1
-    b = int(np.argmax(da))
-    path = [b]
-    while path[-1] != a:
-        p = pred[path[-1]]
-        if p < 0:
-            break
-        path.append(int(p))
-    path = np.asarray(path[::-1])
-    return np.column_stack([rr[path], cc[path]])
-
-
-def _simple_path(skel: np.ndarray, nb: np.ndarray) -> np.ndarray | None:
-    """Ordered pixels of a skeleton that is a single open curve (no junction), by tracing
-    its contour (OpenCV) from one end to the other; ``None`` for any other skeleton."""
-    on = skel.view(np.uint8) > 0
-    deg = nb[on]
-    if deg.size < 3 or np.any(deg >= 4) or np.count_nonzero(deg == 2) != 2:
-        return None
-    contours, _ = cv2.findContours(skel.view(np.uint8).copy(), cv2.RETR_EXTERNAL,
-                                   cv2.CHAIN_APPROX_NONE)  # fmt: skip
-    if len(contours) != 1:
-        return None
-    c = contours[0][:, 0, :]  # (x, y)
-    ends = np.flatnonzero(nb[c[:, 1], c[:, 0]] == 2)
-    if ends.size < 2:
-        return None
-    a, b = int(ends[0]), int(ends[1])
-    seg = c[a : b + 1]
-    if len(seg) != deg.size:
-        return None
-    return np.column_stack([seg[:, 1], seg[:, 0]])
-
-
-def _simple_path(skel: np.ndarray, nb: np.ndarray) -> np.ndarray | None:
-    """Ordered pixels of a skeleton that is a single open curve (no junction), by tracing
-    its contour (OpenCV) from one end to the other; ``None`` for any other skeleton."""
-    on = skel.view(np.uint8) > 0
-    deg = nb[on]
-    if deg.size < 3 or np.any(deg >= 4) or np.count_nonzero(deg == 2) != 2:
-        return None
-    contours, _ = cv2.findContours(skel.view(np.uint8).copy(), cv2.RETR_EXTERNAL,
-                                   cv2.CHAIN_APPROX_NONE)  # fmt: skip
-    if len(contours) != 1:
-        return None
-    c = contours[0][:, 0, :]  # (x, y)
-    ends = np.flatnonzero(nb[c[:, 1], c[:, 0]] == 2)
-    if ends.size < 2:
-        return None
-    a, b = int(ends[0]), int(ends[1])
-    seg = c[a : b + 1]
-    if len(seg) != deg.size:
-        return None
-    return np.column_stack([seg[:, 1], seg[:, 0]])
+    return _longest_path_nb(np.ascontiguousarray(skel, dtype=bool))
 
 
 # ---------------------------------------------------------------------------------------
@@ -375,22 +300,21 @@ def _refine_nb(dark, pts, radius, contrast, n_iter):
     """Move points along their normals to the middle of the soft silhouette's chord."""
     n = pts.shape[0]
     halfw = np.empty(n)
-    hmax = 0.0
+    n_off = np.empty(n, np.int64)
     for i in range(n):  # maximum filter over 11 points ("nearest" edges), 1.3 r + 2
         r = radius[i]
         for j in range(max(i - 5, 0), min(i + 6, n)):
             r = max(r, radius[j])
         halfw[i] = 1.3 * r + 2.0
-        hmax = max(hmax, halfw[i])
-    n_off = int(math.ceil(2.0 * hmax / 0.5)) | 1
+        n_off[i] = int(math.ceil(2.0 * halfw[i] / 0.5)) | 1  # samples at most 0.5 px apart
     win = max(5, (n // 10) | 1)
     for _ in range(n_iter):
         tan = _tangents_nb(_smooth_nb(pts, win) if n >= 9 else pts)
         new = np.empty_like(pts)
         for i in range(n):
             nx, ny = -tan[i, 1], tan[i, 0]
-            shift, _w, _p = _chord_shift(dark, pts[i, 0], pts[i, 1], nx, ny, halfw[i], n_off,
-                                         contrast)  # fmt: skip
+            shift, _w, _p = _chord_shift(dark, pts[i, 0], pts[i, 1], nx, ny, halfw[i],
+                                         n_off[i], contrast)  # fmt: skip
             lim = 0.6 * halfw[i]
             shift = min(max(shift, -lim), lim)
             new[i, 0] = pts[i, 0] + nx * shift
@@ -544,6 +468,87 @@ def _refine_ends_nb(dark, pts, r_first, r_last, contrast):
 
 
 @numba.njit(**_JIT)
+def _dijkstra_nb(index, rr, cc, src):
+    """Geodesic distances (8-neighbours, steps 1 and sqrt 2) from node ``src`` over the
+    skeleton pixels (rr, cc), ``index`` the padded map pixel -> node (-1: none); and each
+    node's predecessor on its shortest path."""
+    n = rr.shape[0]
+    dist = np.full(n, np.inf)
+    pred = np.full(n, -1, np.int64)
+    dist[src] = 0.0
+    heap = [(0.0, src)]
+    sq2 = math.sqrt(2.0)
+    while len(heap) > 0:
+        d, u = heapq.heappop(heap)
+        if d > dist[u]:
+            continue
+        r, c = rr[u] + 1, cc[u] + 1
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                if dr == 0 and dc == 0:
+                    continue
+                v = index[r + dr, c + dc]
+                if v < 0:
+                    continue
+                nd = d + (sq2 if dr != 0 and dc != 0 else 1.0)
+                if nd < dist[v]:
+                    dist[v] = nd
+                    pred[v] = u
+                    heapq.heappush(heap, (nd, v))
+    return dist, pred
+
+
+@numba.njit(**_JIT)
+def _longest_path_nb(skel):
+    """(row, col) of the longest geodesic path through a skeleton: the farthest pixel from
+    the first one, then the farthest from that, the path between the two."""
+    h, w = skel.shape
+    index = np.full((h + 2, w + 2), -1, np.int64)
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            if skel[r, c]:
+                n += 1
+    rr = np.empty(n, np.int64)
+    cc = np.empty(n, np.int64)
+    k = 0
+    for r in range(h):
+        for c in range(w):
+            if skel[r, c]:
+                rr[k] = r
+                cc[k] = c
+                index[r + 1, c + 1] = k
+                k += 1
+    if n == 0:
+        return np.zeros((0, 2), np.int64)
+    d0, _ = _dijkstra_nb(index, rr, cc, 0)
+    a = _argmax_finite(d0)
+    da, pred = _dijkstra_nb(index, rr, cc, a)
+    b = _argmax_finite(da)
+    m = 1
+    v = b
+    while v != a and pred[v] >= 0:
+        v = pred[v]
+        m += 1
+    out = np.empty((m, 2), np.int64)
+    v = b
+    for i in range(m - 1, -1, -1):  # a ... b
+        out[i, 0] = rr[v]
+        out[i, 1] = cc[v]
+        v = pred[v]
+    return out
+
+
+@numba.njit(**_JIT)
+def _argmax_finite(d):
+    best = 0
+    for i in range(d.shape[0]):
+        if np.isfinite(d[i]) and d[i] > d[best]:
+            best = i
+    return best
+
+
+@numba.njit(**_JIT)
 def _centerline_nb(path_rc, junction, dt, dark, r0, c0, n_points, refine, end_fraction):
     """Steps 3-5 of the module docstring on a skeleton path.
 
@@ -677,9 +682,7 @@ def extract_centerline(
     skel = skeletonize(pad)
     # neighbour count (+1) of every skeleton pixel: 2 = end, >= 4 = junction
     nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32))
-    path_rc = _simple_path(skel, nb)
-    if path_rc is None:
-        path_rc = longest_path(skel)
+    path_rc = _longest_path_nb(skel)
     if len(path_rc) < 3:
         return None
     dt = cv2.distanceTransform(pad.view(np.uint8), cv2.DIST_L2, 5)
@@ -687,7 +690,7 @@ def extract_centerline(
     # magnet, the eyes of a fish): the path is cut back to the junction at each end
     junction = nb[path_rc[:, 0], path_rc[:, 1]] >= 4
     out, length, radius, s0, s1, ok = _centerline_nb(
-        np.ascontiguousarray(path_rc, dtype=np.int64), junction, dt,
+        path_rc, junction, dt,
         np.ascontiguousarray(dark, dtype=np.float32), int(r0), int(c0), int(n_points),
         bool(refine), float(end_fraction),
     )  # fmt: skip
