@@ -27,6 +27,31 @@ def test_write_csv_orders_fixed_columns_first(tmp_path):
     assert np.isnan(out.loc[0, "c"])
 
 
+def test_write_csv_numeric_fast_path_matches_pandas(tmp_path, rng):
+    """Large numeric tables take the fast writer; its text is pandas' text, byte for byte."""
+    n = 1500
+    x = rng.normal(0, 50, n) * 10.0 ** rng.integers(-8, 8, n)
+    x[[0, 1, 2, 3, 4]] = [np.nan, np.inf, -np.inf, -0.0, 0.1 + 0.2]
+    df = pd.DataFrame(
+        {
+            "frame": np.repeat(np.arange(n // 3), 3),
+            "i": rng.integers(-5, 5, n).astype(np.int32),
+            "ok": rng.random(n) < 0.5,
+            "x_mm": x,
+            "t_s": np.arange(n) / 7.0,
+        }
+    )
+    assert report._numeric_csv(df) is not None
+    text = report.write_csv(df, tmp_path / "t.csv").read_text()
+    assert text == df.to_csv(index=False, lineterminator="\n")
+    # a text column: pandas writes it
+    df["flag"] = "ok"
+    assert report._numeric_csv(df) is None
+    assert report.write_csv(df, tmp_path / "u.csv").read_text() == df.to_csv(
+        index=False, lineterminator="\n"
+    )
+
+
 def test_atomic_write_leaves_no_temporary_file(tmp_path):
     report.atomic_write_text(tmp_path / "x.txt", "hello")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]

@@ -88,7 +88,34 @@ def write_csv(
         df = fixed_columns(df, columns)
     elif df is None:
         df = pd.DataFrame()
-    return atomic_write_text(path, df.to_csv(index=False, lineterminator="\n"))
+    text = _numeric_csv(df)
+    if text is None:
+        text = df.to_csv(index=False, lineterminator="\n")
+    return atomic_write_text(path, text)
+
+
+def _numeric_csv(df: pd.DataFrame) -> str | None:
+    """The CSV text ``df.to_csv(index=False)`` writes, for tables of only integer, bool and
+    float64 columns (the large per-point tables), about twice as fast: floats as ``repr``
+    (the shortest text that reads back exactly, as pandas writes them), NaN as empty.
+    ``None`` for any other table."""
+    if len(df) < 1000 or not all(isinstance(c, str) for c in df.columns):
+        return None
+    cols = []
+    for name in df.columns:
+        v = df[name].to_numpy()
+        if v.dtype.kind in "iub":
+            cols.append(list(map(str, v.tolist())))
+        elif v.dtype == np.float64:
+            txt = list(map(repr, v.tolist()))
+            for j in np.flatnonzero(np.isnan(v)).tolist():
+                txt[j] = ""
+            cols.append(txt)
+        else:
+            return None
+    if any("," in c or '"' in c or "\n" in c for c in df.columns):
+        return None
+    return ",".join(df.columns) + "\n" + "".join(",".join(row) + "\n" for row in zip(*cols))
 
 
 def _jsonable(obj: Any) -> Any:
