@@ -37,7 +37,6 @@ Coordinates: pixel (row r, column c) has its centre at ``(x, y) = (c, r) / px_pe
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
 from collections.abc import Sequence
@@ -200,36 +199,34 @@ def _ellipse(radius: int) -> np.ndarray:
 # uint8 masks, float32 images, int64 / float64 per-grain arrays), one compilation each.
 
 _JIT = {"cache": True, "nogil": True}
+_NO_REGION = np.zeros((0, 0), np.uint8)
+_NO_MASK = np.zeros((0, 0), np.bool_)
 
 
 @numba.njit(**_JIT)
-def _nb_local_maxima(img, thr, oy, ox):
-    """Raster-ordered (rows, cols) of the pixels of ``img`` at or above ``thr`` that are
-    at least every neighbour at the offsets ``(oy, ox)`` inside the frame (``img >=
-    cv2.dilate(img, element)`` with those offsets as the element)."""
+def _nb_peaks(img, dil, thr, strict, region, y0, x0):
+    """Raster-ordered (rows, cols) of the pixels of ``img`` at or above ``thr`` (above, if
+    ``strict``) that equal its
+    dilation ``dil`` (local maxima), and are set in ``region`` (a frame-sized mask with
+    ``img`` its window at ``(y0, x0)``; an empty mask: everywhere)."""
     h, w = img.shape
     rows = np.empty(1024, np.int64)
     cols = np.empty(1024, np.int64)
     k = 0
+    anywhere = region.shape[0] == 0
     for y in range(h):
         for x in range(w):
             v = img[y, x]
-            if v < thr:
+            if v < thr or (strict and v == thr) or v < dil[y, x]:
                 continue
-            ok = True
-            for t in range(oy.size):
-                yy = y + oy[t]
-                xx = x + ox[t]
-                if 0 <= yy < h and 0 <= xx < w and img[yy, xx] > v:
-                    ok = False
-                    break
-            if ok:
-                if k == rows.size:
-                    rows = np.concatenate((rows, np.empty(k, np.int64)))
-                    cols = np.concatenate((cols, np.empty(k, np.int64)))
-                rows[k] = y
-                cols[k] = x
-                k += 1
+            if not anywhere and not region[y + y0, x + x0]:
+                continue
+            if k == rows.size:
+                rows = np.concatenate((rows, np.empty(k, np.int64)))
+                cols = np.concatenate((cols, np.empty(k, np.int64)))
+            rows[k] = y
+            cols[k] = x
+            k += 1
     return rows[:k], cols[:k]
 
 
@@ -322,18 +319,19 @@ def _nb_seed_labels(ext, xs, ys, rad, reach):
         lim = rk + reach[k]
         m = int(lim) + 1
         lim2 = lim * lim
+        rk2 = rk * rk
         for y in range(max(cy - m, 0), min(cy + m + 1, h)):
             dy = y - cy
-            for x in range(max(cx - m, 0), min(cx + m + 1, w)):
+            rem = lim2 - dy * dy
+            if rem < 0.0:
+                continue
+            span = int(math.sqrt(rem))  # (the window's row: the pixels within lim)
+            for x in range(max(cx - span, 0), min(cx + span + 1, w)):
                 if ext[y, x] == 0:
                     continue
                 dx = x - cx
                 d2 = dx * dx + dy * dy
-                if d2 > lim2:
-                    continue
-                e = math.sqrt(d2) - rk
-                if e < 0.0:
-                    e = 0.0
+                e = 0.0 if d2 <= rk2 else math.sqrt(d2) - rk
                 if e < best[y, x]:
                     best[y, x] = e
                     lab[y, x] = k + 1
@@ -476,34 +474,150 @@ def _nb_laplacian_max(g, scale, best, idx, s, first):
 
 
 @numba.njit(**_JIT)
-def _nb_region_peaks(best, region, y0, x0, thr, oy, ox):
-    """Raster-ordered (rows, cols) in ``best`` (a window at ``(y0, x0)`` of the frame) of
-    the pixels above ``thr`` in ``region`` (a frame-sized mask) that are at least every
-    neighbour at the offsets ``(oy, ox)`` inside the window."""
-    h, w = best.shape
-    rows = np.empty(1024, np.int64)
-    cols = np.empty(1024, np.int64)
-    k = 0
+def _nb_shallow(core, n, t):
+    """Pixels outside the core at or above ``t`` (uint8)."""
+    h, w = core.shape
+    out = np.zeros((h, w), np.uint8)
     for y in range(h):
         for x in range(w):
-            v = best[y, x]
-            if not v > thr or not region[y + y0, x + x0]:
+            if core[y, x] == 0 and n[y, x] >= t:
+                out[y, x] = 1
+    return out
+
+
+@numba.njit(**_JIT)
+def _nb_inner_holes(lab, nl, core, n, t):
+    """Components of ``lab`` (1..nl-1) touching neither the frame's edge nor, 4-connected, a
+    deep pixel (outside the core and below ``t``)."""
+    h, w = lab.shape
+    inner = np.ones(nl, np.bool_)
+    inner[0] = False
+    for y in range(h):
+        for x in range(w):
+            lv = lab[y, x]
+            if lv == 0 or not inner[lv]:
                 continue
-            ok = True
-            for t in range(oy.size):
-                yy = y + oy[t]
-                xx = x + ox[t]
-                if 0 <= yy < h and 0 <= xx < w and best[yy, xx] > v:
-                    ok = False
+            if y == 0 or x == 0 or y == h - 1 or x == w - 1:
+                inner[lv] = False
+                continue
+            for yy, xx in ((y - 1, x), (y + 1, x), (y, x - 1), (y, x + 1)):
+                if core[yy, xx] == 0 and n[yy, xx] < t:
+                    inner[lv] = False
                     break
-            if ok:
-                if k == rows.size:
-                    rows = np.concatenate((rows, np.empty(k, np.int64)))
-                    cols = np.concatenate((cols, np.empty(k, np.int64)))
-                rows[k] = y
-                cols[k] = x
-                k += 1
-    return rows[:k], cols[:k]
+    return inner
+
+
+@numba.njit(**_JIT)
+def _nb_hole_stats(lab, inner, n, deep_core, oy2, ox2, oy4, ox4):
+    """Per inner hole: its darkest level, the brightest level within the ellipse offsets
+    ``(oy2, ox2)`` of its pixels, and whether a ``deep_core`` pixel lies within the offsets
+    ``(oy4, ox4)`` of one of them."""
+    h, w = lab.shape
+    nl = inner.size
+    hole_min = np.full(nl, np.inf, np.float32)
+    edge_max = np.zeros(nl, np.float32)
+    thick = np.zeros(nl, np.bool_)
+    for y in range(h):
+        for x in range(w):
+            lv = lab[y, x]
+            if lv == 0 or not inner[lv]:
+                continue
+            hole_min[lv] = min(hole_min[lv], n[y, x])
+            m = edge_max[lv]
+            for t in range(oy2.size):
+                yy = y + oy2[t]
+                xx = x + ox2[t]
+                if 0 <= yy < h and 0 <= xx < w and n[yy, xx] > m:
+                    m = n[yy, xx]
+            edge_max[lv] = m
+            if not thick[lv]:
+                for t in range(oy4.size):
+                    yy = y + oy4[t]
+                    xx = x + ox4[t]
+                    if 0 <= yy < h and 0 <= xx < w and deep_core[yy, xx]:
+                        thick[lv] = True
+                        break
+    return hole_min, edge_max, thick
+
+
+@numba.njit(**_JIT)
+def _nb_fill_holes(core, lab, fill):
+    """Set the pixels of ``core`` in the components of ``lab`` flagged in ``fill`` (in
+    place)."""
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            if fill[lab[y, x]]:
+                core[y, x] = 1
+
+
+@numba.njit(**_JIT)
+def _nb_histogram(img, lo, hi, bins):
+    """Histogram of the finite values of ``img`` clipped to ``[lo, hi]``, ``bins`` equal
+    bins (the last one closed, as ``numpy.histogram``)."""
+    hist = np.zeros(bins, np.int64)
+    scale = bins / (hi - lo)
+    h, w = img.shape
+    for y in range(h):
+        for x in range(w):
+            v = img[y, x]
+            if not np.isfinite(v):
+                continue
+            v = min(max(v, lo), hi)
+            i = int((v - lo) * scale)
+            hist[min(i, bins - 1)] += 1
+    return hist
+
+
+@numba.njit(**_JIT)
+def _nb_box_means(img, xi, yi, d):
+    """Mean of ``img`` over a square at each point (5 px across for ``d >= 5``, 3 px for
+    ``d >= 3``, else 1 px), the frame's edge pixels repeated beyond it."""
+    h, w = img.shape
+    out = np.empty(xi.size)
+    for k in range(xi.size):
+        half = 2 if d[k] >= 5.0 else (1 if d[k] >= 3.0 else 0)
+        s = 0.0
+        for oy in range(-half, half + 1):
+            yy = min(max(yi[k] + oy, 0), h - 1)
+            for ox in range(-half, half + 1):
+                xx = min(max(xi[k] + ox, 0), w - 1)
+                s += img[yy, xx]
+        out[k] = s / ((2 * half + 1) * (2 * half + 1))
+    return out
+
+
+@numba.njit(**_JIT)
+def _nb_map_bins(grain_mask, robot_mask, step, ppm, ox, oy, c, s, x0, y0, cell, nx, ny):
+    """Pixels (every ``step``-th in each direction) of the medium (not in ``robot_mask``; an
+    empty mask: none) and of grains in each cell of a grid (``nx`` by ``ny`` cells of
+    ``cell`` mm from ``(x0, y0)``) in a frame rotated by ``(c, s) = (cos, sin)`` about the
+    origin ``(ox, oy)`` mm."""
+    h, w = grain_mask.shape
+    area = np.zeros(nx * ny)
+    gpx = np.zeros(nx * ny)
+    has_robot = robot_mask.shape[0] > 0
+    for y in range(0, h, step):
+        dy = y / ppm - oy
+        for x in range(0, w, step):
+            if has_robot and robot_mask[y, x]:
+                continue
+            dx = x / ppm - ox
+            iu = math.floor((dx * c + dy * s - x0) / cell)
+            iv = math.floor((-dx * s + dy * c - y0) / cell)
+            if iu < 0 or iu >= nx or iv < 0 or iv >= ny:
+                continue
+            k = iv * nx + iu
+            area[k] += 1.0
+            if grain_mask[y, x]:
+                gpx[k] += 1.0
+    return area, gpx
+
+
+def _offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column offsets (int64) of the pixels of :func:`_ellipse`."""
+    oy, ox = np.nonzero(_ellipse(radius))
+    return (oy - radius).astype(np.int64), (ox - radius).astype(np.int64)
 
 
 @dataclass
@@ -574,11 +688,11 @@ def _noise_sigma(frame: np.ndarray) -> float:
 
 
 def _otsu(values: np.ndarray) -> float:
-    v = values[np.isfinite(values)]
-    if v.size == 0:
+    """Otsu's threshold of the finite values of a 2-D array (256 bins on -0.5..1.5)."""
+    hist = _nb_histogram(values, -0.5, 1.5, 256)
+    if hist.sum() == 0:
         return 0.5
-    v = np.clip(v, -0.5, 1.5)
-    hist, edges = np.histogram(v, bins=256, range=(-0.5, 1.5))
+    edges = np.linspace(-0.5, 1.5, 257)
     centres = 0.5 * (edges[:-1] + edges[1:])
     w0 = np.cumsum(hist).astype(float)
     w1 = w0[-1] - w0
@@ -680,13 +794,6 @@ def _suppress(px: np.ndarray, py: np.ndarray, rr: np.ndarray) -> np.ndarray:
     return keep
 
 
-@functools.lru_cache(maxsize=16)
-def _offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column offsets (int64) of the pixels of :func:`_ellipse`."""
-    oy, ox = np.nonzero(_ellipse(radius))
-    return (oy - radius).astype(np.int64), (ox - radius).astype(np.int64)
-
-
 def _log_blobs(
     n: np.ndarray,
     region: np.ndarray,
@@ -744,8 +851,7 @@ def _log_blobs(
         comb = cv2.max(best, up) if n_full else up
     else:
         comb = best
-    oy, ox = _offsets(2)
-    py, px = _nb_region_peaks(comb, region, ya, xa, 0.15, oy, ox)
+    py, px = _nb_peaks(comb, cv2.dilate(comb, _ellipse(2)), 0.15, True, region, ya, xa)
     if len(py) == 0:
         return empty
     # each peak's scale: of the larger of the full- and half-resolution maxima at it (the
@@ -775,17 +881,11 @@ def _box_means(
 ) -> list[np.ndarray]:
     """Mean of each image in ``imgs`` (all of one shape) over a square at each point: 5 px
     across (3 px for grains of inscribed radius < 5 px, 1 px below 3 px), clipped at the
-    frame's edge. The squares' pixels are indexed once for all the images."""
-    h, w = imgs[0].shape
-    half = np.where(d >= 5.0, 2, np.where(d >= 3.0, 1, 0))
-    off = np.arange(-2, 3)
-    oy, ox = np.meshgrid(off, off, indexing="ij")
-    oy, ox = oy.ravel(), ox.ravel()
-    use = (np.abs(oy)[None, :] <= half[:, None]) & (np.abs(ox)[None, :] <= half[:, None])
-    yy = np.clip(yi[:, None] + oy[None, :], 0, h - 1)
-    xx = np.clip(xi[:, None] + ox[None, :], 0, w - 1)
-    cnt = use.sum(axis=1)
-    return [(img[yy, xx].astype(np.float32) * use).sum(axis=1) / cnt for img in imgs]
+    frame's edge (compiled, :func:`_nb_box_means`)."""
+    xi = np.asarray(xi, np.int64)
+    yi = np.asarray(yi, np.int64)
+    d = np.asarray(d, np.float64)
+    return [_nb_box_means(np.ascontiguousarray(img), xi, yi, d) for img in imgs]
 
 
 #: Seeds are the grains' inscribed discs shrunk by this many pixels.
@@ -868,7 +968,8 @@ def _dilate_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, radius: int) -> 
 
 
 def _fill_texture_holes(core: np.ndarray, n: np.ndarray, thr: float) -> np.ndarray:
-    """Fill the holes of the core mask that stay above half the level around them.
+    """Fill the holes of the core mask that stay above half the level around them (in
+    place; returns ``core``).
 
     Internal texture (speckle, a bright rim around a dimmer centre, striations across a dim
     grain) leaves holes in the core mask of one grain, whose distance transform then has
@@ -884,45 +985,28 @@ def _fill_texture_holes(core: np.ndarray, n: np.ndarray, thr: float) -> np.ndarr
     """
     # a hole without a deep pixel is a 4-connected component of the shallow holes (above
     # the depth) with no deep pixel beside it: only those components are labelled
-    deep_px = (core == 0) & (n < np.float32(_TEXTURE_DEPTH * thr))
-    shallow = ((core == 0) & ~deep_px).view(np.uint8)
-    nl, lab = cv2.connectedComponents(shallow, connectivity=4)
+    t = np.float32(_TEXTURE_DEPTH * thr)
+    nl, lab = cv2.connectedComponents(_nb_shallow(core, n, t), connectivity=4)
     if nl <= 1:
         return core
-    inner = np.ones(nl, bool)
-    inner[0] = False
-    # not cut by the frame: no pixel on its edge
-    for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1]):
-        inner[edge] = False
-    # every further look-up on the shallow pixels only (compressed)
-    sh = np.flatnonzero(shallow)
-    lsh = lab.ravel()[sh]
-    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-    ring = cv2.dilate(deep_px.view(np.uint8), cross).ravel()[sh].view(bool)
-    inner[lsh[ring]] = False  # part of a hole that reaches the fluid
+    # not cut by the frame, no pixel next to a deep one (part of a hole that reaches the
+    # fluid)
+    inner = _nb_inner_holes(lab, nl, core, n, t)
     if not inner.any():
         return core
-    sel = inner[lsh]
-    ys, xs = _rowcol(sh[sel], core.shape[1])
-    lv = lsh[sel]
-    hole_min = np.full(nl, np.inf, np.float32)
-    np.minimum.at(hole_min, lv, n[ys, xs])
-    edge_max = np.zeros(nl, np.float32)
-    np.maximum.at(edge_max, lv, _dilate_at(n, ys, xs, 2))
     # and only in grains large enough to show texture: below a few pixels of radius the
     # blur smooths a grain's texture away, and a hole is a gap between grains
     rad = int(_TEXTURE_MIN_PX)
     oy, ox = np.mgrid[-rad + 1 : rad, -rad + 1 : rad]
     disc = (oy**2 + ox**2 < _TEXTURE_MIN_PX**2).astype(np.uint8)
     deep_core = cv2.erode(core, disc)  # 1 where the core's distance transform is >= 4 px
-    thick = np.zeros(nl, np.uint8)
-    np.maximum.at(thick, lv, _dilate_at(deep_core, ys, xs, rad).astype(np.uint8))
-    fill = inner & (hole_min >= _TEXTURE_DEPTH * edge_max) & (thick > 0)
-    if not fill.any():
-        return core
-    out = core.copy()
-    out[ys[fill[lv]], xs[fill[lv]]] = 1
-    return out
+    hole_min, edge_max, thick = _nb_hole_stats(
+        lab, inner, n, deep_core, *_offsets(2), *_offsets(rad)
+    )
+    fill = inner & (hole_min >= _TEXTURE_DEPTH * edge_max) & thick
+    if fill.any():
+        _nb_fill_holes(core, lab, fill)
+    return core
 
 
 def segment_grains(
@@ -979,8 +1063,8 @@ def segment_grains(
     m = max(2, round(0.5 * r_min_px))
     # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
     # merged below, never joined by connectivity, which can chain a neck to a grain)
-    oy, ox = _offsets(m)
-    py_, px_ = _nb_local_maxima(dist, np.float32(max(1.0, 0.6 * r_min_px)), oy, ox)
+    thr_peak = np.float32(max(1.0, 0.6 * r_min_px))
+    py_, px_ = _nb_peaks(dist, cv2.dilate(dist, _ellipse(m)), thr_peak, False, _NO_REGION, 0, 0)
     npk = len(px_) + 1
     if npk <= 1:
         return Segmentation(
@@ -1540,23 +1624,31 @@ class PhiMap:
     ) -> None:
         """Add one frame (origin and angle: the robot's head and heading, or 0)."""
         c, s = math.cos(angle), math.sin(angle)
-        h, w = seg.grain_mask.shape
         step = 2
-        yy, xx = np.mgrid[0:h:step, 0:w:step]
-        med = np.ones(xx.shape, bool) if robot_mask is None else ~robot_mask[::step, ::step]
-        dx = xx / px_per_mm - origin_mm[0]
-        dy = yy / px_per_mm - origin_mm[1]
-        idx = self._bin(dx * c + dy * s, -dx * s + dy * c)
-        ok = (idx >= 0) & med
         size = self.count.size
-        area = np.bincount(idx[ok], minlength=size).astype(float) * step * step
-        gpx = np.bincount(idx[ok & seg.grain_mask[::step, ::step]], minlength=size).astype(float)
+        # every second pixel in each direction, binned in one compiled pass
+        area, gpx = _nb_map_bins(
+            seg.grain_mask,
+            _NO_MASK if robot_mask is None else robot_mask,
+            step,
+            float(px_per_mm),
+            float(origin_mm[0]),
+            float(origin_mm[1]),
+            c,
+            s,
+            float(self.x_edges[0]),
+            float(self.y_edges[0]),
+            float(self.cell),
+            self.count.shape[1],
+            self.count.shape[0],
+        )
+        area *= step * step
         g = seg.grains
         gx = g["x_px"].to_numpy() / px_per_mm - origin_mm[0]
         gy = g["y_px"].to_numpy() / px_per_mm - origin_mm[1]
         gi = self._bin(gx * c + gy * s, -gx * s + gy * c)
         cnt = np.bincount(gi[gi >= 0], minlength=size).astype(float)
-        self.area_px += (area * step * step / (step * step)).reshape(self.count.shape)
+        self.area_px += area.reshape(self.count.shape)
         self.grain_px += (gpx * step * step).reshape(self.count.shape)
         self.count += cnt.reshape(self.count.shape)
         self.frames += (area > 0).reshape(self.count.shape)
