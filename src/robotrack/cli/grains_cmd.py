@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -167,7 +168,7 @@ def run_grains(
         origin of the map). Default: yes, unless ``plane_mm`` is given and not 0 (the robot
         is only in the sheet in its own plane) or ``follow_track`` gives it.
     workers : int
-        Frames segmented at once by a pool of worker processes (1: in this process). The
+        Frames segmented at once by a pool of worker threads (1: in this thread). The
         outputs do not depend on it.
 
     Returns
@@ -179,6 +180,7 @@ def run_grains(
     from ..report import write_csv, write_sidecar
 
     cfg = resolve_config(config)
+    _reuse_freed_memory()
     if px_per_mm is None:
         px_per_mm = cfg.get("camera", {}).get("px_per_mm")
     if px_per_mm is None or not float(px_per_mm) > 0:
@@ -463,21 +465,51 @@ def run_grains(
         return summary
 
 
-def _segment_slim(frame: np.ndarray, ppm: float, seg_kw: dict[str, Any]):
-    """Segment one frame in a worker process and return what the stage uses (grains and
-    masks; the normalised image and per-pixel extras are not sent back)."""
-    from .. import grains as G
+#: glibc ``mallopt`` parameters: allocations up to this size come from the heap, not fresh
+#: ``mmap`` pages, and freed heap memory up to the trim threshold is kept for reuse.
+_MMAP_THRESHOLD = 32 << 20
+_TRIM_THRESHOLD = 128 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_allocator_tuned = False
 
-    seg = G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
-    seg.normalised = np.zeros((0, 0), np.float32)
-    seg.extra = {}
-    return seg
+
+def _reuse_freed_memory() -> None:
+    """Keep freed frame-sized buffers for reuse (glibc only; elsewhere nothing is done).
+
+    A frame's segmentation allocates and frees some 15 frame-sized arrays; with glibc's
+    defaults each comes as fresh ``mmap`` pages, zeroed by the kernel on first touch
+    (~3000 page faults, ~3 ms, a tenth of the frame's CPU time at 1024 x 512). With
+    ``M_MMAP_THRESHOLD`` at 32 MB and ``M_TRIM_THRESHOLD`` at 128 MB the freed buffers are
+    reused; the process keeps at most its per-frame working set, which does not grow with
+    the recording. Done once per process.
+    """
+    global _allocator_tuned
+    if _allocator_tuned:
+        return
+    _allocator_tuned = True
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+        libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt parameters)
+        pass
 
 
 def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
     """Yield ``(index, frame, segmentation)`` in order; with ``workers > 1`` the frames are
-    segmented by a pool of worker processes (spawned: safe with OpenCV's threads), with at
-    most ``2 * workers`` frames in flight, so memory does not grow with the recording."""
+    segmented by a pool of ``workers`` threads, with at most ``2 * workers`` frames in
+    flight, so memory does not grow with the recording.
+
+    Threads, not processes: the segmentation's work is OpenCV calls and compiled numba
+    kernels that release the GIL (the Python between them is ~2 ms a frame), so threads
+    scale like processes without a worker's start-up (~1 s of imports and kernel loading
+    each) or the frames and masks pickled to and from it. OpenCV's own threads are set to 1
+    meanwhile (one frame per core).
+    """
     from .. import grains as G
 
     def check(i, frame):
@@ -491,26 +523,35 @@ def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
             frame = check(i, frame)
             yield i, frame, G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
         return
-    import multiprocessing as mp
     from collections import deque
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor
 
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending: deque = deque()
-        for i, frame in enumerate(frames):
-            frame = check(i, frame)
-            if i == 0:  # in this process: the polarity check needs all of it
-                yield i, frame, G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
-                continue
-            fut = pool.submit(_segment_slim, frame, ppm, seg_kw)
-            pending.append((i, frame, fut))
-            if len(pending) >= 2 * workers:
-                j, f, fut = pending.popleft()
-                yield j, f, fut.result()
-        while pending:
-            j, f, fut = pending.popleft()
-            yield j, f, fut.result()
+    import cv2
+
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            pending: deque = deque()
+            try:
+                for i, frame in enumerate(frames):
+                    frame = check(i, frame)
+                    if i == 0:  # first, alone: the polarity check looks at it before the rest
+                        yield i, frame, G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
+                        continue
+                    fut = pool.submit(G.segment_grains, frame, px_per_mm=ppm, **seg_kw)
+                    pending.append((i, frame, fut))
+                    if len(pending) >= 2 * workers:
+                        j, f, fut = pending.popleft()
+                        yield j, f, fut.result()
+                while pending:
+                    j, f, fut = pending.popleft()
+                    yield j, f, fut.result()
+            finally:
+                for _, _, fut in pending:  # stopped early (an error): drop the queued frames
+                    fut.cancel()
+    finally:
+        cv2.setNumThreads(cv_threads)
 
 
 def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
@@ -664,7 +705,7 @@ def _floats(n: int):
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
-    help="Frames segmented in parallel (worker processes).",
+    help="Frames segmented in parallel (worker threads; one per core).",
 )
 def command(
     recording: str,
