@@ -4,7 +4,8 @@ Pure functions over numpy arrays. :func:`extract_centerline` takes a filled silh
 tight box) and the darkness image around it and returns an ordered curve of ``n_points``
 points equidistant in arc length:
 
-1. ``skimage.morphology.skeletonize`` thins the silhouette (on the tight box only);
+1. Zhang-Suen thinning of the silhouette (on the tight box only), then the staircase
+   corners it leaves are removed: a one-pixel-wide, 8-connected skeleton;
 2. the longest geodesic path through the skeleton pixels (8-neighbours, steps 1 and
    sqrt 2) is found with two Dijkstra sweeps - spurs and side branches are dropped by
    construction;
@@ -20,7 +21,7 @@ points equidistant in arc length:
    ``end_fraction`` of the length. The robot's head (magnet and thickened neck) is the
    wider, darker end.
 
-Steps 2-5 are compiled with numba (``_*_nb`` kernels below): as numpy calls, their few
+Steps 1-5 are compiled with numba (``_*_nb`` kernels below): as numpy calls, their few
 hundred small operations a frame cost ~1.4 ms in call overhead alone.
 """
 
@@ -33,7 +34,6 @@ from dataclasses import dataclass
 import cv2
 import numba
 import numpy as np
-from skimage.morphology import skeletonize
 
 __all__ = [
     "Centerline",
@@ -467,6 +467,145 @@ def _refine_ends_nb(dark, pts, r_first, r_last, contrast):
     return out
 
 
+# 8-neighbours in circular order from north (P2..P9 of Zhang & Suen): (d_row, d_col)
+_NB_DR = np.array([-1, -1, 0, 1, 1, 1, 0, -1])
+_NB_DC = np.array([0, 1, 1, 1, 0, -1, -1, -1])
+
+
+@numba.njit(**_JIT)
+def _zs_removable(img, r, c, second):
+    """Zhang-Suen deletion test of pixel (r, c) in sub-iteration ``second`` (0 or 1)."""
+    p2, p3, p4, p5 = img[r - 1, c], img[r - 1, c + 1], img[r, c + 1], img[r + 1, c + 1]
+    p6, p7, p8, p9 = img[r + 1, c], img[r + 1, c - 1], img[r, c - 1], img[r - 1, c - 1]
+    b = p2 + p3 + p4 + p5 + p6 + p7 + p8 + p9
+    if b < 2 or b > 6:
+        return False
+    a = ((p2 == 0) & (p3 == 1)) + ((p3 == 0) & (p4 == 1)) + ((p4 == 0) & (p5 == 1))
+    a += ((p5 == 0) & (p6 == 1)) + ((p6 == 0) & (p7 == 1)) + ((p7 == 0) & (p8 == 1))
+    a += ((p8 == 0) & (p9 == 1)) + ((p9 == 0) & (p2 == 1))
+    if a != 1:
+        return False
+    if second == 0:
+        return p2 * p4 * p6 == 0 and p4 * p6 * p8 == 0
+    return p2 * p4 * p8 == 0 and p2 * p6 * p8 == 0
+
+
+@numba.njit(**_JIT)
+def _skeletonize_nb(mask):
+    """Zhang-Suen thinning of a bool image whose border rows and columns are empty.
+
+    Only pixels on the current boundary are examined (a list refreshed from the
+    neighbours of the deleted ones), so a pass costs the perimeter, not the area.
+    """
+    h, w = mask.shape
+    img = np.zeros((h, w), np.int64)
+    n_on = 0
+    for r in range(1, h - 1):
+        for c in range(1, w - 1):
+            if mask[r, c]:
+                img[r, c] = 1
+                n_on += 1
+    cand = np.empty((n_on + 1, 2), np.int64)
+    n = 0
+    for r in range(1, h - 1):
+        for c in range(1, w - 1):
+            if img[r, c] and (img[r - 1, c] == 0 or img[r + 1, c] == 0 or img[r, c - 1] == 0
+                              or img[r, c + 1] == 0):  # fmt: skip
+                cand[n, 0] = r
+                cand[n, 1] = c
+                n += 1
+    mark = np.zeros((h, w), np.uint8)  # 1: in the candidate list
+    for i in range(n):
+        mark[cand[i, 0], cand[i, 1]] = 1
+    dele = np.empty((n_on + 1, 2), np.int64)
+    changed = True
+    while changed:
+        changed = False
+        for second in range(2):
+            nd = 0
+            for i in range(n):
+                r, c = cand[i, 0], cand[i, 1]
+                if img[r, c] and _zs_removable(img, r, c, second):
+                    dele[nd, 0] = r
+                    dele[nd, 1] = c
+                    nd += 1
+            if nd == 0:
+                continue
+            changed = True
+            for i in range(nd):
+                img[dele[i, 0], dele[i, 1]] = 0
+            # new candidates: the remaining ones and the neighbours of the deleted pixels
+            m = 0
+            for i in range(n):
+                r, c = cand[i, 0], cand[i, 1]
+                if img[r, c]:
+                    cand[m, 0] = r
+                    cand[m, 1] = c
+                    m += 1
+                else:
+                    mark[r, c] = 0
+            for i in range(nd):
+                for k in range(8):
+                    r, c = dele[i, 0] + _NB_DR[k], dele[i, 1] + _NB_DC[k]
+                    if img[r, c] and mark[r, c] == 0:
+                        mark[r, c] = 1
+                        cand[m, 0] = r
+                        cand[m, 1] = c
+                        m += 1
+            n = m
+    _thin_corners_nb(img)
+    return img > 0
+
+
+@numba.njit(**_JIT)
+def _thin_corners_nb(img):
+    """Removes, in place, the skeleton pixels that only turn a corner between two
+    4-neighbours that touch diagonally anyway (Zhang-Suen leaves such staircases), when
+    the removal keeps the 8-connectivity: a one-pixel-wide 8-connected skeleton."""
+    h, w = img.shape
+    for r in range(1, h - 1):
+        for c in range(1, w - 1):
+            if img[r, c] == 0:
+                continue
+            p2, p3, p4, p5 = img[r - 1, c], img[r - 1, c + 1], img[r, c + 1], img[r + 1, c + 1]
+            p6, p7, p8, p9 = img[r + 1, c], img[r + 1, c - 1], img[r, c - 1], img[r - 1, c - 1]
+            if p2 * p4 + p4 * p6 + p6 * p8 + p8 * p2 == 0:
+                continue
+            # 8-connectivity is kept when the set neighbours form one 8-connected run
+            b = p2 + p3 + p4 + p5 + p6 + p7 + p8 + p9
+            if b >= 2 and _runs8(p2, p3, p4, p5, p6, p7, p8, p9) == 1:
+                img[r, c] = 0
+    return img
+
+
+@numba.njit(**_JIT)
+def _runs8(p2, p3, p4, p5, p6, p7, p8, p9):
+    """Number of 8-connected groups among a pixel's set neighbours (corners join their two
+    edge neighbours; edge neighbours join each other only through a corner)."""
+    nbr = (p2, p3, p4, p5, p6, p7, p8, p9)
+    # edge neighbours (even index) are 8-adjacent to the neighbours before and after them;
+    # two edge neighbours 90 degrees apart are adjacent too (e.g. N and E)
+    seen = 0
+    groups = 0
+    for start in range(8):
+        if nbr[start] == 0 or (seen >> start) & 1:
+            continue
+        groups += 1
+        stack = [start]
+        seen |= 1 << start
+        while len(stack) > 0:
+            k = stack.pop()
+            for j in range(8):
+                if nbr[j] == 0 or (seen >> j) & 1:
+                    continue
+                d = (j - k) % 8
+                adj = d == 1 or d == 7 or (k % 2 == 0 and j % 2 == 0 and (d == 2 or d == 6))
+                if adj:
+                    seen |= 1 << j
+                    stack.append(j)
+    return groups
+
+
 @numba.njit(**_JIT)
 def _dijkstra_nb(index, rr, cc, src):
     """Geodesic distances (8-neighbours, steps 1 and sqrt 2) from node ``src`` over the
@@ -679,7 +818,7 @@ def extract_centerline(
     r0, c0 = offset
     pad = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
     pad[1:-1, 1:-1] = mask
-    skel = skeletonize(pad)
+    skel = _skeletonize_nb(pad)
     # neighbour count (+1) of every skeleton pixel: 2 = end, >= 4 = junction
     nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32))
     path_rc = _longest_path_nb(skel)
