@@ -12,10 +12,14 @@ Prints three tables:
    bright rims and dim edges, angled striations; imported, not edited);
 4. the real laser-sheet slice (``../shared/realdata/hydrogel_lasersheet_orbeez``, beads about
    25 px across, taken as 12 px/mm): detections against the ~110-120 beads visible by eye;
-5. speed on 1024 x 512 frames with about 2000 grains, one process and two processes, and the
-   whole stage with one and two worker processes.
+5. speed of ``segment_grains`` on 1024 x 512 frames with about 2000 grains: one thread, a
+   pool of two threads (what ``robotrack grains -j 2`` runs), two processes, against
+   ``trackpy.locate`` on the same frames; first with glibc's default allocator, then with
+   freed buffers kept for reuse as the CLI sets it;
+6. the whole stage (``run_grains``) with one thread and with two worker threads.
 
-Run: ``.venv/bin/python benchmarks/bench_grains.py`` (needs the ``bench`` extra for trackpy).
+Run: ``.venv/bin/python benchmarks/bench_grains.py [SECTION ...]`` (needs the ``bench`` extra
+for trackpy; sections: accuracy, ours, xcheck, real, speed, stage; default all).
 """
 
 from __future__ import annotations
@@ -252,83 +256,114 @@ def _init_worker(frames):
     global _SPEED_FRAMES
     import cv2
 
+    from robotrack.cli.grains_cmd import _reuse_freed_memory
+
+    _reuse_freed_memory()
     cv2.setNumThreads(1)
     _SPEED_FRAMES = frames
+
+
+def _seg10(f, method="seeded"):
+    return G.segment_grains(f, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX,
+                            method=method)  # fmt: skip
 
 
 def _work(i):
     f = _SPEED_FRAMES[i % len(_SPEED_FRAMES)]
     t = time.process_time()
-    G.segment_grains(f, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    _seg10(f)
     return time.process_time() - t
 
 
+def _trackpy_ms(frames):
+    """trackpy.locate's wall and CPU ms per frame (diameter 11 px, 1 OpenCV thread)."""
+    try:
+        import trackpy as tp
+    except ImportError:
+        return float("nan"), float("nan")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tp.locate(frames[0], 11)
+        t = time.perf_counter()
+        c = time.process_time()
+        for i in range(4):
+            tp.locate(frames[i], 11)
+    return 1000 * (time.perf_counter() - t) / 4, 1000 * (time.process_time() - c) / 4
+
+
 def speed() -> None:
+    """segment_grains alone on 1024x512 frames: one thread, a pool of two threads (as
+    ``robotrack grains -j 2``), two spawned processes; first with glibc's default
+    allocator, then with the freed buffers kept for reuse as the CLI does
+    (:func:`robotrack.cli.grains_cmd._reuse_freed_memory`). trackpy is timed under the same
+    allocator as each row it is compared with."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import cv2
+
+    from robotrack.cli.grains_cmd import _reuse_freed_memory
 
     res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512, seed=9)
     frames = res.array()
     n_true = res.truth["frames"][0]["n_grains"]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    # trackpy first, so that every row can give its ratio to trackpy (same run, same frames)
-    dct = float("nan")
-    try:
-        import trackpy as tp
-
-        cv2.setNumThreads(1)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            tp.locate(frames[0], 11)
-            t = time.perf_counter()
-            c = time.process_time()
-            for i in range(4):
-                tp.locate(frames[i], 11)
-            dtt = (time.perf_counter() - t) / 4
-            dct = (time.process_time() - c) / 4
-    except ImportError:
-        dtt = float("nan")
+    cv2.setNumThreads(1)
     print(f"\n## Speed: 1024x512 frames, {n_true} grains per frame (10 px/mm), "
           f"{os.cpu_count()} CPUs, load average {load:.1f} at the start")  # fmt: skip
-    print("(wall: elapsed time; CPU: this process's CPU time, what the frame costs on an idle "
-          "core; on a loaded machine wall >> CPU. frames/s on idle cores = cores / CPU time per "
-          "frame; vs trackpy = trackpy's CPU ms per frame / this row's; goals: 50 frames/s on "
-          "2 cores, 5x trackpy)")  # fmt: skip
+    print("(wall: elapsed time; CPU: this process's CPU time per frame, what the frame costs "
+          "on an idle core; on a loaded machine wall >> CPU. frames/s on idle cores = cores / "
+          "CPU time per frame; vs trackpy = trackpy's CPU ms per frame / this row's; goals: 50 "
+          "frames/s on 2 cores, 5x trackpy)")  # fmt: skip
     print("| setting | wall ms/frame | wall frames/s | CPU ms/frame | frames/s on idle cores | "
-          "vs trackpy (CPU) |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
-    for method in ("seeded", "watershed"):
-        for threads in (1, 2):
-            cv2.setNumThreads(threads)
-            G.segment_grains(frames[0], px_per_mm=10.0, min_radius_mm=RMIN,
-                             max_radius_mm=RMAX, method=method)  # fmt: skip
-            n = 20 if method == "seeded" else 4
-            t = time.perf_counter()
-            c = time.process_time()
-            for i in range(n):
-                G.segment_grains(frames[i % 4], px_per_mm=10.0, min_radius_mm=RMIN,
-                                 max_radius_mm=RMAX, method=method)  # fmt: skip
-            dt = (time.perf_counter() - t) / n
-            dc = (time.process_time() - c) / n
-            print(f"| {method}, 1 process, OpenCV threads {threads} | {1000 * dt:.1f} | "
-                  f"{1 / dt:.1f} | {1000 * dc:.1f} | {1 / dc:.1f} (1 core) | "
-                  f"{dct / dc:.1f}x |")  # fmt: skip
-    cv2.setNumThreads(-1)
+          "vs trackpy (CPU) | load average |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
+
+    def row(name, dt, dc, cores, tp_ms):
+        print(f"| {name} | {1000 * dt:.1f} | {1 / dt:.1f} | {1000 * dc:.1f} | "
+              f"{cores / dc:.1f} ({cores} core{'s' if cores > 1 else ''}) | "
+              f"{tp_ms / (1000 * dc):.1f}x | {os.getloadavg()[0]:.1f} |", flush=True)  # fmt: skip
+
+    def serial(n, method="seeded"):
+        _seg10(frames[0], method)
+        t = time.perf_counter()
+        c = time.process_time()
+        for i in range(n):
+            _seg10(frames[i % 4], method)
+        return (time.perf_counter() - t) / n, (time.process_time() - c) / n
+
+    tp_wall, tp_default = _trackpy_ms(frames)
+    dt, dc = serial(20)
+    row("seeded, 1 thread, default allocator", dt, dc, 1, tp_default)
+    _reuse_freed_memory()
+    tp_wall, tp_cpu = _trackpy_ms(frames)
+    dt, dc = serial(20)
+    row("seeded, 1 thread", dt, dc, 1, tp_cpu)
     n = 40
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(_seg10, frames))
+        t = time.perf_counter()
+        c = time.process_time()
+        list(pool.map(_seg10, [frames[i % 4] for i in range(n)]))
+        dt = (time.perf_counter() - t) / n
+        dc = (time.process_time() - c) / n
+    row("seeded, 2 threads (as -j 2)", dt, dc, 2, tp_cpu)
     ctx = mp.get_context("spawn")  # fork after OpenCV has started threads can deadlock
     with ctx.Pool(2, initializer=_init_worker, initargs=(frames,)) as pool:
         pool.map(_work, range(4))
         t = time.perf_counter()
         cpu = pool.map(_work, range(n), chunksize=2)
         dt = (time.perf_counter() - t) / n
-    dc = float(np.mean(cpu))
-    print(f"| seeded, 2 processes (1 thread each) | {1000 * dt:.1f} | {1 / dt:.1f} | "
-          f"{1000 * dc:.1f} | {2 / dc:.1f} (2 cores) | {dct / dc:.1f}x |")  # fmt: skip
-    print(f"| trackpy.locate(diameter=11), 1 process | {1000 * dtt:.1f} | {1 / dtt:.1f} | "
-          f"{1000 * dct:.1f} | {1 / dct:.1f} (1 core) | 1.0x |")  # fmt: skip
+    row("seeded, 2 processes (start-up not counted)", dt, float(np.mean(cpu)), 2, tp_cpu)
+    dt, dc = serial(4, "watershed")
+    row("watershed, 1 thread", dt, dc, 1, tp_cpu)
+    cv2.setNumThreads(-1)
+    print(f"| trackpy.locate(diameter=11), 1 process | {tp_wall:.1f} | {1000 / tp_wall:.1f} | "
+          f"{tp_cpu:.1f} | {1000 / tp_cpu:.1f} (1 core) | 1.0x | {os.getloadavg()[0]:.1f} |")  # fmt: skip
 
 
 def stage_speed() -> None:
-    """The whole stage (run_grains) over a recording, one and two worker processes."""
+    """The whole stage (run_grains) over a recording, one thread and two worker threads
+    (after a warm-up run: imports and compiled kernels loaded)."""
     import resource
     import tempfile
 
@@ -342,9 +377,11 @@ def stage_speed() -> None:
     res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512, seed=9,
                         robot=False, burrow=False)  # fmt: skip
     frames = np.concatenate([res.array()] * 20)
-    print(f"\n## Whole stage (run_grains, {len(frames)} frames of 1024x512, no figures), "
-          "CPU includes worker start-up")  # fmt: skip
-    print("| workers | wall frames/s | CPU ms/frame (all processes) | frames/s on idle cores | "
+    with tempfile.TemporaryDirectory() as d:
+        run_grains(frames[:4], d, px_per_mm=10.0, fps=50.0, figures=False, robot=False)
+    print(f"\n## Whole stage (run_grains, {len(frames)} frames of 1024x512, no figures; -j 1 "
+          "and -j 2)")  # fmt: skip
+    print("| worker threads | wall frames/s | CPU ms/frame | frames/s on idle cores | "
           "load average |")  # fmt: skip
     print("|---|---|---|---|---|")
     for w in (1, 2):
@@ -358,10 +395,20 @@ def stage_speed() -> None:
               f"{os.getloadavg()[0]:.1f} |")  # fmt: skip
 
 
+SECTIONS = {
+    "accuracy": accuracy_and_peer,
+    "ours": lambda: renderer_sweep("robotrack (synth.grains)", _ours_case, (8, 10, 12, 20)),
+    "xcheck": lambda: renderer_sweep(
+        "cross-check (benchmarks/xcheck)", _xcheck_case, (8, 10, 12, 20)
+    ),
+    "real": real_slice,
+    "speed": speed,
+    "stage": stage_speed,
+}
+
 if __name__ == "__main__":
-    accuracy_and_peer()
-    renderer_sweep("robotrack (synth.grains)", _ours_case, (8, 10, 12, 20))
-    renderer_sweep("cross-check (benchmarks/xcheck)", _xcheck_case, (8, 10, 12, 20))
-    real_slice()
-    speed()
-    stage_speed()
+    import sys
+
+    # (sections by name, e.g. ``speed stage``; default: all, in this order)
+    for name in sys.argv[1:] or list(SECTIONS):
+        SECTIONS[name]()

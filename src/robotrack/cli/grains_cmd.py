@@ -1,8 +1,9 @@
 """``robotrack grains``: grains, number density, area fraction and phi/phi_o in laser frames.
 
 :func:`run_grains` is the stage the batch runner calls; the click ``command`` wraps it.
-Frames are streamed (one at a time); only per-frame rows, detections and fixed-size
-accumulators (map, time-average image) are kept.
+Frames are streamed (a few in flight); detections are written to ``detections.csv`` as
+they come; only per-frame rows and fixed-size accumulators (maps, time-average image, a
+histogram of radii) are kept.
 """
 
 from __future__ import annotations
@@ -251,7 +252,7 @@ def run_grains(
             raise RobotrackError("the recording has no frames", path=rec_path)
 
         rows: list[dict[str, Any]] = []
-        det_parts: list[pd.DataFrame] = []
+        det_out = stack.enter_context(_DetectionWriter(out / "detections.csv", ppm))
         ref_measures: list[dict[str, float]] = []
         robot_map = G.PhiMap(
             (-(rob_cfg["length_mm"] + 16.0), 12.0), (-16.0, 16.0), float(map_cell_mm)
@@ -315,18 +316,7 @@ def run_grains(
                         seg, rbox.pixel_mask(shape, ppm), rbox, px_per_mm=ppm, robot_mask=rmask
                     )
                 )
-            g = seg.grains
-            det_parts.append(
-                pd.DataFrame(
-                    {
-                        "frame": i,
-                        "x_mm": g["x_px"].to_numpy() / ppm,
-                        "y_mm": g["y_px"].to_numpy() / ppm,
-                        "r_mm": g["r_px"].to_numpy() / ppm,
-                        "brightness": g["brightness"].to_numpy(),
-                    }
-                )
-            )
+            det_out.add(i, seg.grains)
             image_map.add(seg, px_per_mm=ppm, robot_mask=rmask)
             if head is not None:
                 robot_map.add(
@@ -339,8 +329,7 @@ def run_grains(
             if first_frame is None:
                 first_frame, first_seg, first_box = frame, seg, box
 
-        detections = pd.concat(det_parts, ignore_index=True) if det_parts else pd.DataFrame()
-        if len(detections) == 0:
+        if det_out.n_rows == 0:
             raise RobotrackError(
                 "no grains found in any frame (check --px-per-mm, --min-radius/--max-radius "
                 "and --invert)",
@@ -408,7 +397,7 @@ def run_grains(
         )
         summary["fps"] = fps_used
         summary["px_per_mm"] = ppm
-        med_r_px = float(np.median(detections["r_mm"])) * ppm
+        med_r_px = det_out.median_radius_px()
         summary["median_radius_px"] = med_r_px
         summary["warning"] = None
         if med_r_px < G.MIN_RESOLVED_RADIUS_PX:
@@ -419,7 +408,7 @@ def run_grains(
             )
 
         write_csv(series, out / "grains.csv", columns=G.GRAINS_COLUMNS)
-        write_csv(detections, out / "detections.csv", columns=G.DETECTION_COLUMNS)
+        det_out.commit()
         write_csv(pmap, out / "phi_map.csv", columns=G.MAP_COLUMNS)
         write_csv(pd.DataFrame([summary]), out / "summary.csv", columns=G.SUMMARY_COLUMNS)
         if figures:
@@ -463,6 +452,84 @@ def run_grains(
             results=summary,
         )
         return summary
+
+
+class _DetectionWriter:
+    """``detections.csv`` written frame by frame (memory does not grow with the recording):
+    to a temporary file beside it, renamed over it by :meth:`commit` (atomic, as
+    :func:`robotrack.report.write_csv`), deleted if the run fails. Positions and radii are
+    written to 1e-5 mm, brightness to 1e-4 grey levels (``%``-formatting: a third of the time
+    of the shortest round-trip text, ~1.5 ms for 2000 grains). Keeps a histogram of the radii
+    (0.01 px bins) for their median."""
+
+    _BIN_PX = 0.01
+
+    def __init__(self, path: Path, ppm: float) -> None:
+        import tempfile
+
+        from ..grains import DETECTION_COLUMNS
+
+        self.path = Path(path)
+        self.ppm = ppm
+        self.n_rows = 0
+        self.hist = np.zeros(0, np.int64)
+        fd, self.tmp = tempfile.mkstemp(
+            prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent
+        )
+        self.fh = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
+        self.fh.write(",".join(DETECTION_COLUMNS) + "\n")
+        self.done = False
+
+    def add(self, frame: int, grains: pd.DataFrame) -> None:
+        r_px = grains["r_px"].to_numpy(float)
+        if r_px.size == 0:
+            return
+        k = np.floor(r_px / self._BIN_PX).astype(np.int64)
+        if k.max() >= self.hist.size:
+            self.hist = np.concatenate(
+                [self.hist, np.zeros(int(k.max()) + 1 - self.hist.size, np.int64)]
+            )
+        np.add.at(self.hist, k, 1)
+        ppm = self.ppm
+        cols = zip(
+            (grains["x_px"].to_numpy(float) / ppm).tolist(),
+            (grains["y_px"].to_numpy(float) / ppm).tolist(),
+            (r_px / ppm).tolist(),
+            grains["brightness"].to_numpy(float).tolist(),
+        )
+        head = f"{int(frame)},"
+        # (%-formatting: faster than str.format or f-strings per row)
+        line = "%.5f,%.5f,%.5f,%.4f\n"
+        self.fh.write("".join(head + line % row for row in cols))
+        self.n_rows += r_px.size
+
+    def median_radius_px(self) -> float:
+        """Median radius of all detections, pixels (to the histogram's bin)."""
+        c = np.cumsum(self.hist)
+        k = int(np.searchsorted(c, 0.5 * c[-1]))
+        return (k + 0.5) * self._BIN_PX
+
+    def commit(self) -> None:
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+        os.fchmod(self.fh.fileno(), 0o666 & ~_umask())
+        self.fh.close()
+        os.replace(self.tmp, self.path)
+        self.done = True
+
+    def __enter__(self) -> _DetectionWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if not self.done:
+            self.fh.close()
+            Path(self.tmp).unlink(missing_ok=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 #: glibc ``mallopt`` parameters: allocations up to this size come from the heap, not fresh
