@@ -241,6 +241,7 @@ def mask_background(
     blur_sigma_px: float = 1.0,
     n_sigma: float = 2.5,
     min_samples: int = 5,
+    min_blob_px: float = 0.0,
 ) -> np.ndarray:
     """Second pass: the back-light from the frames in which the robot does not cover a pixel.
 
@@ -252,8 +253,9 @@ def mask_background(
     subsample is normalised for flicker (:func:`frame_gain`), whatever is darker than
     ``n_sigma`` noise deviations in its (blurred) darkness against ``background`` is masked
     and grown by ``margin_px``, and the back-light is the per-pixel median of the unmasked
-    samples. Pixels with fewer than ``min_samples`` of them (covered nearly all the time)
-    keep ``background``.
+    samples. Pixels with fewer than ``min_samples`` of them (covered nearly all the time),
+    and pixels no sample covers (nothing biased them; the median is taken only where it
+    can differ), keep ``background``.
 
     Parameters
     ----------
@@ -269,6 +271,9 @@ def mask_background(
         Threshold in robust noise deviations of each frame's darkness.
     min_samples : int
         Fewest unmasked samples for a per-pixel median.
+    min_blob_px : float
+        Dark patches (8-connected, before growing) smaller than this, pixels, are noise
+        and not masked; 0 masks every pixel above the threshold.
 
     Returns
     -------
@@ -283,24 +288,36 @@ def mask_background(
     inv = (1.0 / bg).astype(np.float32)
     rad = max(int(round(margin_px)), 1)
     grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rad + 1, 2 * rad + 1))
-    vals = np.empty((k, *bg.shape), np.float32)
+    gains = np.empty(k)
+    masks = np.empty((k, *bg.shape), np.uint8)
     for j in range(k):
-        g = frame_gain(stack[j], bg)
-        f = stack[j].astype(np.float32) * np.float32(1.0 / g)
-        d = darkness(stack[j], inv, gain=g, reciprocal=True)
+        gains[j] = frame_gain(stack[j], bg)
+        d = darkness(stack[j], inv, gain=gains[j], reciprocal=True)
         d = cv2.GaussianBlur(d, (0, 0), sigmaX=blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-        sig = noise_sigma(d, step=4)
-        covered = cv2.dilate((d > n_sigma * max(sig, 1e-4)).view(np.uint8), grow)
-        f[covered.view(bool)] = np.inf
-        vals[j] = f
+        sig = noise_sigma(d, step=8)
+        dark = (d > n_sigma * max(sig, 1e-4)).view(np.uint8)
+        if min_blob_px > 0:
+            # noise specks (a few per cent of the pixels exceed the threshold) are no body
+            n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+            big = stats[:, cv2.CC_STAT_AREA] >= min_blob_px
+            big[0] = False
+            dark = big[lab].view(np.uint8)
+        masks[j] = cv2.dilate(dark, grow)
+    # only pixels covered in some sample can be biased; the others keep ``background``
+    rows, cols = np.nonzero(masks.max(axis=0))
+    if rows.size == 0:
+        return bg
+    vals = stack[:, rows, cols].astype(np.float32) * (1.0 / gains[:, None]).astype(np.float32)
+    vals[masks[:, rows, cols].view(bool)] = np.inf
     vals.sort(axis=0)
     cnt = np.isfinite(vals).sum(axis=0)
     lo = np.maximum((cnt - 1) // 2, 0)[None]
     hi = np.maximum(cnt // 2, 0)[None]
     med = 0.5 * (np.take_along_axis(vals, lo, 0)[0] + np.take_along_axis(vals, hi, 0)[0])
-    bad = cnt < min_samples
-    med[bad] = bg[bad]
-    return np.maximum(med.astype(np.float32), 1e-3)
+    keep = cnt >= min_samples
+    out = bg.copy()
+    out[rows[keep], cols[keep]] = np.maximum(med[keep], 1e-3)
+    return out
 
 
 def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 16) -> float:

@@ -129,7 +129,9 @@ def _load_background(
     # second pass: the median of the samples in which the robot does not cover a pixel
     # (masks grown by the blur and 0.15 body diameter)
     sigma = _blur_sigma(d_px)
-    return _bg.mask_background(stack, bg, margin_px=0.15 * d_px, blur_sigma_px=sigma)
+    # (dark patches smaller than a body diameter squared are noise, not the robot)
+    return _bg.mask_background(stack, bg, margin_px=0.15 * d_px, blur_sigma_px=sigma,
+                               min_blob_px=max(d_px * d_px, 20.0))  # fmt: skip
 
 
 def _min_area_px(px_per_mm: float, body_diameter_mm: float, length_mm: float) -> float:
@@ -415,7 +417,8 @@ def track(
     # start the worker processes first (from a thread: starting the fork server blocks until
     # it has imported the tracker), so that they import while this one estimates the
     # background
-    starter = _PoolStarter(workers) if parallel else None
+    # this process tracks the first chunk itself: workers - 1 processes are started
+    starter = _PoolStarter(workers - 1) if parallel else None
     pool = None
     t0 = time.perf_counter()
     try:
@@ -471,7 +474,7 @@ class _PoolStarter(threading.Thread):
             # scikit-image anew, ~0.5 s)
             if "forkserver" in mp.get_all_start_methods():
                 ctx = mp.get_context("forkserver")
-                ctx.set_forkserver_preload(["robotrack.tracking", "robotrack.readers"])
+                ctx.set_forkserver_preload(["robotrack._preload"])
             else:  # Windows: no fork server
                 ctx = mp.get_context("spawn")
             self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
@@ -585,9 +588,14 @@ def _source(frames) -> tuple[str, Any] | None:
 
 
 def _chunk_worker(args):
+    """A chunk in a worker process (OpenCV single-threaded: the processes share the cores)."""
+    cv2.setNumThreads(1)
+    return _chunk(args)
+
+
+def _chunk(args):
     source, kind, a, b, background, tracker_kw, thresholds = args
     cpu0, wall0 = time.process_time(), time.perf_counter()
-    cv2.setNumThreads(1)
     tracker = _Tracker(background=background, **tracker_kw)
     tracker.thresholds = thresholds
     if kind == "path":
@@ -617,7 +625,16 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
         a, b = int(bounds[j]), int(bounds[j + 1])
         chunk = src if kind == "path" else np.asarray(frames[a:b])
         jobs.append((chunk, kind, a, b, background, tracker_kw, probe.thresholds))
-    parts = list(pool.map(_chunk_worker, jobs))
+    # chunks 1.. in the worker processes, chunk 0 here meanwhile (process_time here also
+    # counts this process's other threads, e.g. the checksum's)
+    futures = [pool.submit(_chunk_worker, job) for job in jobs[1:]]
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        first = _chunk(jobs[0])
+    finally:
+        cv2.setNumThreads(threads)
+    parts = [first] + [f.result() for f in futures]
     pts = np.concatenate([p[0] for p in parts])
     lengths = np.concatenate([p[1] for p in parts])
     flags = [f for p in parts for f in p[2]]
