@@ -204,30 +204,32 @@ _NO_MASK = np.zeros((0, 0), np.bool_)
 
 
 @numba.njit(**_JIT)
-def _nb_peaks(img, dil, thr, strict, region, y0, x0):
-    """Raster-ordered (rows, cols) of the pixels of ``img`` at or above ``thr`` (above, if
-    ``strict``) that equal its
-    dilation ``dil`` (local maxima), and are set in ``region`` (a frame-sized mask with
-    ``img`` its window at ``(y0, x0)``; an empty mask: everywhere)."""
+def _nb_peaks(img, dil, thr, region, y0, x0):
+    """Raster-ordered (rows, cols) of the pixels of ``img`` at or above ``thr`` that equal
+    its dilation ``dil`` (local maxima), and are set in ``region``
+    (a frame-sized mask with ``img`` its window at ``(y0, x0)``; an empty mask:
+    everywhere). (Branch-free inner loops: every pixel is written, the count advanced only
+    at peaks.)"""
     h, w = img.shape
-    rows = np.empty(1024, np.int64)
-    cols = np.empty(1024, np.int64)
+    out = np.empty(h * w, np.int64)
     k = 0
-    anywhere = region.shape[0] == 0
-    for y in range(h):
-        for x in range(w):
-            v = img[y, x]
-            if v < thr or (strict and v == thr) or v < dil[y, x]:
-                continue
-            if not anywhere and not region[y + y0, x + x0]:
-                continue
-            if k == rows.size:
-                rows = np.concatenate((rows, np.empty(k, np.int64)))
-                cols = np.concatenate((cols, np.empty(k, np.int64)))
-            rows[k] = y
-            cols[k] = x
-            k += 1
-    return rows[:k], cols[:k]
+    if region.shape[0] == 0:
+        a = img.ravel()
+        b = dil.ravel()
+        for i in range(a.size):
+            v = a[i]
+            out[k] = i
+            k += (v >= thr) & (v >= b[i])
+    else:
+        for y in range(h):
+            rr = region[y + y0, x0 : x0 + w]
+            for x in range(w):
+                v = img[y, x]
+                out[k] = y * w + x
+                k += (v >= thr) & (v >= dil[y, x]) & (rr[x] != 0)
+    flat = out[:k]
+    rows = flat // w
+    return rows, flat - rows * w
 
 
 @numba.njit(**_JIT)
@@ -340,13 +342,12 @@ def _nb_seed_labels(ext, xs, ys, rad, reach):
 
 @numba.njit(**_JIT)
 def _nb_label_counts(lab, mask, nl1):
-    """Pixels of each label (0..nl1-1) where ``mask`` is set."""
+    """Pixels of each label (0..nl1-1) where ``mask`` (uint8, 0 or 1) is set."""
+    a = lab.ravel()
+    m = mask.ravel()
     cnt = np.zeros(nl1, np.int64)
-    h, w = lab.shape
-    for y in range(h):
-        for x in range(w):
-            if mask[y, x]:
-                cnt[lab[y, x]] += 1
+    for i in range(a.size):
+        cnt[a[i]] += m[i]
     return cnt
 
 
@@ -359,14 +360,23 @@ def _nb_fused_region(lab, core, fused_lut):
     out = np.zeros((h, w), np.uint8)
     y0, y1, x0, x1 = h, 0, w, 0
     for y in range(h):
+        row = np.uint8(0)
         for x in range(w):
             lv = lab[y, x]
-            if fused_lut[lv] or (lv == 0 and core[y, x]):
-                out[y, x] = 1
-                y0 = min(y0, y)
-                y1 = y + 1
-                x0 = min(x0, x)
-                x1 = max(x1, x + 1)
+            o = np.uint8(fused_lut[lv] | ((lv == 0) & (core[y, x] != 0)))
+            out[y, x] = o
+            row |= o
+        if row:
+            y0 = min(y0, y)
+            y1 = y + 1
+            xa = 0
+            while out[y, xa] == 0:
+                xa += 1
+            xb = w - 1
+            while out[y, xb] == 0:
+                xb -= 1
+            x0 = min(x0, xa)
+            x1 = max(x1, xb + 1)
     return out, np.array([y0, y1, x0, x1], np.int64)
 
 
@@ -424,33 +434,34 @@ def _nb_assign_free(lab, ext, xs, ys, rad, first):
 
 @numba.njit(**_JIT)
 def _nb_half_sums(lab, n, half_level, nl1):
-    """Per label: pixels at or above its half level, and their column and row sums; the
-    label image of those pixels (0 elsewhere)."""
+    """Per label: pixels at or above its half level (``half_level[0]`` must be infinite:
+    unlabelled pixels never count), and their column and row sums; the label image of those
+    pixels (0 elsewhere)."""
     h, w = lab.shape
     area = np.zeros(nl1)
     sx = np.zeros(nl1)
     sy = np.zeros(nl1)
-    hl = np.zeros((h, w), np.int32)
+    hl = np.empty((h, w), np.int32)
     for y in range(h):
         for x in range(w):
             lv = lab[y, x]
-            if lv == 0 or n[y, x] < half_level[lv]:
-                continue
-            hl[y, x] = lv
-            area[lv] += 1.0
-            sx[lv] += x
-            sy[lv] += y
+            ok = n[y, x] >= half_level[lv]
+            hl[y, x] = lv if ok else 0
+            area[lv] += ok
+            sx[lv] += x if ok else 0
+            sy[lv] += y if ok else 0
+    area[0] = sx[0] = sy[0] = 0.0
     return area, sx, sy, hl
 
 
 @numba.njit(**_JIT)
 def _nb_lut_mask(lab, lut):
     """``lut[lab]`` for a boolean look-up table (a boolean image)."""
-    h, w = lab.shape
-    out = np.zeros((h, w), np.bool_)
-    for y in range(h):
-        for x in range(w):
-            out[y, x] = lut[lab[y, x]]
+    out = np.empty(lab.shape, np.bool_)
+    a = lab.ravel()
+    o = out.ravel()
+    for i in range(a.size):
+        o[i] = lut[a[i]]
     return out
 
 
@@ -476,12 +487,12 @@ def _nb_laplacian_max(g, scale, best, idx, s, first):
 @numba.njit(**_JIT)
 def _nb_shallow(core, n, t):
     """Pixels outside the core at or above ``t`` (uint8)."""
-    h, w = core.shape
-    out = np.zeros((h, w), np.uint8)
-    for y in range(h):
-        for x in range(w):
-            if core[y, x] == 0 and n[y, x] >= t:
-                out[y, x] = 1
+    out = np.empty(core.shape, np.uint8)
+    c = core.ravel()
+    v = n.ravel()
+    o = out.ravel()
+    for i in range(c.size):
+        o[i] = (c[i] == 0) & (v[i] >= t)
     return out
 
 
@@ -544,11 +555,10 @@ def _nb_hole_stats(lab, inner, n, deep_core, oy2, ox2, oy4, ox4):
 def _nb_fill_holes(core, lab, fill):
     """Set the pixels of ``core`` in the components of ``lab`` flagged in ``fill`` (in
     place)."""
-    h, w = lab.shape
-    for y in range(h):
-        for x in range(w):
-            if fill[lab[y, x]]:
-                core[y, x] = 1
+    c = core.ravel()
+    a = lab.ravel()
+    for i in range(a.size):
+        c[i] |= fill[a[i]]
 
 
 @numba.njit(**_JIT)
@@ -752,6 +762,8 @@ _BUMP_RATIO = 1.08
 _FREE_MIN_THICK = 0.75
 #: Scale-space blurs from this sigma (pixels) on are done at half resolution.
 _LOG_HALF_SIGMA = 3.0
+#: Least normalised LoG response of a blob: the smallest float32 above 0.15.
+_LOG_MIN = np.nextafter(np.float32(0.15), np.float32(1.0))
 #: Least LoG scale radius of a blob in a fused region, as a fraction of the region's
 #: inscribed radius.
 _BLOB_MIN_SCALE = 0.5
@@ -851,7 +863,7 @@ def _log_blobs(
         comb = cv2.max(best, up) if n_full else up
     else:
         comb = best
-    py, px = _nb_peaks(comb, cv2.dilate(comb, _ellipse(2)), 0.15, True, region, ya, xa)
+    py, px = _nb_peaks(comb, cv2.dilate(comb, _ellipse(2)), _LOG_MIN, region, ya, xa)
     if len(py) == 0:
         return empty
     # each peak's scale: of the larger of the full- and half-resolution maxima at it (the
@@ -1064,7 +1076,7 @@ def segment_grains(
     # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
     # merged below, never joined by connectivity, which can chain a neck to a grain)
     thr_peak = np.float32(max(1.0, 0.6 * r_min_px))
-    py_, px_ = _nb_peaks(dist, cv2.dilate(dist, _ellipse(m)), thr_peak, False, _NO_REGION, 0, 0)
+    py_, px_ = _nb_peaks(dist, cv2.dilate(dist, _ellipse(m)), thr_peak, _NO_REGION, 0, 0)
     npk = len(px_) + 1
     if npk <= 1:
         return Segmentation(
