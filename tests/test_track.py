@@ -320,17 +320,43 @@ def test_real_zebrafish_restrained(realdata):
     assert math.isfinite(k)
 
 
-def test_parallel_chunks_match_the_serial_pass():
+@pytest.mark.parametrize("executor", tracking.EXECUTORS)
+def test_parallel_chunks_match_the_serial_pass(executor):
     kw = dict(n_frames=100, fps=100.0, px_per_mm=6.0, width=280, height=140, f_hz=7.0,
               amplitude_mm=3.0, speed_mm_s=8.0, heading_deg=170.0, noise=3.0,
               motion_blur=False, seed=21)  # fmt: skip
     clip = render_robot(**kw).array()
     frames = np.concatenate([clip, clip[::-1], clip])  # 300 continuous frames
     serial = tracking.track(frames, px_per_mm=6.0)
-    parallel = tracking.track(frames, px_per_mm=6.0, workers=2)
+    parallel = tracking.track(frames, px_per_mm=6.0, workers=2, executor=executor)
     assert parallel.info["workers"] == 2 and serial.info["workers"] == 1
+    assert len(parallel.info["timing_s"]["chunks"]) == 2
     np.testing.assert_allclose(parallel.points_px, serial.points_px, atol=1e-3)
     assert parallel.flags == serial.flags
+
+
+def test_more_chunks_than_streams_from_a_file(tmp_path):
+    """600 frames in a TIFF, 3 streams: 4 chunks handed out as the streams free up, each
+    reading the file itself; the result is the serial pass's."""
+    import tifffile
+
+    from robotrack.readers import open_recording
+
+    kw = dict(n_frames=100, fps=100.0, px_per_mm=6.0, width=250, height=130, f_hz=6.0,
+              amplitude_mm=3.0, speed_mm_s=5.0, heading_deg=10.0, noise=3.0,
+              motion_blur=False, seed=5)  # fmt: skip
+    clip = render_robot(**kw).array()
+    frames = np.concatenate([clip, clip[::-1]] * 3)
+    path = tmp_path / "long.tif"
+    tifffile.imwrite(path, frames)
+    with open_recording(path, fps=100.0) as rec:
+        serial = tracking.track(rec, px_per_mm=6.0)
+        par = tracking.track(rec, px_per_mm=6.0, workers=3)
+    chunks = par.info["timing_s"]["chunks"]
+    assert len(chunks) == 4 and sum(c["frames"] for c in chunks) == 600
+    assert [c["first_frame"] for c in chunks] == [0, 150, 300, 450]
+    np.testing.assert_allclose(par.points_px, serial.points_px, atol=1e-3)
+    assert par.flags == serial.flags
 
 
 def test_background_file(tiny_avi, tmp_path):

@@ -29,6 +29,7 @@ The background is estimated before the pass from an evenly spaced subsample of f
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Sequence
@@ -46,6 +47,9 @@ __all__ = ["HEAD_HINTS", "HEAD_RULES", "TrackResult", "estimate_scale", "track"]
 
 #: Allowed values of the ``head`` option.
 HEAD_HINTS = ("auto", "left", "right", "up", "down")
+#: How ``workers > 1`` run: threads of this process (the per-frame work is OpenCV and
+#: compiled kernels that release the GIL; nothing to start or import) or processes.
+EXECUTORS = ("thread", "process")
 
 FLAG_OK = "ok"
 
@@ -355,6 +359,7 @@ def track(
     length_tolerance: float = 0.2,
     workers: int = 1,
     allow_border: bool = False,
+    executor: str = "thread",
 ) -> TrackResult:
     """Track the robot in every frame of a recording.
 
@@ -388,14 +393,18 @@ def track(
         Frames whose length differs from the run's median by more than this fraction are
         flagged ``bad_length``.
     workers : int
-        Processes: the recording is cut into this many contiguous chunks tracked in
-        parallel (spawned processes; each reopens the file, or receives its chunk of an
-        in-memory array) and joined by continuity; 1 = a single streaming pass. Used only
-        when every chunk has at least 150 frames (process start-up is ~1 s).
+        Parallel streams: the recording is cut into chunks (at least 150 frames, up to four
+        per stream) tracked in parallel, each stream taking the next chunk when it is free
+        (each reopens the file, or gets its part of an in-memory array), joined by
+        continuity; this thread is one of the streams. 1 = a single streaming pass. Used
+        only when there are at least 150 frames per stream.
     allow_border : bool
         Measure the centerline even when the silhouette touches the frame's edge (e.g. an
         animal whose snout is cut by the frame); such frames keep the flag
         ``touches_border`` but count as tracked. By default they are failures.
+    executor : {"thread", "process"}
+        What the other streams are (:data:`EXECUTORS`): threads of this process, or worker
+        processes forked from a server that imports the tracker once (~0.7 s of a core).
 
     Returns
     -------
@@ -403,6 +412,8 @@ def track(
     """
     if head not in HEAD_HINTS:
         raise ValueError(f"head must be one of {HEAD_HINTS}, got {head!r}")
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     n = len(frames)
     if n == 0:
         raise ValueError("the recording has no frames")
@@ -414,12 +425,15 @@ def track(
     workers = max(1, int(workers))
     source = _source(frames)
     parallel = workers > 1 and n >= 150 * workers and source is not None
-    # start the worker processes first (from a thread: starting the fork server blocks until
-    # it has imported the tracker), so that they import while this one estimates the
-    # background
-    # this process tracks the first chunk itself: workers - 1 processes are started
-    starter = _PoolStarter(workers - 1) if parallel else None
+    # this thread is one of the streams: workers - 1 others. Worker processes are started
+    # first (from a thread: starting the fork server blocks until it has imported the
+    # tracker), so that they import while this one estimates the background
+    starter = _PoolStarter(workers - 1) if parallel and executor == "process" else None
     pool = None
+    if parallel and executor == "thread":
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(max_workers=workers - 1, thread_name_prefix="robotrack-track")
     t0 = time.perf_counter()
     try:
         if starter is not None:
@@ -544,6 +558,7 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
         "n_interpolated": int(n_interp),
         "blur_sigma_px": _blur_sigma(body_diameter_mm * px_per_mm),
         "workers": workers if pool is not None else 1,
+        "executor": None if pool is None else type(pool).__name__,
         # wall-clock seconds: the background estimate and the per-frame pass (decoding
         # included; with workers, from handing out the chunks to joining them)
         # (and per worker chunk: its frames, CPU and wall seconds)
@@ -606,7 +621,8 @@ def _chunk(args):
             out = _run_chunk(tracker, rec, a, b)
     else:  # the chunk itself was sent
         out = _run_chunk(tracker, source, 0, len(source))
-    timing = {"frames": b - a, "cpu_s": round(time.process_time() - cpu0, 4),
+    timing = {"first_frame": a, "frames": b - a, "pid": os.getpid(),
+              "cpu_s": round(time.process_time() - cpu0, 4),
               "wall_s": round(time.perf_counter() - wall0, 4)}  # fmt: skip
     return (*out, tracker.chain + 1, timing)
 
@@ -619,22 +635,17 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
         probe.step(np.asarray(frames[i]))
         if probe.thresholds is not None:
             break
-    bounds = np.linspace(0, n, workers + 1).round().astype(int)
+    # more chunks than processes, handed out one at a time as each finishes (this process
+    # starts before the workers are up, and the processes share the cores with the
+    # checksum): nobody waits long for a slower one at the end
+    n_chunks = int(np.clip(n // 150, workers, 4 * workers))
+    bounds = np.linspace(0, n, n_chunks + 1).round().astype(int)
     jobs = []
-    for j in range(workers):
+    for j in range(n_chunks):
         a, b = int(bounds[j]), int(bounds[j + 1])
         chunk = src if kind == "path" else np.asarray(frames[a:b])
         jobs.append((chunk, kind, a, b, background, tracker_kw, probe.thresholds))
-    # chunks 1.. in the worker processes, chunk 0 here meanwhile (process_time here also
-    # counts this process's other threads, e.g. the checksum's)
-    futures = [pool.submit(_chunk_worker, job) for job in jobs[1:]]
-    threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        first = _chunk(jobs[0])
-    finally:
-        cv2.setNumThreads(threads)
-    parts = [first] + [f.result() for f in futures]
+    parts = _run_chunks(pool, jobs, workers - 1)
     pts = np.concatenate([p[0] for p in parts])
     lengths = np.concatenate([p[1] for p in parts])
     flags = [f for p in parts for f in p[2]]
@@ -648,7 +659,7 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
         offset += p[5]
     chains = np.concatenate(chains)
     # join the chains across the chunk boundaries by continuity (as the serial pass would)
-    for j in range(1, workers):
+    for j in range(1, n_chunks):
         cut = int(bounds[j])
         before = np.flatnonzero(chains[:cut] >= 0)
         after = np.flatnonzero(chains[cut:] >= 0)
@@ -667,6 +678,72 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
         chains[sel] = c1
     n_chains = len(np.unique(chains[chains >= 0]))
     return pts, lengths, flags, contrast, chains, n_chains, probe.thresholds, [p[6] for p in parts]
+
+
+def _run_chunks(pool, jobs: list, n_procs: int) -> list:
+    """Results of ``_chunk`` for every job: the ``n_procs`` workers of ``pool`` (threads or
+    processes) and this thread take the next job as soon as they are free (each worker has
+    at most one job queued)."""
+    cond = threading.Condition()
+    state = {"next": 0, "finished": 0}
+    parts: list = [None] * len(jobs)
+    errors: list[BaseException] = []
+
+    def take() -> int | None:
+        with cond:
+            j = state["next"]
+            if j >= len(jobs) or errors:
+                return None
+            state["next"] = j + 1
+            return j
+
+    def finish(j: int, part=None, error: BaseException | None = None) -> None:
+        with cond:
+            parts[j] = part
+            if error is not None:
+                errors.append(error)
+            state["finished"] += 1
+            cond.notify_all()
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    # threads share this process's OpenCV settings (single-threaded below); processes set
+    # their own
+    fn = _chunk if isinstance(pool, ThreadPoolExecutor) else _chunk_worker
+
+    def submit() -> None:
+        j = take()
+        if j is None:
+            return
+        try:
+            fut = pool.submit(fn, jobs[j])
+        except BaseException as exc:  # pool broken or shut down
+            finish(j, error=exc)
+            return
+        fut.add_done_callback(lambda f, j=j: done(f, j))
+
+    def done(fut, j: int) -> None:
+        exc = fut.exception()
+        finish(j, None if exc else fut.result(), exc)
+        submit()
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # the streams share the cores
+    try:
+        for _ in range(n_procs):
+            submit()
+        while (j := take()) is not None:
+            try:
+                finish(j, _chunk(jobs[j]))
+            except BaseException as exc:
+                finish(j, error=exc)
+        with cond:
+            cond.wait_for(lambda: state["finished"] >= state["next"])
+    finally:
+        cv2.setNumThreads(threads)
+    if errors:
+        raise errors[0]
+    return parts
 
 
 def _orient_chains(pts, chains, contrast, head: str):

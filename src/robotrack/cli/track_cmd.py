@@ -143,7 +143,9 @@ def run_track(
         Write ``figures/*.png``.
     **options
         ``f_nominal`` (Hz), ``n_points``, ``head`` ("auto", "left", "right", "up",
-        "down"), ``max_interpolated_frames``, ``roi_margin_mm``, ``n_background``.
+        "down"), ``max_interpolated_frames``, ``roi_margin_mm``, ``n_background``,
+        ``workers`` (parallel streams, default 1), ``executor`` ("thread" or "process",
+        see :func:`robotrack.tracking.track`), ``allow_border``.
 
     Returns
     -------
@@ -160,7 +162,7 @@ def run_track(
     from .. import tracking as _tr
 
     allowed = {"f_nominal", "n_points", "head", "max_interpolated_frames", "roi_margin_mm",
-               "n_background", "workers", "allow_border"}  # fmt: skip
+               "n_background", "workers", "allow_border", "executor"}  # fmt: skip
     unknown = set(options) - allowed
     if unknown:
         raise RobotrackError(f"unknown track option(s): {', '.join(sorted(unknown))}")
@@ -250,6 +252,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
                 n_background=int(options.get("n_background") or 41),
                 workers=int(options.get("workers") or 1),
                 allow_border=bool(options.get("allow_border", False)),
+                executor=str(options.get("executor") or "thread"),
             )  # fmt: skip
         except ValueError as exc:
             raise RobotrackError(str(exc), path=path) from None
@@ -285,6 +288,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
             "head": head,
             "f_nominal": f_nominal,
             "workers": int(options.get("workers") or 1),
+            "executor": str(options.get("executor") or "thread"),
             "allow_border": bool(options.get("allow_border", False)),
             "background": None if background is None else os.fspath(background),
             "robot": dict(robot),
@@ -407,20 +411,25 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
 @click.option("--max-interpolated-frames", type=int, default=None,
               help="Longest gap of failed frames filled by interpolation.")  # fmt: skip
 @click.option("--workers", type=int, default=0, show_default=True,
-              help="Processes tracking chunks of the recording in parallel "
+              help="Parallel streams tracking chunks of the recording "
               "(0 = one per available core, at most 4; 1 = a single streaming pass).")  # fmt: skip
+@click.option("--executor", type=click.Choice(["thread", "process"]), default="thread",
+              show_default=True,
+              help="The streams are threads of one process (the per-frame work releases the "
+              "GIL) or worker processes (which import the tracker first, ~0.7 s).")  # fmt: skip
 @click.option("--allow-border", is_flag=True,
               help="Measure frames whose silhouette touches the frame's edge (still flagged "
               "touches_border); by default they are failures.")  # fmt: skip
 def command(recording, out_dir, px_per_mm, fps, config, background, no_figures, f_nominal,
-            n_points, head, max_interpolated_frames, workers, allow_border) -> None:  # fmt: skip
+            n_points, head, max_interpolated_frames, workers, executor,
+            allow_border) -> None:  # fmt: skip
     if workers <= 0:
         workers = max(1, min(_available_cores(), 4))
     row = run_track(
         recording, out_dir, px_per_mm=px_per_mm, fps=fps, config=config, background=background,
         figures=not no_figures, f_nominal=f_nominal, n_points=n_points, head=head,
         max_interpolated_frames=max_interpolated_frames, workers=workers,
-        allow_border=allow_border,
+        allow_border=allow_border, executor=executor,
     )  # fmt: skip
     keys = ("n_tracked", "f_Hz", "A_r_mm", "A_b_mm", "v_phi_mm_s", "U_r_mm_s", "length_mm")
     click.echo(f"tracked {row['n_tracked']}/{row['n_frames']} frames -> {out_dir}")
