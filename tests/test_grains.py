@@ -398,3 +398,23 @@ def test_envelope_lookup_equals_opencv_resize():
     ys, xs = np.nonzero(np.ones(shape, bool))
     env = G._Envelope(small, shape)
     np.testing.assert_allclose(env.at(ys, xs), full[ys, xs], atol=1e-3)
+
+
+def test_fixed_point_detection_rows_read_back():
+    import io
+
+    from robotrack.cli.grains_cmd import _fixed_rows
+
+    rng = np.random.default_rng(9)
+    vals = rng.uniform(-50.0, 300.0, (37, 4))
+    vals[3, 1] = np.nan  # written empty
+    vals[5, 0] = -1e-7  # rounds to zero: no minus sign
+    dec = np.array([5, 5, 3, 0], np.int64)
+    text = _fixed_rows(12, vals, dec).tobytes().decode("ascii")
+    back = pd.read_csv(io.StringIO(text), header=None).to_numpy(float)
+    assert (back[:, 0] == 12).all()
+    ok = np.isfinite(vals)
+    np.testing.assert_array_equal(np.isfinite(back[:, 1:]), ok)
+    err = np.abs(back[:, 1:] - vals)[ok]
+    assert (err <= (0.5 * 10.0 ** -dec.astype(float) + 1e-9)[np.nonzero(ok)[1]]).all()
+    assert text.splitlines()[5].split(",")[1] == "0.00000"

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+import numba
 import numpy as np
 import pandas as pd
 
@@ -454,15 +455,70 @@ def run_grains(
         return summary
 
 
+@numba.njit(cache=True, nogil=True)
+def _fixed_rows(frame, vals, decimals):
+    """CSV rows ``frame,v0,v1,...`` (ASCII bytes) of ``vals`` (rows x columns) in fixed point
+    with ``decimals[j]`` decimals for column ``j``; a non-finite value is written empty."""
+    n, m = vals.shape
+    out = np.empty(n * m * 24 + n * 24 + 24, np.uint8)
+    head = np.empty(24, np.uint8)
+    nh = 0
+    f = frame
+    while True:  # the frame number's digits, reversed
+        head[nh] = 48 + f % 10
+        nh += 1
+        f //= 10
+        if f == 0:
+            break
+    digits = np.empty(24, np.uint8)
+    k = 0
+    for i in range(n):
+        for t in range(nh):
+            out[k] = head[nh - 1 - t]
+            k += 1
+        for j in range(m):
+            out[k] = 44  # ","
+            k += 1
+            v = vals[i, j]
+            if not np.isfinite(v) or abs(v) >= 1e12:
+                continue
+            dec = decimals[j]
+            q = np.int64(np.rint(abs(v) * 10.0**dec))
+            if v < 0 and q > 0:
+                out[k] = 45  # "-"
+                k += 1
+            nd = 0
+            for _ in range(dec):
+                digits[nd] = 48 + q % 10
+                q //= 10
+                nd += 1
+            if dec > 0:
+                digits[nd] = 46  # "."
+                nd += 1
+            while True:
+                digits[nd] = 48 + q % 10
+                q //= 10
+                nd += 1
+                if q == 0:
+                    break
+            for t in range(nd):
+                out[k] = digits[nd - 1 - t]
+                k += 1
+        out[k] = 10  # newline
+        k += 1
+    return out[:k]
+
+
 class _DetectionWriter:
     """``detections.csv`` written frame by frame (memory does not grow with the recording):
     to a temporary file beside it, renamed over it by :meth:`commit` (atomic, as
     :func:`robotrack.report.write_csv`), deleted if the run fails. Positions and radii are
-    written to 1e-5 mm, brightness to 1e-4 grey levels (``%``-formatting: a third of the time
-    of the shortest round-trip text, ~1.5 ms for 2000 grains). Keeps a histogram of the radii
-    (0.01 px bins) for their median."""
+    written to 1e-5 mm, brightness to 1e-4 grey levels, by a compiled fixed-point formatter
+    (~0.1 ms for 2000 grains; Python's float formatting took 1.5-4 ms and held the GIL).
+    Keeps a histogram of the radii (0.01 px bins) for their median."""
 
     _BIN_PX = 0.01
+    _DECIMALS = np.array([5, 5, 5, 4], np.int64)
 
     def __init__(self, path: Path, ppm: float) -> None:
         import tempfile
@@ -476,8 +532,8 @@ class _DetectionWriter:
         fd, self.tmp = tempfile.mkstemp(
             prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent
         )
-        self.fh = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
-        self.fh.write(",".join(DETECTION_COLUMNS) + "\n")
+        self.fh = os.fdopen(fd, "wb")
+        self.fh.write((",".join(DETECTION_COLUMNS) + "\n").encode("ascii"))
         self.done = False
 
     def add(self, frame: int, grains: pd.DataFrame) -> None:
@@ -486,21 +542,18 @@ class _DetectionWriter:
             return
         k = np.floor(r_px / self._BIN_PX).astype(np.int64)
         if k.max() >= self.hist.size:
-            self.hist = np.concatenate(
-                [self.hist, np.zeros(int(k.max()) + 1 - self.hist.size, np.int64)]
-            )
+            grow = int(k.max()) + 1 - self.hist.size
+            self.hist = np.concatenate([self.hist, np.zeros(grow, np.int64)])
         np.add.at(self.hist, k, 1)
-        ppm = self.ppm
-        cols = zip(
-            (grains["x_px"].to_numpy(float) / ppm).tolist(),
-            (grains["y_px"].to_numpy(float) / ppm).tolist(),
-            (r_px / ppm).tolist(),
-            grains["brightness"].to_numpy(float).tolist(),
+        vals = np.column_stack(
+            [
+                grains["x_px"].to_numpy(float) / self.ppm,
+                grains["y_px"].to_numpy(float) / self.ppm,
+                r_px / self.ppm,
+                grains["brightness"].to_numpy(float),
+            ]
         )
-        head = f"{int(frame)},"
-        # (%-formatting: faster than str.format or f-strings per row)
-        line = "%.5f,%.5f,%.5f,%.4f\n"
-        self.fh.write("".join(head + line % row for row in cols))
+        self.fh.write(_fixed_rows(int(frame), vals, self._DECIMALS).tobytes())
         self.n_rows += r_px.size
 
     def median_radius_px(self) -> float:
@@ -531,6 +584,9 @@ def _umask() -> int:
     os.umask(mask)
     return mask
 
+
+#: GIL switch interval while worker threads run, seconds.
+_SWITCH_INTERVAL_S = 0.0005
 
 #: glibc ``mallopt`` parameters: allocations up to this size come from the heap, not fresh
 #: ``mmap`` pages, and freed heap memory up to the trim threshold is kept for reuse.
@@ -575,7 +631,7 @@ def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
     kernels that release the GIL (the Python between them is ~2 ms a frame), so threads
     scale like processes without a worker's start-up (~1 s of imports and kernel loading
     each) or the frames and masks pickled to and from it. OpenCV's own threads are set to 1
-    meanwhile (one frame per core).
+    meanwhile (one frame per core), and the GIL's switch interval to 0.5 ms.
     """
     from .. import grains as G
 
@@ -597,6 +653,11 @@ def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
 
     cv_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
+    # a worker coming back from a GIL-free call waits for the GIL while another thread runs
+    # Python (the main loop's per-frame tables); at the default 5 ms switch interval those
+    # waits serialise the workers (80 frames: 27 frames/s with two threads, 49 at 0.5 ms)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch, _SWITCH_INTERVAL_S))
     try:
         with ThreadPoolExecutor(max_workers=workers) as pool:
             pending: deque = deque()
@@ -619,6 +680,7 @@ def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
                     fut.cancel()
     finally:
         cv2.setNumThreads(cv_threads)
+        sys.setswitchinterval(switch)
 
 
 def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
