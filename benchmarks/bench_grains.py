@@ -6,7 +6,8 @@ Prints three tables:
    0.2 to 0.62 (count error, area-fraction error, phi/phi_o error against a settled
    reference render), against the bounds of issue 4;
 2. peer: robotrack against ``trackpy.locate`` on the same renders, counts and frames/s side
-   by side (trackpy gets the best of several feature diameters, chosen with the truth);
+   by side (trackpy gets the best of several feature diameters, chosen with the truth; its
+   default engine, numba's, as installed here);
 3. accuracy against px/mm (8, 10, 12, 20) on our renderer and on the cross-check
    engineer's independent renderer (``benchmarks/xcheck/render.py``: textured beads with
    bright rims and dim edges, angled striations; imported, not edited);
@@ -14,8 +15,9 @@ Prints three tables:
    25 px across, taken as 12 px/mm): detections against the ~110-120 beads visible by eye;
 5. speed of ``segment_grains`` on 1024 x 512 frames with about 2000 grains: one thread, a
    pool of two threads (what ``robotrack grains -j 2`` runs), two processes, against
-   ``trackpy.locate`` on the same frames; first with glibc's default allocator, then with
-   freed buffers kept for reuse as the CLI sets it;
+   ``trackpy.locate`` (numba and python engines) on the same frames; first in a fresh
+   process with glibc's default allocator, then with freed buffers kept for reuse as the
+   CLI sets it;
 6. the whole stage (``run_grains``) with one thread and with two worker threads.
 
 Run: ``.venv/bin/python benchmarks/bench_grains.py [SECTION ...]`` (needs the ``bench`` extra
@@ -90,6 +92,8 @@ def accuracy_and_peer() -> None:
     except ImportError:
         have_tp = False
     ref_frames = [_render(0.6, 100 + s) for s in SEEDS]
+    if have_tp:  # (trackpy's numba engine compiles on its first call: not timed)
+        _trackpy_count(ref_frames[0][0], 11)
     ref_true = [truth_in_box(t, _box(), px_per_mm=PPM, shape=(H, W)) for _, t in ref_frames]
     ref_det = [_robotrack(f)[0] for f, _ in ref_frames]
     d_ref_true = sum(r["n_grains"] for r in ref_true) / sum(r["medium_area_mm2"] for r in ref_true)
@@ -252,15 +256,27 @@ def real_slice() -> None:
 _SPEED_FRAMES = None
 
 
-def _init_worker(frames):
+def _init_worker(frames, reuse=True):
     global _SPEED_FRAMES
     import cv2
 
     from robotrack.cli.grains_cmd import _reuse_freed_memory
 
-    _reuse_freed_memory()
+    if reuse:
+        _reuse_freed_memory()
     cv2.setNumThreads(1)
     _SPEED_FRAMES = frames
+
+
+def _work_cpu(n):
+    """Wall and CPU seconds per frame of ``n`` frames in this (worker) process, after one
+    untimed frame."""
+    _seg10(_SPEED_FRAMES[0])
+    t = time.perf_counter()
+    c = time.process_time()
+    for i in range(n):
+        _seg10(_SPEED_FRAMES[i % len(_SPEED_FRAMES)])
+    return (time.perf_counter() - t) / n, (time.process_time() - c) / n
 
 
 def _seg10(f, method="seeded"):
@@ -275,33 +291,32 @@ def _work(i):
     return time.process_time() - t
 
 
-def _trackpy_ms(frames):
-    """trackpy.locate's wall and CPU ms per frame (diameter 11 px, 1 OpenCV thread)."""
+def _trackpy_ms(frames, engine="auto"):
+    """trackpy.locate's wall and CPU ms per frame (diameter 11 px, 1 OpenCV thread;
+    ``engine="auto"`` is trackpy's numba engine when numba is installed, as it is here)."""
     try:
         import trackpy as tp
     except ImportError:
         return float("nan"), float("nan")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        tp.locate(frames[0], 11)
+        tp.locate(frames[0], 11, engine=engine)
         t = time.perf_counter()
         c = time.process_time()
         for i in range(4):
-            tp.locate(frames[i], 11)
+            tp.locate(frames[i], 11, engine=engine)
     return 1000 * (time.perf_counter() - t) / 4, 1000 * (time.process_time() - c) / 4
 
 
 def speed() -> None:
-    """segment_grains alone on 1024x512 frames: one thread, a pool of two threads (as
-    ``robotrack grains -j 2``), two spawned processes; first with glibc's default
-    allocator, then with the freed buffers kept for reuse as the CLI does
-    (:func:`robotrack.cli.grains_cmd._reuse_freed_memory`). trackpy is timed under the same
-    allocator as each row it is compared with."""
-    from concurrent.futures import ThreadPoolExecutor
-
+    """segment_grains alone on 1024x512 frames: one thread in a fresh process with glibc's
+    default allocator; then, with the freed buffers kept for reuse as the CLI does
+    (:func:`robotrack.cli.grains_cmd._reuse_freed_memory`), one thread, a pool of two
+    threads (as ``robotrack grains -j 2``), two spawned processes; trackpy.locate with its
+    numba and its python engine on the same frames, in this process."""
     import cv2
 
-    from robotrack.cli.grains_cmd import _reuse_freed_memory
+    from robotrack.cli.grains_cmd import _reuse_freed_memory, _segmented
 
     res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512, seed=9)
     frames = res.array()
@@ -315,13 +330,14 @@ def speed() -> None:
           "CPU time per frame; vs trackpy = trackpy's CPU ms per frame / this row's; goals: 50 "
           "frames/s on 2 cores, 5x trackpy)")  # fmt: skip
     print("| setting | wall ms/frame | wall frames/s | CPU ms/frame | frames/s on idle cores | "
-          "vs trackpy (CPU) | load average |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
+          "vs trackpy (CPU; numba engine) | vs trackpy python engine | load average |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
 
-    def row(name, dt, dc, cores, tp_ms):
+    def row(name, dt, dc, cores, tp_ms, tpp_ms):
         print(f"| {name} | {1000 * dt:.1f} | {1 / dt:.1f} | {1000 * dc:.1f} | "
               f"{cores / dc:.1f} ({cores} core{'s' if cores > 1 else ''}) | "
-              f"{tp_ms / (1000 * dc):.1f}x | {os.getloadavg()[0]:.1f} |", flush=True)  # fmt: skip
+              f"{tp_ms / (1000 * dc):.1f}x | {tpp_ms / (1000 * dc):.1f}x | "
+              f"{os.getloadavg()[0]:.1f} |", flush=True)  # fmt: skip
 
     def serial(n, method="seeded"):
         _seg10(frames[0], method)
@@ -331,34 +347,46 @@ def speed() -> None:
             _seg10(frames[i % 4], method)
         return (time.perf_counter() - t) / n, (time.process_time() - c) / n
 
-    tp_wall, tp_default = _trackpy_ms(frames)
-    dt, dc = serial(20)
-    row("seeded, 1 thread, default allocator", dt, dc, 1, tp_default)
+    # (a fresh process with glibc's default allocator: this one has run the other sections,
+    # whose large frees raised glibc's dynamic mmap threshold already)
+    ctx = mp.get_context("spawn")  # fork after OpenCV has started threads can deadlock
+    with ctx.Pool(1, initializer=_init_worker, initargs=(frames, False)) as pool:
+        dt, dc = pool.apply(_work_cpu, (20,))
     _reuse_freed_memory()
     tp_wall, tp_cpu = _trackpy_ms(frames)
+    tpp_wall, tpp_cpu = _trackpy_ms(frames, "python")
+    row("seeded, 1 thread, fresh process, default allocator", dt, dc, 1, tp_cpu, tpp_cpu)
     dt, dc = serial(20)
-    row("seeded, 1 thread", dt, dc, 1, tp_cpu)
+    row("seeded, 1 thread", dt, dc, 1, tp_cpu, tpp_cpu)
     n = 40
-    with ThreadPoolExecutor(2) as pool:
-        list(pool.map(_seg10, frames))
-        t = time.perf_counter()
-        c = time.process_time()
-        list(pool.map(_seg10, [frames[i % 4] for i in range(n)]))
-        dt = (time.perf_counter() - t) / n
-        dc = (time.process_time() - c) / n
-    row("seeded, 2 threads (as -j 2)", dt, dc, 2, tp_cpu)
-    ctx = mp.get_context("spawn")  # fork after OpenCV has started threads can deadlock
+    # (the CLI's own frame pool: robotrack.cli.grains_cmd._segmented with two threads; its
+    # first frame is segmented alone, before the pool starts)
+    seg_kw = {"min_radius_mm": RMIN, "max_radius_mm": RMAX}
+    for _ in _segmented(list(frames), 10.0, seg_kw, 2, None):
+        pass
+    t = time.perf_counter()
+    c = time.process_time()
+    for _ in _segmented([frames[i % 4] for i in range(n)], 10.0, seg_kw, 2, None):
+        pass
+    dt = (time.perf_counter() - t) / n
+    dc = (time.process_time() - c) / n
+    row("seeded, 2 threads (the CLI's -j 2 pool)", dt, dc, 2, tp_cpu, tpp_cpu)
     with ctx.Pool(2, initializer=_init_worker, initargs=(frames,)) as pool:
         pool.map(_work, range(4))
         t = time.perf_counter()
         cpu = pool.map(_work, range(n), chunksize=2)
         dt = (time.perf_counter() - t) / n
-    row("seeded, 2 processes (start-up not counted)", dt, float(np.mean(cpu)), 2, tp_cpu)
+    row("seeded, 2 processes (start-up not counted)", dt, float(np.mean(cpu)), 2, tp_cpu,
+        tpp_cpu)  # fmt: skip
     dt, dc = serial(4, "watershed")
-    row("watershed, 1 thread", dt, dc, 1, tp_cpu)
+    row("watershed, 1 thread", dt, dc, 1, tp_cpu, tpp_cpu)
     cv2.setNumThreads(-1)
-    print(f"| trackpy.locate(diameter=11), 1 process | {tp_wall:.1f} | {1000 / tp_wall:.1f} | "
-          f"{tp_cpu:.1f} | {1000 / tp_cpu:.1f} (1 core) | 1.0x | {os.getloadavg()[0]:.1f} |")  # fmt: skip
+    print(f"| trackpy.locate(diameter=11), numba engine | {tp_wall:.1f} | {1000 / tp_wall:.1f} | "
+          f"{tp_cpu:.1f} | {1000 / tp_cpu:.1f} (1 core) | 1.0x | {tpp_cpu / tp_cpu:.1f}x | "
+          f"{os.getloadavg()[0]:.1f} |")  # fmt: skip
+    print(f"| trackpy.locate(diameter=11), python engine | {tpp_wall:.1f} | "
+          f"{1000 / tpp_wall:.1f} | {tpp_cpu:.1f} | {1000 / tpp_cpu:.1f} (1 core) | "
+          f"{tp_cpu / tpp_cpu:.1f}x | 1.0x | {os.getloadavg()[0]:.1f} |")  # fmt: skip
 
 
 def stage_speed() -> None:
