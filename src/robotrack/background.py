@@ -241,7 +241,7 @@ def mask_background(
     blur_sigma_px: float = 1.0,
     n_sigma: float = 2.5,
     min_samples: int = 5,
-    min_blob_px: float = 0.0,
+    speck_px: int = 0,
 ) -> np.ndarray:
     """Second pass: the back-light from the frames in which the robot does not cover a pixel.
 
@@ -271,9 +271,10 @@ def mask_background(
         Threshold in robust noise deviations of each frame's darkness.
     min_samples : int
         Fewest unmasked samples for a per-pixel median.
-    min_blob_px : float
-        Dark patches (8-connected, before growing) smaller than this, pixels, are noise
-        and not masked; 0 masks every pixel above the threshold.
+    speck_px : int
+        Dark patches that do not contain a square of this side (odd, pixels) are noise,
+        not masked (an opening; the growth is enlarged by half the side to restore the
+        body's edge); 0 or 1 masks every pixel above the threshold.
 
     Returns
     -------
@@ -286,8 +287,9 @@ def mask_background(
     if stack.ndim != 3 or k < min_samples:
         return bg
     inv = (1.0 / bg).astype(np.float32)
-    rad = max(int(round(margin_px)), 1)
+    rad = max(int(round(margin_px)), 1) + (int(speck_px) // 2 if speck_px > 1 else 0)
     grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rad + 1, 2 * rad + 1))
+    specks = cv2.getStructuringElement(cv2.MORPH_RECT, (int(speck_px) | 1, int(speck_px) | 1))
     gains = np.empty(k)
     masks = np.empty((k, *bg.shape), np.uint8)
     for j in range(k):
@@ -296,12 +298,10 @@ def mask_background(
         d = cv2.GaussianBlur(d, (0, 0), sigmaX=blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         sig = noise_sigma(d, step=8)
         dark = (d > n_sigma * max(sig, 1e-4)).view(np.uint8)
-        if min_blob_px > 0:
-            # noise specks (a few per cent of the pixels exceed the threshold) are no body
-            n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
-            big = stats[:, cv2.CC_STAT_AREA] >= min_blob_px
-            big[0] = False
-            dark = big[lab].view(np.uint8)
+        if speck_px > 1:
+            # noise specks (a few per cent of the pixels exceed the threshold) are no body:
+            # an opening removes them; the growth below then also restores the body's edge
+            dark = cv2.erode(dark, specks)
         masks[j] = cv2.dilate(dark, grow)
     # only pixels covered in some sample can be biased; the others keep ``background``
     rows, cols = np.nonzero(masks.max(axis=0))

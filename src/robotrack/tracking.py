@@ -133,9 +133,9 @@ def _load_background(
     # second pass: the median of the samples in which the robot does not cover a pixel
     # (masks grown by the blur and 0.15 body diameter)
     sigma = _blur_sigma(d_px)
-    # (dark patches smaller than a body diameter squared are noise, not the robot)
+    # (dark patches narrower than 3 px are noise, not the robot)
     return _bg.mask_background(stack, bg, margin_px=0.15 * d_px, blur_sigma_px=sigma,
-                               min_blob_px=max(d_px * d_px, 20.0))  # fmt: skip
+                               speck_px=3)  # fmt: skip
 
 
 def _min_area_px(px_per_mm: float, body_diameter_mm: float, length_mm: float) -> float:
