@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import cv2
+import numba
 import numpy as np
 
 from .segment import noise_sigma
@@ -338,9 +339,7 @@ def frame_gain(frame: np.ndarray, background: np.ndarray, *, step: int = 16) -> 
         Median of ``frame / background`` over the grid (dimensionless, about 1).
         The robot covers a small part of the field, so the median ignores it.
     """
-    r = (frame[::step, ::step].astype(np.float32) / background[::step, ::step]).ravel()
-    k = r.size // 2
-    g = float(np.partition(r, k)[k])  # the median (upper one for an even count)
+    g = float(_gain_nb(frame, background, int(step)))
     return g if np.isfinite(g) and g > 0 else 1.0
 
 
@@ -369,6 +368,8 @@ def darkness(
     ndarray of float32
         0 on the bare back-light, towards 1 on an opaque body (dimensionless).
     """
+    if reciprocal and frame.ndim == 2 and frame.dtype.kind in "uif":
+        return _darkness_nb(frame, background, np.float32(1.0 / gain))
     f = frame.astype(np.float32, copy=False)
     if reciprocal:
         d = cv2.multiply(f, background, scale=1.0 / gain, dtype=cv2.CV_32F)
@@ -376,3 +377,31 @@ def darkness(
         d = cv2.divide(f, background, scale=1.0 / gain, dtype=cv2.CV_32F)
     np.subtract(np.float32(1.0), d, out=d)
     return d
+
+
+# compiled per-frame kernels (numba, cached on disk; they release the GIL, so the tracker's
+# threads run them in parallel)
+@numba.njit(cache=True, nogil=True)
+def _darkness_nb(frame, inv_background, scale):
+    """``1 - frame * inv_background * scale`` as float32, in one pass."""
+    h, w = frame.shape
+    out = np.empty((h, w), np.float32)
+    for r in range(h):
+        for c in range(w):
+            out[r, c] = np.float32(1.0) - np.float32(frame[r, c]) * inv_background[r, c] * scale
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _gain_nb(frame, background, step):
+    """Median (the upper one for an even count) of ``frame / background`` on a grid of
+    every ``step``-th row and column."""
+    h, w = frame.shape
+    nr, nc = (h + step - 1) // step, (w + step - 1) // step
+    r = np.empty(nr * nc, np.float32)
+    k = 0
+    for i in range(0, h, step):
+        for j in range(0, w, step):
+            r[k] = np.float32(frame[i, j]) / background[i, j]
+            k += 1
+    return np.sort(r)[r.size // 2]

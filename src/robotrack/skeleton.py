@@ -688,6 +688,31 @@ def _argmax_finite(d):
 
 
 @numba.njit(**_JIT)
+def _mask_path_nb(mask):
+    """Step 1-2 in one call: the silhouette padded by one empty pixel (uint8), the longest
+    path of its skeleton ((row, col) in the padded box) and which path pixels are
+    junctions of the skeleton (three or more skeleton neighbours)."""
+    h, w = mask.shape
+    pad = np.zeros((h + 2, w + 2), np.uint8)
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c]:
+                pad[r + 1, c + 1] = 1
+    skel = _skeletonize_nb(pad)
+    path = _longest_path_nb(skel)
+    junction = np.zeros(path.shape[0], np.bool_)
+    for i in range(path.shape[0]):
+        r, c = path[i, 0], path[i, 1]
+        k = 0
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                if (dr != 0 or dc != 0) and skel[r + dr, c + dc]:
+                    k += 1
+        junction[i] = k >= 3
+    return pad, path, junction
+
+
+@numba.njit(**_JIT)
 def _centerline_nb(path_rc, junction, dt, dark, r0, c0, n_points, refine, end_fraction):
     """Steps 3-5 of the module docstring on a skeleton path.
 
@@ -816,18 +841,12 @@ def extract_centerline(
         ``dark``'s pixel coordinates (x = column, y = row, pixel centres).
     """
     r0, c0 = offset
-    pad = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
-    pad[1:-1, 1:-1] = mask
-    skel = _skeletonize_nb(pad)
-    # neighbour count (+1) of every skeleton pixel: 2 = end, >= 4 = junction
-    nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32))
-    path_rc = _longest_path_nb(skel)
-    if len(path_rc) < 3:
-        return None
-    dt = cv2.distanceTransform(pad.view(np.uint8), cv2.DIST_L2, 5)
     # junctions of the skeleton on the path (a fork near an end: the corners of the
     # magnet, the eyes of a fish): the path is cut back to the junction at each end
-    junction = nb[path_rc[:, 0], path_rc[:, 1]] >= 4
+    pad, path_rc, junction = _mask_path_nb(np.ascontiguousarray(mask, dtype=bool))
+    if len(path_rc) < 3:
+        return None
+    dt = cv2.distanceTransform(pad, cv2.DIST_L2, 5)
     out, length, radius, s0, s1, ok = _centerline_nb(
         path_rc, junction, dt,
         np.ascontiguousarray(dark, dtype=np.float32), int(r0), int(c0), int(n_points),

@@ -29,6 +29,7 @@ The background is estimated before the pass from an evenly spaced subsample of f
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -37,6 +38,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
+import numba
 import numpy as np
 
 from . import background as _bg
@@ -106,6 +108,19 @@ class TrackResult:
     def valid(self) -> np.ndarray:
         """Frames with a centerline (tracked or interpolated)."""
         return np.isfinite(self.points_px[:, 0, 0])
+
+
+@numba.njit(cache=True, nogil=True)
+def _mean_distances(a, b):
+    """Mean distance of the points of ``a`` to those of ``b`` (both (n, 2)), in order and
+    with ``a`` reversed."""
+    n = a.shape[0]
+    direct = 0.0
+    rev = 0.0
+    for i in range(n):
+        direct += math.hypot(a[i, 0] - b[i, 0], a[i, 1] - b[i, 1])
+        rev += math.hypot(a[n - 1 - i, 0] - b[i, 0], a[n - 1 - i, 1] - b[i, 1])
+    return direct / n, rev / n
 
 
 def _blur_sigma(d_px: float) -> float:
@@ -307,8 +322,7 @@ class _Tracker:
         pts = cl.points + np.array([c0, r0], float)
         morph_first = cl.end_scores[0] >= cl.end_scores[1]
         if self.prev_points is not None and self.prev_age <= 10:
-            direct = np.mean(np.hypot(*(pts - self.prev_points).T))
-            rev = np.mean(np.hypot(*(pts[::-1] - self.prev_points).T))
+            direct, rev = _mean_distances(pts, self.prev_points)
             first_is_head = direct <= rev
         else:
             self.chain += 1
@@ -610,7 +624,7 @@ def _chunk_worker(args):
 
 def _chunk(args):
     source, kind, a, b, background, tracker_kw, thresholds = args
-    cpu0, wall0 = time.process_time(), time.perf_counter()
+    cpu0, wall0 = time.thread_time(), time.perf_counter()
     tracker = _Tracker(background=background, **tracker_kw)
     tracker.thresholds = thresholds
     if kind == "path":
@@ -622,7 +636,8 @@ def _chunk(args):
     else:  # the chunk itself was sent
         out = _run_chunk(tracker, source, 0, len(source))
     timing = {"first_frame": a, "frames": b - a, "pid": os.getpid(),
-              "cpu_s": round(time.process_time() - cpu0, 4),
+              "thread": threading.current_thread().name,
+              "cpu_s": round(time.thread_time() - cpu0, 4),
               "wall_s": round(time.perf_counter() - wall0, 4)}  # fmt: skip
     return (*out, tracker.chain + 1, timing)
 
