@@ -359,8 +359,7 @@ def speed() -> None:
     dt, dc = serial(20)
     row("seeded, 1 thread", dt, dc, 1, tp_cpu, tpp_cpu)
     n = 40
-    # (the CLI's own frame pool: robotrack.cli.grains_cmd._segmented with two threads; its
-    # first frame is segmented alone, before the pool starts)
+    # (the CLI's own frame pool: robotrack.cli.grains_cmd._segmented with two threads)
     seg_kw = {"min_radius_mm": RMIN, "max_radius_mm": RMAX}
     for _ in _segmented(list(frames), 10.0, seg_kw, 2, None):
         pass

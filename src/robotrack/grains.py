@@ -624,6 +624,41 @@ def _nb_map_bins(grain_mask, robot_mask, step, ppm, ox, oy, c, s, x0, y0, cell, 
     return area, gpx
 
 
+@numba.njit(**_JIT)
+def _nb_map_cells(shape, step, ppm, x0, y0, cell, nx, ny):
+    """The cell (``iv * nx + iu``; -1 outside the grid) of every ``step``-th pixel in each
+    direction for a grid in image coordinates (the bins :func:`_nb_map_bins` gives them with
+    no rotation and the origin at 0: the same arithmetic)."""
+    h, w = shape
+    out = np.full(((h + step - 1) // step) * ((w + step - 1) // step), -1, np.int64)
+    j = 0
+    for y in range(0, h, step):
+        dy = y / ppm
+        for x in range(0, w, step):
+            dx = x / ppm
+            iu = math.floor((dx - x0) / cell)
+            iv = math.floor((dy - y0) / cell)
+            if 0 <= iu < nx and 0 <= iv < ny:
+                out[j] = iv * nx + iu
+            j += 1
+    return out
+
+
+@numba.njit(**_JIT)
+def _nb_count_cells(grain_mask, step, cells, size):
+    """Grain pixels (every ``step``-th in each direction) per cell of ``cells``."""
+    h, w = grain_mask.shape
+    gpx = np.zeros(size)
+    j = 0
+    for y in range(0, h, step):
+        for x in range(0, w, step):
+            k = cells[j]
+            if k >= 0 and grain_mask[y, x]:
+                gpx[k] += 1.0
+            j += 1
+    return gpx
+
+
 def _offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
     """Row and column offsets (int64) of the pixels of :func:`_ellipse`."""
     oy, ox = np.nonzero(_ellipse(radius))
@@ -692,9 +727,19 @@ _MIN_CONTRAST = 4.0
 def _noise_sigma(frame: np.ndarray) -> float:
     """Pixel noise sigma (grey levels) from the median absolute neighbour difference."""
     f = np.asarray(frame)
-    sub = f[:: max(1, f.shape[0] // 64), :].astype(np.float32)
-    d = np.abs(np.diff(sub, axis=1))
-    return max(float(np.median(d)) * 1.4826 / math.sqrt(2.0), 1e-6)
+    rows = f[:: max(1, f.shape[0] // 64), :]
+    if f.dtype.kind in "ui" and f.dtype.itemsize <= 2:
+        # integer grey levels: the median of the integer differences from their histogram
+        # (the same value as numpy.median, without the sort)
+        d = np.abs(np.diff(rows.astype(np.int32), axis=1)).ravel()
+        c = np.cumsum(np.bincount(d))
+        m = d.size
+        lo = int(np.searchsorted(c, (m - 1) // 2, side="right"))
+        hi = int(np.searchsorted(c, m // 2, side="right"))
+        med = 0.5 * (lo + hi)
+    else:
+        med = float(np.median(np.abs(np.diff(rows.astype(np.float32), axis=1))))
+    return max(med * 1.4826 / math.sqrt(2.0), 1e-6)
 
 
 def _otsu(values: np.ndarray) -> float:
@@ -1560,7 +1605,7 @@ def box_measure(
         ``area_fraction`` (dimensionless).
     """
     medium = box_mask if robot_mask is None else box_mask & ~robot_mask
-    npx = int(medium.sum())
+    npx = int(np.count_nonzero(medium))
     area = npx / px_per_mm**2
     g = seg.grains
     x = g["x_px"].to_numpy() / px_per_mm
@@ -1571,7 +1616,7 @@ def box_measure(
         iy = np.clip(np.rint(g["y_px"].to_numpy()).astype(int), 0, box_mask.shape[0] - 1)
         inside &= ~robot_mask[iy, ix]
     count = int(inside.sum())
-    frac = float((seg.grain_mask & medium).sum()) / npx if npx else float("nan")
+    frac = float(np.count_nonzero(seg.grain_mask & medium)) / npx if npx else float("nan")
     return {
         "n_grains": count,
         "medium_area_mm2": area,
@@ -1617,6 +1662,9 @@ class PhiMap:
         self.grain_px = np.zeros(shape)
         self.frames = np.zeros(shape)
         self.cell = cell_mm
+        # (frame shape and scale, area per cell, cell of each subsampled pixel) of the last
+        # frame added in image coordinates
+        self._static: tuple[Any, Any, Any] = (None, None, None)
 
     def _bin(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         iu = np.floor((u - self.x_edges[0]) / self.cell).astype(np.int64)
@@ -1638,22 +1686,42 @@ class PhiMap:
         c, s = math.cos(angle), math.sin(angle)
         step = 2
         size = self.count.size
-        # every second pixel in each direction, binned in one compiled pass
-        area, gpx = _nb_map_bins(
-            seg.grain_mask,
-            _NO_MASK if robot_mask is None else robot_mask,
-            step,
-            float(px_per_mm),
-            float(origin_mm[0]),
-            float(origin_mm[1]),
-            c,
-            s,
-            float(self.x_edges[0]),
-            float(self.y_edges[0]),
-            float(self.cell),
-            self.count.shape[1],
-            self.count.shape[0],
-        )
+        if angle == 0.0 and tuple(origin_mm) == (0.0, 0.0) and robot_mask is None:
+            # a grid fixed in the image: the pixels' cells are the same in every frame
+            key = (seg.grain_mask.shape, float(px_per_mm))
+            if self._static[0] != key:
+                cells = _nb_map_cells(
+                    seg.grain_mask.shape,
+                    step,
+                    float(px_per_mm),
+                    float(self.x_edges[0]),
+                    float(self.y_edges[0]),
+                    float(self.cell),
+                    self.count.shape[1],
+                    self.count.shape[0],
+                )
+                area0 = np.bincount(cells[cells >= 0], minlength=size).astype(float)
+                self._static = (key, area0, cells)
+            _, area0, cells = self._static
+            area = area0.copy()
+            gpx = _nb_count_cells(seg.grain_mask, step, cells, size)
+        else:
+            # every second pixel in each direction, binned in one compiled pass
+            area, gpx = _nb_map_bins(
+                seg.grain_mask,
+                _NO_MASK if robot_mask is None else robot_mask,
+                step,
+                float(px_per_mm),
+                float(origin_mm[0]),
+                float(origin_mm[1]),
+                c,
+                s,
+                float(self.x_edges[0]),
+                float(self.y_edges[0]),
+                float(self.cell),
+                self.count.shape[1],
+                self.count.shape[0],
+            )
         area *= step * step
         g = seg.grains
         gx = g["x_px"].to_numpy() / px_per_mm - origin_mm[0]

@@ -279,10 +279,12 @@ def run_grains(
                 h_mm, w_mm = shape[0] / ppm, shape[1] / ppm
                 image_map = G.PhiMap((-0.5 / ppm, w_mm), (-0.5 / ppm, h_mm), float(map_cell_mm))
                 fixed_mask = fixed_box.pixel_mask(shape, ppm) if fixed_box is not None else None
-                mean_img = np.zeros(shape, np.float64)
+                # (the time average is drawn only: not accumulated without figures)
+                mean_img = np.zeros(shape, np.float64) if figures else None
             elif frame.shape != shape:
                 raise RobotrackError(f"frame {i} has a different size", path=rec_path)
-            mean_img += frame
+            if mean_img is not None:
+                mean_img += frame
             t_s = i / fps_used
             rob = (
                 G.find_robot(seg, px_per_mm=ppm, previous=previous, **robot_kw)
@@ -664,9 +666,8 @@ def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
             try:
                 for i, frame in enumerate(frames):
                     frame = check(i, frame)
-                    if i == 0:  # first, alone: the polarity check looks at it before the rest
-                        yield i, frame, G.segment_grains(frame, px_per_mm=ppm, **seg_kw)
-                        continue
+                    # (the first frame too: its polarity check runs in this thread while
+                    # the pool goes on with the next frames; an error stops them)
                     fut = pool.submit(G.segment_grains, frame, px_per_mm=ppm, **seg_kw)
                     pending.append((i, frame, fut))
                     if len(pending) >= 2 * workers:
