@@ -381,20 +381,16 @@ def _nb_fused_region(lab, core, fused_lut):
 
 
 @numba.njit(**_JIT)
-def _nb_relabel_split(lab, split, newid, start, order, bx, by, brad, breach, n_keep):
-    """Labels after replacing the markers of the ``split`` regions by their blobs: other
-    regions are renumbered by ``newid``; a split region's pixel goes to the nearest seed
-    disc among the region's own blobs (``order[start[L]:start[L + 1]]``), within that blob's
-    reach (label ``n_keep + 1 + j`` for blob ``j``; 0 beyond)."""
+def _nb_relabel_split(lab, split, start, order, bx, by, brad, breach, first):
+    """Replace the markers of the ``split`` regions by their blobs, in place: a split
+    region's pixel goes to the nearest seed disc among the region's own blobs
+    (``order[start[L]:start[L + 1]]``), within that blob's reach (label ``first + j`` for
+    blob ``j``; 0 beyond); other pixels keep their labels."""
     h, w = lab.shape
-    out = np.zeros((h, w), np.int32)
     for y in range(h):
         for x in range(w):
             lv = lab[y, x]
-            if lv == 0:
-                continue
             if not split[lv]:
-                out[y, x] = newid[lv]
                 continue
             bd = np.inf
             bj = -1
@@ -408,9 +404,7 @@ def _nb_relabel_split(lab, split, newid, start, order, bx, by, brad, breach, n_k
                 if d < bd:
                     bd = d
                     bj = j
-            if bj >= 0 and bd <= breach[bj]:
-                out[y, x] = n_keep + 1 + bj
-    return out
+            lab[y, x] = first + bj if bj >= 0 and bd <= breach[bj] else 0
 
 
 @numba.njit(**_JIT)
@@ -976,37 +970,33 @@ def _seed_labels(ext: np.ndarray, x: np.ndarray, y: np.ndarray, d: np.ndarray) -
 def _relabel_split(
     lab: np.ndarray,
     split: np.ndarray,
-    keep_old: np.ndarray,
     bx: np.ndarray,
     by: np.ndarray,
     bd: np.ndarray,
     bown: np.ndarray,
-) -> np.ndarray:
-    """Labels after replacing the markers of the ``split`` regions by their blobs.
+) -> None:
+    """Replace the markers of the ``split`` regions by their blobs (in place).
 
-    Regions not split keep their pixels (renumbered in order); the pixels of a split region
-    are divided among that region's own blobs (``bown``: the region of each blob) by the
-    nearest seed disc, as in :func:`_seed_labels` but among the region's few blobs only.
-    Blob ``j`` gets label ``n_keep + 1 + j``.
+    The pixels of a split region are divided among that region's own blobs (``bown``: the
+    region of each blob) by the nearest seed disc, as in :func:`_seed_labels` but among the
+    region's few blobs only; blob ``j`` gets label ``split.size + j`` (after every old
+    label: the split regions' own labels are left without pixels). Other pixels keep their
+    labels.
     """
-    n_keep = int(keep_old.sum())
-    newid = np.zeros(split.size, np.int32)
-    newid[1:][keep_old] = np.arange(1, n_keep + 1, dtype=np.int32)
     bown = np.asarray(bown, np.int64)
     order = np.argsort(bown, kind="stable")
     start = np.searchsorted(bown[order], np.arange(split.size + 1)).astype(np.int64)
     bd = np.asarray(bd, np.float64)
-    return _nb_relabel_split(
+    _nb_relabel_split(
         lab,
         np.ascontiguousarray(split, np.bool_),
-        newid,
         start,
         order.astype(np.int64),
         np.asarray(bx, np.float64),
         np.asarray(by, np.float64),
         np.maximum(bd - _SEED_OFFSET, 0.0),
         _SEED_OFFSET + 3.0 + 0.25 * bd,
-        n_keep,
+        split.size,
     )
 
 
@@ -1207,13 +1197,17 @@ def segment_grains(
             bys = np.concatenate([by[use], ky[aid]])
             bds = np.concatenate([bd[use], kd[aid]])
             bown = np.concatenate([owner[use], aid + 1])
-            keep_old = ~split[1:]
             if method == "seeded":
-                lab = _relabel_split(lab, split, keep_old, bxs, bys, bds, bown)
-            kx = np.concatenate([kx[keep_old], bxs])
-            ky = np.concatenate([ky[keep_old], bys])
-            kd = np.concatenate([kd[keep_old], bds])
-            if method != "seeded":
+                # (the split regions' labels stay, without pixels: not renumbered)
+                _relabel_split(lab, split, bxs, bys, bds, bown)
+                kx = np.concatenate([kx, bxs])
+                ky = np.concatenate([ky, bys])
+                kd = np.concatenate([kd, bds])
+            else:
+                keep_old = ~split[1:]
+                kx = np.concatenate([kx[keep_old], bxs])
+                ky = np.concatenate([ky[keep_old], bys])
+                kd = np.concatenate([kd[keep_old], bds])
                 lab = label(kx, ky, kd)
         # a blob in the unreached core, as thick as its scale (not a thin tail of a grain
         # beyond its marker's reach), small enough to have been fused by the blur, is a grain
