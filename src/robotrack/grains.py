@@ -15,8 +15,8 @@ for dark grains on a bright one):
    Markers are the local maxima of the core mask's Euclidean distance transform (OpenCV);
    two maxima are merged when the distance transform does not drop between them (an
    elongated grain or a noisy edge, not two grains). The extent mask is divided among the
-   markers by the nearest seed disc (an additively weighted Voronoi diagram, OpenCV) or a
-   watershed (``skimage.segmentation.watershed``). Regions larger than their inscribed
+   markers by the nearest seed disc (an additively weighted Voronoi diagram, exact
+   distances in each seed's window) or a watershed (``skimage.segmentation.watershed``). Regions larger than their inscribed
    disc (small grains fused by the blur) are re-seeded by scale-space (LoG) blobs, with the
    marker scale tied to the region's inscribed radius so that texture seeds nothing. Core
    pixels that no marker reaches (a grain whose distance peak was merged into a touching
@@ -26,6 +26,10 @@ for dark grains on a bright one):
    the part of its region above half that level (so bright and dim grains, and blurred
    edges, are measured alike: the half-level contour of a blurred edge lies on the edge).
    Centroid, equivalent radius ``sqrt(area / pi)`` and brightness follow.
+
+Whole-frame filters are OpenCV's; the steps that were chains of NumPy passes over flat pixel
+lists or per-grain loops are compiled numba kernels (``_nb_*``, ``nogil``: frames can be
+segmented by threads in parallel). Every step is a pure function of its arrays.
 
 The measurement functions count grains by centroid in a box fixed in the image or moving
 with the robot, with the robot's dark silhouette excluded from the medium area, and give the
@@ -178,13 +182,6 @@ class Segmentation:
     normalised: np.ndarray
     threshold: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
-
-
-def _rowcol(flat: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and columns of flat pixel indices (as ``np.divmod``, faster: NumPy's floor
-    division by a scalar is vectorised, its remainder is not)."""
-    rows = flat // width
-    return rows, flat - rows * width
 
 
 def _ellipse(radius: int) -> np.ndarray:
