@@ -171,12 +171,18 @@ def run_grains(
         is only in the sheet in its own plane) or ``follow_track`` gives it.
     workers : int
         Frames segmented at once by a pool of worker threads (1: in this thread). The
-        outputs do not depend on it.
+        outputs do not depend on it. While the pool runs, OpenCV's threads are set to 1
+        and the GIL's switch interval to 0.5 ms (both restored afterwards).
 
     Returns
     -------
     dict
         The summary row (:data:`robotrack.grains.SUMMARY_COLUMNS`).
+
+    Notes
+    -----
+    On glibc the process's allocator is set to reuse freed frame-sized buffers
+    (:func:`_reuse_freed_memory`, once per process).
     """
     from .. import grains as G
     from ..report import write_csv, write_sidecar
