@@ -53,7 +53,6 @@ import numpy as np
 import pandas as pd
 from scipy import ndimage
 from scipy.optimize import OptimizeWarning, curve_fit
-from scipy.spatial import cKDTree
 
 from .errors import RobotrackError
 
@@ -650,6 +649,45 @@ def _nb_count_cells(grain_mask, step, cells, size):
     return gpx
 
 
+@numba.njit(**_JIT)
+def _nb_suppress(px, py, rr):
+    """Sequential greedy suppression (see :func:`_suppress`) over a grid of cells as wide as
+    the largest conflict distance."""
+    n = px.size
+    keep = np.ones(n, np.bool_)
+    cell = max(1.6 * rr.max(), 1.0)
+    x0 = px.min()
+    y0 = py.min()
+    cx = ((px - x0) / cell).astype(np.int64)
+    cy = ((py - y0) / cell).astype(np.int64)
+    ncx = int(cx.max()) + 1
+    ncy = int(cy.max()) + 1
+    key = cy * ncx + cx
+    order = np.argsort(key, kind="mergesort")  # (stable: each cell's blobs strongest first)
+    start = np.zeros(ncx * ncy + 1, np.int64)
+    for i in range(n):
+        start[key[i] + 1] += 1
+    for c in range(ncx * ncy):
+        start[c + 1] += start[c]
+    for j in range(n):
+        for gy in range(max(cy[j] - 1, 0), min(cy[j] + 2, ncy)):
+            for gx in range(max(cx[j] - 1, 0), min(cx[j] + 2, ncx)):
+                c = gy * ncx + gx
+                for t in range(start[c], start[c + 1]):
+                    i = order[t]
+                    if i >= j:
+                        break
+                    if keep[i]:
+                        if math.hypot(px[j] - px[i], py[j] - py[i]) < 0.8 * (rr[i] + rr[j]):
+                            keep[j] = False
+                            break
+                if not keep[j]:
+                    break
+            if not keep[j]:
+                break
+    return keep
+
+
 def _offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
     """Row and column offsets (int64) of the pixels of :func:`_ellipse`."""
     oy, ox = np.nonzero(_ellipse(radius))
@@ -808,38 +846,15 @@ _BLOB_MIN_SCALE = 0.5
 def _suppress(px: np.ndarray, py: np.ndarray, rr: np.ndarray) -> np.ndarray:
     """Greedy non-maximum suppression of blobs sorted strongest first: a blob is dropped when
     a stronger kept blob is closer than 0.8 of the sum of their radii (two grains' centres
-    are at least the sum of their radii apart). Vectorised over the conflicting pairs."""
-    keep = np.ones(len(px), bool)
+    are at least the sum of their radii apart). Compiled (:func:`_nb_suppress`): the
+    sequential greedy rule, the rivals looked up on a grid of cells."""
     if len(px) < 2:
-        return keep
-    tree = cKDTree(np.column_stack([px, py]))
-    pairs = tree.query_pairs(0.8 * 2 * float(rr.max()), output_type="ndarray")
-    if len(pairs) == 0:
-        return keep
-    i, j = pairs.min(axis=1), pairs.max(axis=1)  # i stronger than j
-    sep = np.hypot(px[j] - px[i], py[j] - py[i])
-    c = sep < 0.8 * (rr[i] + rr[j])
-    i, j = i[c], j[c]
-    # resolve in rounds: a blob with no undecided or kept stronger rival is kept; one with a
-    # kept stronger rival is dropped (the same result as the sequential greedy loop)
-    state = np.zeros(len(px), np.int8)  # 0 undecided, 1 kept, -1 dropped
-    has = np.zeros(len(px), bool)
-    has[j] = True
-    state[~has] = 1
-    while True:
-        si = state[i]
-        dropped = np.zeros(len(px), bool)
-        dropped[j[si == 1]] = True
-        drop = dropped & (state == 0)
-        state[drop] = -1
-        pending = np.zeros(len(px), bool)
-        pending[j[(state[i] == 0)]] = True  # still has an undecided stronger rival
-        newly = (state == 0) & ~pending
-        if not newly.any() and not drop.any():
-            break
-        state[newly] = 1
-    keep = state == 1
-    return keep
+        return np.ones(len(px), bool)
+    return _nb_suppress(
+        np.ascontiguousarray(px, np.float64),
+        np.ascontiguousarray(py, np.float64),
+        np.ascontiguousarray(rr, np.float64),
+    )
 
 
 def _log_blobs(
