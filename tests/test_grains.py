@@ -327,7 +327,7 @@ def _greedy_suppress(px, py, rr):
     return keep
 
 
-def test_vectorised_blob_suppression_equals_greedy():
+def test_blob_suppression_equals_greedy():
     rng = np.random.default_rng(5)
     for n in (0, 1, 2, 40, 300):
         px = rng.integers(0, 90, n).astype(float)

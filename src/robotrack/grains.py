@@ -491,20 +491,24 @@ def _nb_inner_holes(lab, nl, core, n, t):
     """Components of ``lab`` (1..nl-1) touching neither the frame's edge nor, 4-connected, a
     deep pixel (outside the core and below ``t``)."""
     h, w = lab.shape
+    a = lab.ravel()
+    c = core.ravel()
+    v = n.ravel()
     inner = np.ones(nl, np.bool_)
     inner[0] = False
-    for y in range(h):
-        for x in range(w):
-            lv = lab[y, x]
-            if lv == 0 or not inner[lv]:
-                continue
-            if y == 0 or x == 0 or y == h - 1 or x == w - 1:
+    for i in range(a.size):
+        lv = a[i]
+        if lv == 0 or not inner[lv]:
+            continue
+        y = i // w
+        x = i - y * w
+        if y == 0 or x == 0 or y == h - 1 or x == w - 1:
+            inner[lv] = False
+            continue
+        for j in (i - w, i + w, i - 1, i + 1):
+            if c[j] == 0 and v[j] < t:
                 inner[lv] = False
-                continue
-            for yy, xx in ((y - 1, x), (y + 1, x), (y, x - 1), (y, x + 1)):
-                if core[yy, xx] == 0 and n[yy, xx] < t:
-                    inner[lv] = False
-                    break
+                break
     return inner
 
 
@@ -514,30 +518,32 @@ def _nb_hole_stats(lab, inner, n, deep_core, oy2, ox2, oy4, ox4):
     ``(oy2, ox2)`` of its pixels, and whether a ``deep_core`` pixel lies within the offsets
     ``(oy4, ox4)`` of one of them."""
     h, w = lab.shape
+    a = lab.ravel()
     nl = inner.size
     hole_min = np.full(nl, np.inf, np.float32)
     edge_max = np.zeros(nl, np.float32)
     thick = np.zeros(nl, np.bool_)
-    for y in range(h):
-        for x in range(w):
-            lv = lab[y, x]
-            if lv == 0 or not inner[lv]:
-                continue
-            hole_min[lv] = min(hole_min[lv], n[y, x])
-            m = edge_max[lv]
-            for t in range(oy2.size):
-                yy = y + oy2[t]
-                xx = x + ox2[t]
-                if 0 <= yy < h and 0 <= xx < w and n[yy, xx] > m:
-                    m = n[yy, xx]
-            edge_max[lv] = m
-            if not thick[lv]:
-                for t in range(oy4.size):
-                    yy = y + oy4[t]
-                    xx = x + ox4[t]
-                    if 0 <= yy < h and 0 <= xx < w and deep_core[yy, xx]:
-                        thick[lv] = True
-                        break
+    for i in range(a.size):
+        lv = a[i]
+        if lv == 0 or not inner[lv]:
+            continue
+        y = i // w
+        x = i - y * w
+        hole_min[lv] = min(hole_min[lv], n[y, x])
+        m = edge_max[lv]
+        for t in range(oy2.size):
+            yy = y + oy2[t]
+            xx = x + ox2[t]
+            if 0 <= yy < h and 0 <= xx < w and n[yy, xx] > m:
+                m = n[yy, xx]
+        edge_max[lv] = m
+        if not thick[lv]:
+            for t in range(oy4.size):
+                yy = y + oy4[t]
+                xx = x + ox4[t]
+                if 0 <= yy < h and 0 <= xx < w and deep_core[yy, xx]:
+                    thick[lv] = True
+                    break
     return hole_min, edge_max, thick
 
 
