@@ -8,7 +8,8 @@ in body diameters (mean and worst frame), head/tail flips and failed frames.
 
 Speed: a 1024x512, 1500-frame render written as MJPG .avi and as uncompressed TIFF;
 ``run_track`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the TIFF
-(goal >= 1000 on 2 cores).
+(goal >= 1000 on 2 cores); one stream, two threads, two processes; each timing the best
+of ``--repeat`` runs (the machine is shared).
 
 Usage::
 
@@ -181,71 +182,96 @@ def print_table(rows: list[dict]) -> bool:
     return all_ok
 
 
-def speed(n_frames: int) -> None:
+def _best(fn, repeat: int):
+    """(best wall time s, its result) of ``repeat`` calls: the machine is shared and noisy;
+    the best of a few repeats is the least disturbed one."""
+    best, out = math.inf, None
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        res = fn()
+        t = time.perf_counter() - t0
+        if t < best:
+            best, out = t, res
+    return best, out
+
+
+def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
     import json
+
+    import cv2
 
     from robotrack.cli.track_cmd import run_track
     from robotrack.readers import open_recording
     from robotrack.synth import render_robot, write_synth
 
-    print(f"\nSpeed: 1024x512, {n_frames} frames, 8 px/mm, 100 fps, f = 10 Hz, U = 4 mm/s")
-    res = render_robot(n_frames=n_frames, fps=100.0, px_per_mm=8.0, width=1024, height=512,
-                       f_hz=10.0, amplitude_mm=3.0, speed_mm_s=4.0, noise=3.0, seed=7,
-                       motion_blur=False)  # fmt: skip
+    print(f"\nSpeed: 1024x512, {n_frames} frames, 8 px/mm, 100 fps, f = 10 Hz, U = 4 mm/s "
+          f"(best of {repeat})")  # fmt: skip
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        t0 = time.perf_counter()
-        write_synth(res, tmp / "run.avi")  # MJPG
-        write_synth(res, tmp / "run.tif")
-        print(f"  render + write: {time.perf_counter() - t0:.1f} s")
-        del res
-        for name in ("run.avi", "run.tif"):
-            path = tmp / name
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = Path(folder) if folder else Path(scratch)
+        tmp.mkdir(parents=True, exist_ok=True)
+        paths = [tmp / f"speed_{n_frames}.avi", tmp / f"speed_{n_frames}.tif"]  # MJPG, raw
+        if not all(p.exists() for p in paths):
             t0 = time.perf_counter()
-            with open_recording(path) as rec:
-                acc = 0
-                for frame in rec:
-                    acc += int(frame[0, 0])
-            t_dec = time.perf_counter() - t0
-            t_cv = None
-            if name.endswith(".avi"):  # the usual way: OpenCV's decoding to BGR, then gray
-                import cv2
+            res = render_robot(n_frames=n_frames, fps=100.0, px_per_mm=8.0, width=1024,
+                               height=512, f_hz=10.0, amplitude_mm=3.0, speed_mm_s=4.0,
+                               noise=3.0, seed=7, motion_blur=False)  # fmt: skip
+            for p in paths:
+                write_synth(res, p)
+            print(f"  render + write: {time.perf_counter() - t0:.1f} s")
+            del res
 
-                t0 = time.perf_counter()
-                cap = cv2.VideoCapture(str(path))
-                while True:
-                    ok, frame = cap.read()
-                    if not ok:
-                        break
-                    cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-                cap.release()
-                t_cv = time.perf_counter() - t0
-            for workers in (1, 2):
-                out = tmp / f"out_{name}_{workers}"
-                t0 = time.perf_counter()
-                row = run_track(path, out, px_per_mm=8.0, fps=100.0, figures=False,
-                                workers=workers)  # fmt: skip
-                t_trk = time.perf_counter() - t0
+        def decode(path):
+            with open_recording(path) as rec:
+                return sum(int(frame[0, 0]) for frame in rec)
+
+        def decode_cv(path):  # the usual way: OpenCV's decoding to BGR, then gray
+            cap = cv2.VideoCapture(str(path))
+            while True:
+                ok, frame = cap.read()
+                if not ok:
+                    break
+                cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+            cap.release()
+
+        for path in paths:
+            t_dec, _ = _best(lambda p=path: decode(p), repeat)
+            t_cv = _best(lambda p=path: decode_cv(p), repeat)[0] if path.suffix == ".avi" else None
+            for workers, executor in ((1, "thread"), (2, "thread"), (2, "process")):
+                out = tmp / f"out_{path.stem}_{workers}_{executor}"
+
+                def run(out=out, workers=workers, executor=executor, path=path):
+                    cpu0 = time.process_time()
+                    row = run_track(path, out, px_per_mm=8.0, fps=100.0, figures=False,
+                                    workers=workers, executor=executor)  # fmt: skip
+                    return row, time.process_time() - cpu0  # this process's threads
+
+                t_trk, (row, cpu) = _best(run, repeat)
                 info = json.loads((out / "run.json").read_text())["parameters"]["tracking_info"]
                 t_pass = info["timing_s"]["frame_pass"]
-                rows.append((name, t_dec, t_cv, workers, t_trk, t_pass, row["n_tracked"]))
-    print("  | input | decode only s (frames/s): robotrack reader; OpenCV BGR+gray | workers "
+                t_bg = info["timing_s"]["background"]
+                rows.append((path.suffix, t_dec, t_cv,
+                             f"{workers} ({executor}es)" if executor == "process" and workers > 1
+                             else (f"{workers} (threads)" if workers > 1 else "1"),
+                             t_trk, cpu, t_bg, t_pass, row["n_tracked"]))  # fmt: skip
+    print("  | input | decode only s (frames/s): robotrack reader; OpenCV BGR+gray | streams "
           "| `robotrack track` s (frames/s) | ratio to decode: reader; OpenCV "
-          "| frame pass s (frames/s) | tracked |")  # fmt: skip
-    print("  |---|---|---|---|---|---|---|")
-    for name, t_dec, t_cv, workers, t_trk, t_pass, n_ok in rows:
+          "| CPU s (this process) | background s | frame pass s (frames/s) | tracked |")  # fmt: skip
+    print("  |---|---|---|---|---|---|---|---|---|")
+    for name, t_dec, t_cv, streams, t_trk, cpu, t_bg, t_pass, n_ok in rows:
         cv_dec = f"; {t_cv:.2f} ({n_frames / t_cv:.0f})" if t_cv else ""
         cv_ratio = f"; {t_trk / t_cv:.2f}" if t_cv else ""
-        print(f"  | {name} | {t_dec:.2f} ({n_frames / t_dec:.0f}){cv_dec} | {workers} "
+        print(f"  | {name} | {t_dec:.2f} ({n_frames / t_dec:.0f}){cv_dec} | {streams} "
               f"| {t_trk:.2f} ({n_frames / t_trk:.0f}) | {t_trk / t_dec:.2f}{cv_ratio} "
-              f"| {t_pass:.2f} ({n_frames / t_pass:.0f}) | {n_ok}/{n_frames} |")  # fmt: skip
+              f"| {cpu:.2f} | {t_bg:.2f} | {t_pass:.2f} ({n_frames / t_pass:.0f}) "
+              f"| {n_ok}/{n_frames} |")  # fmt: skip
     print(
         "  goals: MJPG ratio <= 1.5; uncompressed (TIFF) >= 1000 frames/s on 2 cores. "
         "robotrack's reader decodes MJPG packets straight to gray (about 2x OpenCV's "
         "BGR decoding + conversion), which makes the first ratio stricter. "
         "`robotrack track` = the whole stage (background, pass, kinematics, tables, "
-        "run.json with the input's checksum; no figures); frame pass = decoding, "
+        "run.json with the input's SHA-256; no figures); streams = this thread plus "
+        "workers - 1 worker processes (default) or threads; frame pass = decoding, "
         "segmentation and centerlines of every frame"
     )
     print(
@@ -261,6 +287,12 @@ def main() -> None:
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--speed-frames", type=int, default=None)
+    ap.add_argument("--repeat", type=int, default=3, help="speed: best of this many runs")
+    ap.add_argument(
+        "--speed-dir",
+        default=None,
+        help="speed: keep the rendered recordings here (reused when present)",
+    )
     args = ap.parse_args()
     if not args.no_sweep:
         idx = QUICK if args.quick else range(len(CASES))
@@ -271,7 +303,11 @@ def main() -> None:
             f"sweep: {len(rows)} cases in {time.perf_counter() - t0:.0f} s; all within bounds: {ok}"
         )
     if not args.no_speed:
-        speed(args.speed_frames or (300 if args.quick else 1500))
+        speed(
+            args.speed_frames or (300 if args.quick else 1500),
+            repeat=args.repeat,
+            folder=args.speed_dir,
+        )
 
 
 if __name__ == "__main__":

@@ -49,9 +49,11 @@ __all__ = ["HEAD_HINTS", "HEAD_RULES", "TrackResult", "estimate_scale", "track"]
 
 #: Allowed values of the ``head`` option.
 HEAD_HINTS = ("auto", "left", "right", "up", "down")
-#: How ``workers > 1`` run: threads of this process (the per-frame work is OpenCV and
-#: compiled kernels that release the GIL; nothing to start or import) or processes.
-EXECUTORS = ("thread", "process")
+#: How ``workers > 1`` run: worker processes forked from a server that has imported the
+#: tracker (~0.7 s of a core, overlapping the background estimate), or threads of this
+#: process (nothing to start, but the per-frame Python holds the GIL about a third of the
+#: time: on two cores they gained 1.1-1.6x where processes gain ~1.9x).
+EXECUTORS = ("process", "thread")
 
 FLAG_OK = "ok"
 
@@ -373,7 +375,7 @@ def track(
     length_tolerance: float = 0.2,
     workers: int = 1,
     allow_border: bool = False,
-    executor: str = "thread",
+    executor: str = "process",
 ) -> TrackResult:
     """Track the robot in every frame of a recording.
 
@@ -416,9 +418,10 @@ def track(
         Measure the centerline even when the silhouette touches the frame's edge (e.g. an
         animal whose snout is cut by the frame); such frames keep the flag
         ``touches_border`` but count as tracked. By default they are failures.
-    executor : {"thread", "process"}
-        What the other streams are (:data:`EXECUTORS`): threads of this process, or worker
-        processes forked from a server that imports the tracker once (~0.7 s of a core).
+    executor : {"process", "thread"}
+        What the other streams are (:data:`EXECUTORS`): worker processes forked from a
+        server that imports the tracker once (~0.7 s of a core; a worker joins in when it
+        is up), or threads of this process.
 
     Returns
     -------
@@ -479,7 +482,9 @@ def track(
         if starter is not None and pool is None:
             pool = starter.result(raise_errors=False)
         if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+            # every job is done (or failed) here; not waiting for a worker process that is
+            # still starting (a short recording is finished before it is up)
+            pool.shutdown(wait=starter is None, cancel_futures=True)
 
 
 class _PoolStarter(threading.Thread):
@@ -506,8 +511,10 @@ class _PoolStarter(threading.Thread):
             else:  # Windows: no fork server
                 ctx = mp.get_context("spawn")
             self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
-            for _ in range(self.workers):
-                self.pool.submit(_warm_up)  # spawns the processes now
+            # spawns the processes now; each finished warm-up says a worker is ready (jobs
+            # are given to the pool only then: a job queued for a process that is still
+            # starting could not be taken back when this process runs out of work first)
+            self.pool.robotrack_ready = [self.pool.submit(_warm_up) for _ in range(self.workers)]
         except BaseException as exc:  # re-raised in the caller's thread
             self.error = exc
 
@@ -745,8 +752,12 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # the streams share the cores
     try:
-        for _ in range(n_procs):
-            submit()
+        ready = getattr(pool, "robotrack_ready", None)  # worker processes: when started
+        for k in range(n_procs):
+            if ready is None:
+                submit()
+            else:
+                ready[k].add_done_callback(lambda f: submit())
         while (j := take()) is not None:
             try:
                 finish(j, _chunk(jobs[j]))

@@ -144,7 +144,7 @@ def run_track(
     **options
         ``f_nominal`` (Hz), ``n_points``, ``head`` ("auto", "left", "right", "up",
         "down"), ``max_interpolated_frames``, ``roi_margin_mm``, ``n_background``,
-        ``workers`` (parallel streams, default 1), ``executor`` ("thread" or "process",
+        ``workers`` (parallel streams, default 1), ``executor`` ("process" or "thread",
         see :func:`robotrack.tracking.track`), ``allow_border``.
 
     Returns
@@ -252,7 +252,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
                 n_background=int(options.get("n_background") or 41),
                 workers=int(options.get("workers") or 1),
                 allow_border=bool(options.get("allow_border", False)),
-                executor=str(options.get("executor") or "thread"),
+                executor=str(options.get("executor") or "process"),
             )  # fmt: skip
         except ValueError as exc:
             raise RobotrackError(str(exc), path=path) from None
@@ -261,7 +261,16 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
             scale = float(res.info["median_length_px"]) / float(robot["length_mm"])
         t_s = np.arange(n_frames) / rate
         pts_mm = res.points_px / scale
-        summ, per_frame = run_kinematics(pts_mm, t_s, fps=rate, f_nominal=f_nominal)
+        out.mkdir(parents=True, exist_ok=True)
+        # the largest table is formatted in a thread while the kinematics run (numpy
+        # releases the GIL in the kinematics' array work)
+        with ThreadPoolExecutor(max_workers=1) as writer:
+            cl_written = writer.submit(
+                report.write_csv, _centerline_table(pts_mm, t_s), out / "centerlines.csv",
+                columns=CENTERLINE_COLUMNS,
+            )  # fmt: skip
+            summ, per_frame = run_kinematics(pts_mm, t_s, fps=rate, f_nominal=f_nominal)
+            cl_written.result()
         frames_df = frame_table(pts_mm, t_s, res.tracked, res.flags, per_frame)
         n_tracked = int(res.tracked.sum())
         row = {
@@ -273,11 +282,8 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
             "n_interpolated": int(res.info["n_interpolated"]),
             "head_rule": res.info["head_rule"],
         }
-        out.mkdir(parents=True, exist_ok=True)
         report.write_csv(pd.DataFrame([row]), out / "summary.csv", columns=SUMMARY_COLUMNS)
         report.write_csv(frames_df, out / "frames.csv", columns=FRAME_COLUMNS)
-        report.write_csv(_centerline_table(pts_mm, t_s), out / "centerlines.csv",
-                         columns=CENTERLINE_COLUMNS)  # fmt: skip
         params = {
             "px_per_mm": scale,
             "px_per_mm_source": "auto" if px == "auto" else "given",
@@ -288,7 +294,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
             "head": head,
             "f_nominal": f_nominal,
             "workers": int(options.get("workers") or 1),
-            "executor": str(options.get("executor") or "thread"),
+            "executor": str(options.get("executor") or "process"),
             "allow_border": bool(options.get("allow_border", False)),
             "background": None if background is None else os.fspath(background),
             "robot": dict(robot),
@@ -413,10 +419,11 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
 @click.option("--workers", type=int, default=0, show_default=True,
               help="Parallel streams tracking chunks of the recording "
               "(0 = one per available core, at most 4; 1 = a single streaming pass).")  # fmt: skip
-@click.option("--executor", type=click.Choice(["thread", "process"]), default="thread",
+@click.option("--executor", type=click.Choice(["process", "thread"]), default="process",
               show_default=True,
-              help="The streams are threads of one process (the per-frame work releases the "
-              "GIL) or worker processes (which import the tracker first, ~0.7 s).")  # fmt: skip
+              help="The parallel streams are worker processes (which import the tracker "
+              "first, ~0.7 s of a core) or threads of this process (nothing to start; the "
+              "GIL limits them).")  # fmt: skip
 @click.option("--allow-border", is_flag=True,
               help="Measure frames whose silhouette touches the frame's edge (still flagged "
               "touches_border); by default they are failures.")  # fmt: skip
