@@ -468,9 +468,8 @@ def track(
                     f"background shape {background.shape} differs from the frames' {shape}"
                 )
         t_background = time.perf_counter() - t0
-        if starter is not None:
-            pool = starter.result()
-        res = _track(frames, pool, source, shape, background, n, workers, px_per_mm=px_per_mm,
+        # the worker processes join the pass when they are up (this thread starts at once)
+        res = _track(frames, starter if starter is not None else pool, source, shape, background, n, workers, px_per_mm=px_per_mm,
                       body_diameter_mm=body_diameter_mm, length_mm=length_mm,
                       head_diameter_mm=head_diameter_mm, n_points=n_points,
                       max_interpolated_frames=max_interpolated_frames,
@@ -479,22 +478,36 @@ def track(
         res.info["timing_s"] = {"background": round(t_background, 4), **res.info["timing_s"]}
         return res
     finally:
-        if starter is not None and pool is None:
-            pool = starter.result(raise_errors=False)
-        if pool is not None:
-            # every job is done (or failed) here; not waiting for a worker process that is
-            # still starting (a short recording is finished before it is up)
-            pool.shutdown(wait=starter is None, cancel_futures=True)
+        # every job is done (or failed) here; a worker process that is still starting (a
+        # short recording is finished before it is up) is not waited for
+        if starter is not None:
+            starter.when_ready(lambda p, _ready: p.shutdown(wait=False, cancel_futures=True))
+        elif pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 class _PoolStarter(threading.Thread):
-    """Creates the worker pool in the background; :meth:`result` joins and returns it."""
+    """Creates the worker pool in the background; :meth:`when_ready` hands it on. When it
+    cannot be created, nobody gets it and this process does all the work."""
 
     def __init__(self, workers: int) -> None:
         super().__init__(name="robotrack-pool-starter", daemon=True)
         self.workers = workers
         self.pool = None
         self.error: BaseException | None = None
+        self._lock = threading.Lock()
+        self._created = False
+        self._waiting: list = []
+
+    def when_ready(self, fn) -> None:
+        """Call ``fn(pool, ready_futures)`` once the pool exists (now, if it does); not at
+        all if it could not be created."""
+        with self._lock:
+            if not self._created:
+                self._waiting.append(fn)
+                return
+        if self.pool is not None:
+            fn(self.pool, self.pool.robotrack_ready)
 
     def run(self) -> None:
         import multiprocessing as mp
@@ -517,12 +530,12 @@ class _PoolStarter(threading.Thread):
             self.pool.robotrack_ready = [self.pool.submit(_warm_up) for _ in range(self.workers)]
         except BaseException as exc:  # re-raised in the caller's thread
             self.error = exc
-
-    def result(self, *, raise_errors: bool = True):
-        self.join()
-        if self.error is not None and raise_errors:
-            raise self.error
-        return self.pool
+        with self._lock:
+            self._created = True
+            waiting, self._waiting = self._waiting, []
+        if self.pool is not None:
+            for fn in waiting:
+                fn(self.pool, self.pool.robotrack_ready)
 
 
 def _warm_up() -> None:
@@ -731,33 +744,36 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
 
     # threads share this process's OpenCV settings (single-threaded below); processes set
     # their own
-    fn = _chunk if isinstance(pool, ThreadPoolExecutor) else _chunk_worker
+    fn = _chunk if isinstance(pool, ThreadPoolExecutor) else _chunk_worker  # or a starter
 
-    def submit() -> None:
+    def submit(executor) -> None:
         j = take()
         if j is None:
             return
         try:
-            fut = pool.submit(fn, jobs[j])
+            fut = executor.submit(fn, jobs[j])
         except BaseException as exc:  # pool broken or shut down
             finish(j, error=exc)
             return
-        fut.add_done_callback(lambda f, j=j: done(f, j))
+        fut.add_done_callback(lambda f, j=j: done(f, j, executor))
 
-    def done(fut, j: int) -> None:
+    def done(fut, j: int, executor) -> None:
         exc = fut.exception()
         finish(j, None if exc else fut.result(), exc)
-        submit()
+        submit(executor)
+
+    def attach(executor, ready) -> None:  # worker processes: each takes a job once it is up
+        for k in range(n_procs):
+            ready[k].add_done_callback(lambda f: submit(executor))
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # the streams share the cores
     try:
-        ready = getattr(pool, "robotrack_ready", None)  # worker processes: when started
-        for k in range(n_procs):
-            if ready is None:
-                submit()
-            else:
-                ready[k].add_done_callback(lambda f: submit())
+        if isinstance(pool, _PoolStarter):
+            pool.when_ready(attach)
+        else:
+            for _ in range(n_procs):
+                submit(pool)
         while (j := take()) is not None:
             try:
                 finish(j, _chunk(jobs[j]))

@@ -261,16 +261,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
             scale = float(res.info["median_length_px"]) / float(robot["length_mm"])
         t_s = np.arange(n_frames) / rate
         pts_mm = res.points_px / scale
-        out.mkdir(parents=True, exist_ok=True)
-        # the largest table is formatted in a thread while the kinematics run (numpy
-        # releases the GIL in the kinematics' array work)
-        with ThreadPoolExecutor(max_workers=1) as writer:
-            cl_written = writer.submit(
-                report.write_csv, _centerline_table(pts_mm, t_s), out / "centerlines.csv",
-                columns=CENTERLINE_COLUMNS,
-            )  # fmt: skip
-            summ, per_frame = run_kinematics(pts_mm, t_s, fps=rate, f_nominal=f_nominal)
-            cl_written.result()
+        summ, per_frame = run_kinematics(pts_mm, t_s, fps=rate, f_nominal=f_nominal)
         frames_df = frame_table(pts_mm, t_s, res.tracked, res.flags, per_frame)
         n_tracked = int(res.tracked.sum())
         row = {
@@ -282,8 +273,11 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
             "n_interpolated": int(res.info["n_interpolated"]),
             "head_rule": res.info["head_rule"],
         }
+        out.mkdir(parents=True, exist_ok=True)
         report.write_csv(pd.DataFrame([row]), out / "summary.csv", columns=SUMMARY_COLUMNS)
         report.write_csv(frames_df, out / "frames.csv", columns=FRAME_COLUMNS)
+        report.write_csv(_centerline_table(pts_mm, t_s), out / "centerlines.csv",
+                         columns=CENTERLINE_COLUMNS)  # fmt: skip
         params = {
             "px_per_mm": scale,
             "px_per_mm_source": "auto" if px == "auto" else "given",
