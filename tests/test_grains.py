@@ -289,7 +289,7 @@ def test_real_orbeez_slice(realdata, tmp_path):
         run_grains(path, tmp_path / "inv", px_per_mm=12.0, fps=1.0, invert=True, figures=False)
 
 
-def test_worker_processes_give_the_same_outputs(tmp_path):
+def test_worker_threads_give_the_same_outputs(tmp_path):
     res = _render(0.5, 41, n_frames=5, height=200)
     frames = res.array()
     kw = dict(px_per_mm=PPM, fps=50.0, figures=False)
