@@ -52,6 +52,38 @@ def test_write_csv_numeric_fast_path_matches_pandas(tmp_path, rng):
     )
 
 
+FIXED_POINT_TOL = 0.5e-6  # half the last decimal of 6
+
+
+def test_write_csv_fixed_point_decimals(tmp_path, rng):
+    """Float columns named in ``decimals`` are rounded to that many decimals (trailing
+    zeros dropped, NaN empty, inf kept), integers exact; anything else goes to pandas."""
+    assert report._fixed_point_csv(pd.DataFrame({"b": [True, False]}), {}) is None
+    n = 500
+    x = rng.normal(0, 300, n)
+    x[:6] = [np.nan, np.inf, -np.inf, -1e-9, 2.5, -123.0000004]
+    df = pd.DataFrame({"frame": np.arange(n) - 7, "i": np.arange(n) % 3, "x_mm": x})
+    path = report.write_csv(df, tmp_path / "f.csv", decimals={"x_mm": 6})
+    lines = path.read_text().splitlines()
+    assert lines[0] == "frame,i,x_mm"
+    assert lines[1:7] == ["-7,0,", "-6,1,inf", "-5,2,-inf", "-4,0,0.0", "-3,1,2.5",
+                          "-2,2,-123.0"]  # fmt: skip
+    back = pd.read_csv(path)
+    np.testing.assert_array_equal(back["frame"], df["frame"])
+    np.testing.assert_array_equal(back["i"], df["i"])
+    fin = np.isfinite(x)
+    np.testing.assert_allclose(back["x_mm"][fin], x[fin], rtol=0, atol=FIXED_POINT_TOL)
+    # a float column without decimals, a text column or a huge value: pandas' text
+    for bad in (
+        df.assign(y=1.5),
+        df.assign(flag="ok"),
+        df.assign(x_mm=np.where(np.arange(n) == 3, 1e13, x)),
+    ):
+        assert report._fixed_point_csv(bad, {"x_mm": 6}) is None
+    out = report.write_csv(df.assign(flag="ok"), tmp_path / "g.csv", decimals={"x_mm": 6})
+    assert out.read_text() == df.assign(flag="ok").to_csv(index=False, lineterminator="\n")
+
+
 def test_atomic_write_leaves_no_temporary_file(tmp_path):
     report.atomic_write_text(tmp_path / "x.txt", "hello")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]

@@ -404,4 +404,5 @@ def _gain_nb(frame, background, step):
         for j in range(0, w, step):
             r[k] = np.float32(frame[i, j]) / background[i, j]
             k += 1
-    return np.sort(r)[r.size // 2]
+    k = r.size // 2
+    return np.partition(r, k)[k]

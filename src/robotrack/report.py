@@ -17,6 +17,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import pandas as pd
 
@@ -81,17 +82,132 @@ def fixed_columns(df: pd.DataFrame | None, columns: Sequence[str]) -> pd.DataFra
 
 
 def write_csv(
-    df: pd.DataFrame | None, path: str | os.PathLike, *, columns: Sequence[str] | None = None
+    df: pd.DataFrame | None,
+    path: str | os.PathLike,
+    *,
+    columns: Sequence[str] | None = None,
+    decimals: Mapping[str, int] | None = None,
 ) -> Path:
-    """Write a table as CSV atomically, with its documented ``columns`` even when empty."""
+    """Write a table as CSV atomically, with its documented ``columns`` even when empty.
+
+    ``decimals``: for a table of only numeric columns, every float column named in it is
+    written rounded to that many decimals (trailing zeros dropped, at least one kept; NaN
+    empty) by a compiled formatter, ~10x faster than the shortest round-trip text; other
+    tables, or float columns not named, are written as pandas writes them.
+    """
     if columns is not None:
         df = fixed_columns(df, columns)
     elif df is None:
         df = pd.DataFrame()
+    if decimals is not None:
+        data = _fixed_point_csv(df, decimals)
+        if data is not None:
+            return atomic_write_bytes(path, data)
     text = _numeric_csv(df)
     if text is None:
         text = df.to_csv(index=False, lineterminator="\n")
     return atomic_write_text(path, text)
+
+
+def _fixed_point_csv(df: pd.DataFrame, decimals: Mapping[str, int]) -> bytes | None:
+    """CSV bytes of an all-numeric table: integer columns exact, float columns at
+    ``decimals[name]`` decimals; ``None`` when a column is neither (bool, text, ...), a float
+    column has no entry, or a value is too large for the fixed-point text."""
+    if len(df) == 0 or any("," in str(c) or '"' in str(c) for c in df.columns):
+        return None
+    cols, places = [], []
+    for name in df.columns:
+        v = df[name].to_numpy()
+        if v.dtype.kind in "iu" and (v.dtype.kind != "u" or v.dtype.itemsize < 8):
+            if v.size and np.abs(v.astype(np.float64)).max() >= 2.0**53:
+                return None
+            cols.append(v.astype(np.float64))
+            places.append(-1)
+        elif v.dtype == np.float64 and name in decimals:
+            cols.append(v)
+            places.append(int(decimals[name]))
+        else:
+            return None
+    body, ok = _format_rows_nb(np.column_stack(cols), np.array(places, np.int64))
+    if not ok:
+        return None
+    return (",".join(map(str, df.columns)) + "\n").encode() + body.tobytes()
+
+
+@numba.njit(cache=True, nogil=True)
+def _put_uint(buf, pos, q):
+    """Decimal digits of ``q`` >= 0 at ``buf[pos:]``; the new position."""
+    if q == 0:
+        buf[pos] = 48
+        return pos + 1
+    start = pos
+    while q > 0:
+        buf[pos] = 48 + q % 10
+        q //= 10
+        pos += 1
+    i, j = start, pos - 1
+    while i < j:
+        buf[i], buf[j] = buf[j], buf[i]
+        i += 1
+        j -= 1
+    return pos
+
+
+@numba.njit(cache=True, nogil=True)
+def _format_rows_nb(values, places):
+    """Rows of ``values`` (n, k) as CSV bytes: column j an integer when ``places[j] < 0``,
+    else fixed-point with ``places[j]`` decimals (trailing zeros dropped, one kept), NaN
+    empty, +-inf as ``inf``. Returns (bytes as uint8, ok); not ok when a value needs more
+    than 18 digits."""
+    n, k = values.shape
+    buf = np.empty(n * (k * 24 + 1) + 1, np.uint8)
+    pos = 0
+    for r in range(n):
+        for j in range(k):
+            if j:
+                buf[pos] = 44  # ","
+                pos += 1
+            v = values[r, j]
+            if np.isnan(v):
+                continue
+            if np.isinf(v):
+                if v < 0:
+                    buf[pos] = 45
+                    pos += 1
+                buf[pos], buf[pos + 1], buf[pos + 2] = 105, 110, 102  # "inf"
+                pos += 3
+                continue
+            d = places[j]
+            scale = 10.0 ** max(d, 0)
+            a = abs(v) * scale
+            if a >= 9.0e17:
+                return buf[:0], False
+            q = np.int64(np.rint(a))
+            if v < 0 and q != 0:
+                buf[pos] = 45  # "-"
+                pos += 1
+            if d < 0:
+                pos = _put_uint(buf, pos, q)
+                continue
+            p10 = np.int64(1)
+            for _ in range(d):
+                p10 *= 10
+            pos = _put_uint(buf, pos, q // p10)
+            buf[pos] = 46  # "."
+            pos += 1
+            frac = q % p10
+            digits = max(d, 1)
+            # the fraction with its leading zeros, then trailing zeros dropped (one kept)
+            for i in range(digits - 1, -1, -1):
+                buf[pos + i] = 48 + frac % 10
+                frac //= 10
+            end = pos + digits
+            while end > pos + 1 and buf[end - 1] == 48:
+                end -= 1
+            pos = end
+        buf[pos] = 10  # "\n"
+        pos += 1
+    return buf[:pos], True
 
 
 def _numeric_csv(df: pd.DataFrame) -> str | None:
@@ -115,7 +231,7 @@ def _numeric_csv(df: pd.DataFrame) -> str | None:
             return None
     if any("," in c or '"' in c or "\n" in c for c in df.columns):
         return None
-    return ",".join(df.columns) + "\n" + "".join(",".join(row) + "\n" for row in zip(*cols))
+    return ",".join(df.columns) + "\n" + "\n".join(map(",".join, zip(*cols))) + "\n"
 
 
 def _jsonable(obj: Any) -> Any:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -768,6 +769,11 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # the streams share the cores
+    switch = sys.getswitchinterval()
+    if fn is _chunk:
+        # threads: a thread waiting for the GIL asks for it after this interval; at the
+        # default 5 ms the per-frame Python of one stream kept the other waiting
+        sys.setswitchinterval(min(switch, 0.0005))
     try:
         if isinstance(pool, _PoolStarter):
             pool.when_ready(attach)
@@ -783,6 +789,7 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
             cond.wait_for(lambda: state["finished"] >= state["next"])
     finally:
         cv2.setNumThreads(threads)
+        sys.setswitchinterval(switch)
     if errors:
         raise errors[0]
     return parts

@@ -55,6 +55,9 @@ FRAME_COLUMNS = (
     "bend_rms_mm",
 )
 CENTERLINE_COLUMNS = ("frame", "t_s", "i", "x_mm", "y_mm")
+#: Decimals of the centerline table's float columns (1 nm, 1 ns: far below a pixel and a
+#: frame; a compiled fixed-point writer, ~10x faster than the shortest round-trip text).
+CENTERLINE_DECIMALS = {"t_s": 9, "x_mm": 6, "y_mm": 6}
 
 _IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp")
 
@@ -277,7 +280,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
         report.write_csv(pd.DataFrame([row]), out / "summary.csv", columns=SUMMARY_COLUMNS)
         report.write_csv(frames_df, out / "frames.csv", columns=FRAME_COLUMNS)
         report.write_csv(_centerline_table(pts_mm, t_s), out / "centerlines.csv",
-                         columns=CENTERLINE_COLUMNS)  # fmt: skip
+                         columns=CENTERLINE_COLUMNS, decimals=CENTERLINE_DECIMALS)  # fmt: skip
         params = {
             "px_per_mm": scale,
             "px_per_mm_source": "auto" if px == "auto" else "given",
