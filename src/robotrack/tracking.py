@@ -226,6 +226,10 @@ class _Tracker:
         self.min_area = _min_area_px(k, body_diameter_mm, length_mm)
         self.max_area = 6.0 * self.L_px * max(head_diameter_mm, body_diameter_mm) * k
         self.margin = int(np.ceil(roi_margin_mm * k))
+        # the window's margin follows how far the silhouette's box moves from frame to
+        # frame (twice the largest recent move plus half a diameter, at least a diameter),
+        # up to roi_margin_mm; unknown at first: the full margin
+        self.box_motion: float | None = None
         self.n_points = n_points
         self.head = head
         self.thresholds: _seg.Thresholds | None = None
@@ -242,11 +246,17 @@ class _Tracker:
         d = _bg.darkness(frame[r0:r1, c0:c1], self.inv_bg[r0:r1, c0:c1], gain=gain, reciprocal=True)
         return _gauss(d, self.sigma)
 
+    def _window_margin(self) -> int:
+        if self.box_motion is None:
+            return self.margin
+        want = 2.0 * self.box_motion + 0.5 * self.d_px
+        return int(min(self.margin, np.ceil(max(want, self.d_px))))
+
     def _roi(self) -> tuple[int, int, int, int]:
         if self.prev_box is None:
             return (0, 0, self.H, self.W)
         r0, c0, r1, c1 = self.prev_box
-        m = self.margin
+        m = self._window_margin()
         return (max(r0 - m, 0), max(c0 - m, 0), min(r1 + m, self.H), min(c1 + m, self.W))
 
     def _find(self, frame: np.ndarray, gain: float):
@@ -308,7 +318,12 @@ class _Tracker:
             return out
         r0, c0 = roi[0], roi[1]
         sr0, sc0, sr1, sc1 = seg.box
-        self.prev_box = (sr0 + r0, sc0 + c0, sr1 + r0, sc1 + c0)
+        box = (sr0 + r0, sc0 + c0, sr1 + r0, sc1 + c0)
+        if self.prev_box is not None:
+            move = float(max(abs(a - b) for a, b in zip(box, self.prev_box)))
+            # the largest recent move, forgotten slowly (a cycle of a slow stroke)
+            self.box_motion = move if self.box_motion is None else max(move, 0.97 * self.box_motion)
+        self.prev_box = box
         self.prev_centroid = (seg.centroid[0] + c0, seg.centroid[1] + r0)
         self.prev_area = float(seg.area_px)
         if seg.touches_edge:
@@ -356,6 +371,7 @@ class _Tracker:
 
     def _lose(self) -> None:
         self.prev_box = None
+        self.box_motion = None
         self.prev_centroid = None
         self.prev_area = None
 
