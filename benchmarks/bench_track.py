@@ -244,12 +244,12 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
                     cpu0 = time.process_time()
                     row = run_track(path, out, px_per_mm=8.0, fps=100.0, figures=False,
                                     workers=workers, executor=executor)  # fmt: skip
-                    return row, time.process_time() - cpu0  # this process's threads
+                    cpu = time.process_time() - cpu0  # this process's threads
+                    run_json = json.loads((out / "run.json").read_text())
+                    return row, cpu, run_json["parameters"]["tracking_info"]["timing_s"]
 
-                t_trk, (row, cpu) = _best(run, repeat)
-                info = json.loads((out / "run.json").read_text())["parameters"]["tracking_info"]
-                t_pass = info["timing_s"]["frame_pass"]
-                t_bg = info["timing_s"]["background"]
+                t_trk, (row, cpu, timing) = _best(run, repeat)  # all columns of the best run
+                t_pass, t_bg = timing["frame_pass"], timing["background"]
                 rows.append((path.suffix, t_dec, t_cv,
                              f"{workers} ({executor}es)" if executor == "process" and workers > 1
                              else (f"{workers} (threads)" if workers > 1 else "1"),
