@@ -6,9 +6,9 @@ compression, slow turns) tracked and compared with the renderer's ground truth. 
 case: relative errors of f, A_r, A_b, v_phi, U_r (absolute for U = 0), centerline RMS error
 in body diameters (mean and worst frame), head/tail flips and failed frames.
 
-Speed: a 1024x512, 1500-frame render written as MJPG .avi and as uncompressed TIFF;
-``run_track`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the TIFF
-(goal >= 1000 on 2 cores); one stream, two threads, two processes; each timing the best
+Speed: a 1024x512, 1500-frame render written as MJPG .avi, uncompressed TIFF and Phantom
+.cine; ``run_track`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the
+TIFF and .cine (goal >= 1000 on 2 cores); one stream, two threads, two processes; each timing the best
 of ``--repeat`` runs (the machine is shared).
 
 Usage::
@@ -210,7 +210,8 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
     with tempfile.TemporaryDirectory() as scratch:
         tmp = Path(folder) if folder else Path(scratch)
         tmp.mkdir(parents=True, exist_ok=True)
-        paths = [tmp / f"speed_{n_frames}.avi", tmp / f"speed_{n_frames}.tif"]  # MJPG, raw
+        # MJPG; uncompressed TIFF and Phantom cine
+        paths = [tmp / f"speed_{n_frames}{ext}" for ext in (".avi", ".tif", ".cine")]
         if not all(p.exists() for p in paths):
             t0 = time.perf_counter()
             res = render_robot(n_frames=n_frames, fps=100.0, px_per_mm=8.0, width=1024,
