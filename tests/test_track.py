@@ -359,6 +359,31 @@ def test_more_chunks_than_streams_from_a_file(tmp_path):
     assert par.flags == serial.flags
 
 
+def test_cli_short_run_with_worker_processes_exits_cleanly(tmp_path):
+    """A recording finished before its worker process is up: the command still ends with
+    status 0 and nothing on stderr (a process exiting under a starting worker made the
+    worker print a traceback)."""
+    import subprocess
+    import sys
+
+    import tifffile
+
+    kw = dict(n_frames=100, fps=100.0, px_per_mm=6.0, width=250, height=130, f_hz=6.0,
+              amplitude_mm=3.0, speed_mm_s=5.0, heading_deg=10.0, noise=3.0,
+              motion_blur=False, seed=8)  # fmt: skip
+    clip = render_robot(**kw).array()
+    path = tmp_path / "short.tif"
+    tifffile.imwrite(path, np.concatenate([clip, clip[::-1], clip]))
+    code = "import sys; from robotrack.cli import main; main(sys.argv[1:])"
+    args = [sys.executable, "-c", code, "track", str(path), "--out", str(tmp_path / "o"),
+            "--px-per-mm", "6", "--fps", "100", "--no-figures", "--workers", "2",
+            "--executor", "process"]  # fmt: skip
+    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.strip() == ""
+    assert "tracked 300/300 frames" in done.stdout
+
+
 def test_background_file(tiny_avi, tmp_path):
     path, res = tiny_avi
     kw = dict(res.truth["parameters"])

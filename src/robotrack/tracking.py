@@ -54,7 +54,10 @@ HEAD_HINTS = ("auto", "left", "right", "up", "down")
 #: tracker (~0.7 s of a core, overlapping the background estimate), or threads of this
 #: process (nothing to start, but the per-frame Python holds the GIL about a third of the
 #: time: on two cores they gained 1.1-1.6x where processes gain ~1.9x).
-EXECUTORS = ("process", "thread")
+EXECUTORS = ("auto", "process", "thread")
+#: "auto": processes from this many frames per stream (below, threads: a worker process
+#: would hardly be up before the end)
+PROCESS_MIN_FRAMES_PER_STREAM = 600
 
 FLAG_OK = "ok"
 
@@ -392,7 +395,7 @@ def track(
     length_tolerance: float = 0.2,
     workers: int = 1,
     allow_border: bool = False,
-    executor: str = "process",
+    executor: str = "auto",
 ) -> TrackResult:
     """Track the robot in every frame of a recording.
 
@@ -435,10 +438,12 @@ def track(
         Measure the centerline even when the silhouette touches the frame's edge (e.g. an
         animal whose snout is cut by the frame); such frames keep the flag
         ``touches_border`` but count as tracked. By default they are failures.
-    executor : {"process", "thread"}
+    executor : {"auto", "process", "thread"}
         What the other streams are (:data:`EXECUTORS`): worker processes forked from a
         server that imports the tracker once (~0.7 s of a core; a worker joins in when it
-        is up), or threads of this process.
+        is up), or threads of this process (nothing to start; the GIL limits them).
+        "auto": processes from :data:`PROCESS_MIN_FRAMES_PER_STREAM` frames per stream,
+        else threads.
 
     Returns
     -------
@@ -459,6 +464,8 @@ def track(
     workers = max(1, int(workers))
     source = _source(frames)
     parallel = workers > 1 and n >= 150 * workers and source is not None
+    if executor == "auto":
+        executor = "process" if n >= PROCESS_MIN_FRAMES_PER_STREAM * workers else "thread"
     # this thread is one of the streams: workers - 1 others. Worker processes are started
     # first (from a thread: starting the fork server blocks until it has imported the
     # tracker), so that they import while this one estimates the background
@@ -495,11 +502,13 @@ def track(
         res.info["timing_s"] = {"background": round(t_background, 4), **res.info["timing_s"]}
         return res
     finally:
-        # every job is done (or failed) here; a worker process that is still starting (a
-        # short recording is finished before it is up) is not waited for
+        # every job is done (or failed) here. A worker process still starting is waited for
+        # (a process exiting under a starting worker makes it print a traceback); "auto"
+        # uses processes only for recordings long enough for them to be up well before
         if starter is not None:
-            starter.when_ready(lambda p, _ready: p.shutdown(wait=False, cancel_futures=True))
-        elif pool is not None:
+            starter.join()
+            pool = starter.pool
+        if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
 
 

@@ -147,7 +147,7 @@ def run_track(
     **options
         ``f_nominal`` (Hz), ``n_points``, ``head`` ("auto", "left", "right", "up",
         "down"), ``max_interpolated_frames``, ``roi_margin_mm``, ``n_background``,
-        ``workers`` (parallel streams, default 1), ``executor`` ("process" or "thread",
+        ``workers`` (parallel streams, default 1), ``executor`` ("auto", "process" or "thread",
         see :func:`robotrack.tracking.track`), ``allow_border``.
 
     Returns
@@ -255,7 +255,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
                 n_background=int(options.get("n_background") or 41),
                 workers=int(options.get("workers") or 1),
                 allow_border=bool(options.get("allow_border", False)),
-                executor=str(options.get("executor") or "process"),
+                executor=str(options.get("executor") or "auto"),
             )  # fmt: skip
         except ValueError as exc:
             raise RobotrackError(str(exc), path=path) from None
@@ -291,7 +291,7 @@ def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points
             "head": head,
             "f_nominal": f_nominal,
             "workers": int(options.get("workers") or 1),
-            "executor": str(options.get("executor") or "process"),
+            "executor": str(options.get("executor") or "auto"),
             "allow_border": bool(options.get("allow_border", False)),
             "background": None if background is None else os.fspath(background),
             "robot": dict(robot),
@@ -416,11 +416,11 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
 @click.option("--workers", type=int, default=0, show_default=True,
               help="Parallel streams tracking chunks of the recording "
               "(0 = one per available core, at most 4; 1 = a single streaming pass).")  # fmt: skip
-@click.option("--executor", type=click.Choice(["process", "thread"]), default="process",
+@click.option("--executor", type=click.Choice(["auto", "process", "thread"]), default="auto",
               show_default=True,
               help="The parallel streams are worker processes (which import the tracker "
               "first, ~0.7 s of a core) or threads of this process (nothing to start; the "
-              "GIL limits them).")  # fmt: skip
+              "GIL limits them); auto = processes from 600 frames per stream.")  # fmt: skip
 @click.option("--allow-border", is_flag=True,
               help="Measure frames whose silhouette touches the frame's edge (still flagged "
               "touches_border); by default they are failures.")  # fmt: skip
