@@ -244,6 +244,25 @@ def _nb_bilinear(img, x, y):
 
 
 @numba.njit(**_JIT)
+def _nb_cell_grid(xs, ys, cell, x0, y0):
+    """Points binned into square cells of side ``cell`` (from (x0, y0)): each point's cell
+    column and row, the grid's size, the points in cell order (stable), and where each
+    cell's run starts in that order (``start[c]:start[c + 1]``)."""
+    cx = ((xs - x0) / cell).astype(np.int64)
+    cy = ((ys - y0) / cell).astype(np.int64)
+    ncx = int(cx.max()) + 1
+    ncy = int(cy.max()) + 1
+    key = cy * ncx + cx
+    order = np.argsort(key, kind="mergesort")
+    start = np.zeros(ncx * ncy + 1, np.int64)
+    for i in range(xs.size):
+        start[key[i] + 1] += 1
+    for c in range(ncx * ncy):
+        start[c + 1] += start[c]
+    return cx, cy, ncx, ncy, order, start
+
+
+@numba.njit(**_JIT)
 def _nb_merged_children(xs, ys, vals, dist, reach):
     """Which distance peaks merge into a larger one (see :func:`_merge_peaks`): pairs closer
     than ``reach`` (a grid of cells ``reach`` wide), merged when closer than 0.9 of the
@@ -253,18 +272,7 @@ def _nb_merged_children(xs, ys, vals, dist, reach):
     child = np.zeros(n, np.bool_)
     if n < 2:
         return child
-    cell = max(reach, 1.0)
-    cx = (xs / cell).astype(np.int64)
-    cy = (ys / cell).astype(np.int64)
-    ncx = int(cx.max()) + 1
-    ncy = int(cy.max()) + 1
-    key = cy * ncx + cx
-    order = np.argsort(key, kind="mergesort")
-    start = np.zeros(ncx * ncy + 1, np.int64)
-    for i in range(n):
-        start[key[i] + 1] += 1
-    for c in range(ncx * ncy):
-        start[c + 1] += start[c]
+    cx, cy, ncx, ncy, order, start = _nb_cell_grid(xs, ys, max(reach, 1.0), 0.0, 0.0)
     r2 = reach * reach
     for i in range(n):
         for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ncy)):
@@ -661,20 +669,9 @@ def _nb_suppress(px, py, rr):
     the largest conflict distance."""
     n = px.size
     keep = np.ones(n, np.bool_)
-    cell = max(1.6 * rr.max(), 1.0)
-    x0 = px.min()
-    y0 = py.min()
-    cx = ((px - x0) / cell).astype(np.int64)
-    cy = ((py - y0) / cell).astype(np.int64)
-    ncx = int(cx.max()) + 1
-    ncy = int(cy.max()) + 1
-    key = cy * ncx + cx
-    order = np.argsort(key, kind="mergesort")  # (stable: each cell's blobs strongest first)
-    start = np.zeros(ncx * ncy + 1, np.int64)
-    for i in range(n):
-        start[key[i] + 1] += 1
-    for c in range(ncx * ncy):
-        start[c + 1] += start[c]
+    # (the order is stable: each cell's blobs strongest first)
+    cx, cy, ncx, ncy, order, start = _nb_cell_grid(px, py, max(1.6 * rr.max(), 1.0),
+                                                   px.min(), py.min())  # fmt: skip
     for j in range(n):
         for gy in range(max(cy[j] - 1, 0), min(cy[j] + 2, ncy)):
             for gx in range(max(cx[j] - 1, 0), min(cx[j] + 2, ncx)):
