@@ -331,6 +331,8 @@ def test_parallel_chunks_match_the_serial_pass(executor):
     parallel = tracking.track(frames, px_per_mm=6.0, workers=2, executor=executor)
     assert parallel.info["workers"] == 2 and serial.info["workers"] == 1
     assert len(parallel.info["timing_s"]["chunks"]) == 2
+    expected = "thread" if executor == "auto" else executor  # auto: 300 frames are few
+    assert parallel.info["executor"] == expected and serial.info["executor"] is None
     np.testing.assert_allclose(parallel.points_px, serial.points_px, atol=1e-3)
     assert parallel.flags == serial.flags
 

@@ -618,7 +618,10 @@ def _track(frames, pool, source, shape, background, n, workers, *, px_per_mm, bo
         "n_interpolated": int(n_interp),
         "blur_sigma_px": _blur_sigma(body_diameter_mm * px_per_mm),
         "workers": workers if pool is not None else 1,
-        "executor": None if pool is None else type(pool).__name__,
+        # "process" / "thread" (None: one stream)
+        "executor": None
+        if pool is None
+        else ("process" if isinstance(pool, _PoolStarter) else "thread"),  # fmt: skip
         # wall-clock seconds: the background estimate and the per-frame pass (decoding
         # included; with workers, from handing out the chunks to joining them)
         # (and per worker chunk: its frames, CPU and wall seconds)
