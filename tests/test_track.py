@@ -337,6 +337,41 @@ def test_parallel_chunks_match_the_serial_pass(executor):
     assert parallel.flags == serial.flags
 
 
+def test_chunks_of_a_broken_worker_pool_are_done_here():
+    """A worker pool that breaks (a killed process): its chunks are tracked by this thread,
+    the result is the serial pass's."""
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    class BrokenPool:
+        def __init__(self):
+            self.calls = 0
+
+        def submit(self, fn, *args):
+            self.calls += 1
+            fut = Future()
+            fut.set_exception(BrokenProcessPool("a worker died"))
+            return fut
+
+    kw = dict(n_frames=100, fps=100.0, px_per_mm=6.0, width=280, height=140, f_hz=7.0,
+              amplitude_mm=3.0, speed_mm_s=8.0, heading_deg=170.0, noise=3.0,
+              motion_blur=False, seed=21)  # fmt: skip
+    clip = render_robot(**kw).array()
+    frames = np.concatenate([clip, clip[::-1], clip, clip[::-1]])  # 400 frames, 2 chunks
+    serial = tracking.track(frames, px_per_mm=6.0)
+    tracker_kw = dict(shape=frames.shape[1:], px_per_mm=6.0, body_diameter_mm=1.63,
+                      length_mm=32.0, head_diameter_mm=3.26, roi_margin_mm=8.0, n_points=50,
+                      head="auto", allow_border=False)  # fmt: skip
+    pool = BrokenPool()
+    out = tracking._track_parallel(frames, pool, ("array", None), serial.background,
+                                   tracker_kw, len(frames), 2)  # fmt: skip
+    assert pool.calls == 1  # one job given to the worker, given back
+    chunks = out[-1]
+    assert len(chunks) == 2 and {c["thread"] for c in chunks} == {"MainThread"}
+    np.testing.assert_allclose(out[0][serial.tracked], serial.points_px[serial.tracked],
+                               atol=1e-3)  # fmt: skip
+
+
 def test_more_chunks_than_streams_from_a_file(tmp_path):
     """600 frames in a TIFF, 3 streams: 4 chunks handed out as the streams free up, each
     reading the file itself; the result is the serial pass's."""

@@ -493,13 +493,16 @@ def track(
                 )
         t_background = time.perf_counter() - t0
         # the worker processes join the pass when they are up (this thread starts at once)
-        res = _track(frames, starter if starter is not None else pool, source, shape, background, n, workers, px_per_mm=px_per_mm,
+        streams = starter if starter is not None else pool
+        res = _track(frames, streams, source, shape, background, n, workers, px_per_mm=px_per_mm,
                       body_diameter_mm=body_diameter_mm, length_mm=length_mm,
                       head_diameter_mm=head_diameter_mm, n_points=n_points,
                       max_interpolated_frames=max_interpolated_frames,
                       roi_margin_mm=roi_margin_mm, head=head,
                       length_tolerance=length_tolerance, allow_border=allow_border)  # fmt: skip
         res.info["timing_s"] = {"background": round(t_background, 4), **res.info["timing_s"]}
+        if starter is not None and starter.error is not None:  # this process did it all
+            res.info["worker_error"] = f"{type(starter.error).__name__}: {starter.error}"
         return res
     finally:
         # every job is done (or failed) here. A worker process still starting is waited for
@@ -747,16 +750,24 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
 def _run_chunks(pool, jobs: list, n_procs: int) -> list:
     """Results of ``_chunk`` for every job: the ``n_procs`` workers of ``pool`` (threads or
     processes) and this thread take the next job as soon as they are free (each worker has
-    at most one job queued)."""
+    at most one job queued). A job whose worker died (a broken pool: a process killed, out
+    of memory) is done here instead; any other error is raised."""
+    from concurrent.futures import BrokenExecutor
+
     cond = threading.Condition()
     state = {"next": 0, "finished": 0}
     parts: list = [None] * len(jobs)
     errors: list[BaseException] = []
+    retry: list[int] = []  # jobs of a broken pool, for this thread
 
-    def take() -> int | None:
+    def take(*, here: bool = False) -> int | None:
         with cond:
+            if errors:
+                return None
+            if here and retry:
+                return retry.pop()
             j = state["next"]
-            if j >= len(jobs) or errors:
+            if j >= len(jobs):
                 return None
             state["next"] = j + 1
             return j
@@ -781,13 +792,21 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
             return
         try:
             fut = executor.submit(fn, jobs[j])
-        except BaseException as exc:  # pool broken or shut down
-            finish(j, error=exc)
+        except BaseException:  # pool broken or shut down: this thread does the job
+            give_back(j)
             return
         fut.add_done_callback(lambda f, j=j: done(f, j, executor))
 
+    def give_back(j: int) -> None:
+        with cond:
+            retry.append(j)
+            cond.notify_all()
+
     def done(fut, j: int, executor) -> None:
-        exc = fut.exception()
+        exc = None if fut.cancelled() else fut.exception()
+        if fut.cancelled() or isinstance(exc, BrokenExecutor):
+            give_back(j)  # and this worker takes no more
+            return
         finish(j, None if exc else fut.result(), exc)
         submit(executor)
 
@@ -808,13 +827,18 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
         else:
             for _ in range(n_procs):
                 submit(pool)
-        while (j := take()) is not None:
+        while True:
+            j = take(here=True)
+            if j is None:  # nothing left to start: wait for the workers' jobs (or retries)
+                with cond:
+                    cond.wait_for(lambda: state["finished"] >= state["next"] or retry or errors)
+                    if not retry or errors:
+                        break
+                continue
             try:
                 finish(j, _chunk(jobs[j]))
             except BaseException as exc:
                 finish(j, error=exc)
-        with cond:
-            cond.wait_for(lambda: state["finished"] >= state["next"])
     finally:
         cv2.setNumThreads(threads)
         sys.setswitchinterval(switch)
