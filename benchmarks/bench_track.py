@@ -9,7 +9,8 @@ in body diameters (mean and worst frame), head/tail flips and failed frames.
 Speed: a 1024x512, 1500-frame render written as MJPG .avi, uncompressed TIFF and Phantom
 .cine; ``run_track`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the
 TIFF and .cine (goal >= 1000 on 2 cores); one stream, two threads, two processes; each timing the best
-of ``--repeat`` runs (the machine is shared).
+of ``--repeat`` runs (the machine is shared); then the first run in a fresh process (numba's
+set-up and kernel loading and the fork server's imports are paid once per process).
 
 Usage::
 
@@ -23,6 +24,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -266,8 +269,36 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
               f"| {t_trk:.2f} ({n_frames / t_trk:.0f}) | {t_trk / t_dec:.2f}{cv_ratio} "
               f"| {cpu:.2f} | {t_bg:.2f} | {t_pass:.2f} ({n_frames / t_pass:.0f}) "
               f"| {n_ok}/{n_frames} |")  # fmt: skip
+        # the first run in a fresh process: numba's set-up and kernel loading (and, with
+        # processes, the fork server's imports) are paid once per process
+        cold = {}
+        code = (
+            "import sys, time\n"
+            "from pathlib import Path\n"
+            "from robotrack.cli.track_cmd import run_track\n"
+            "if __name__ == '__main__':\n"
+            "    t0 = time.perf_counter()\n"
+            "    run_track(Path(sys.argv[1]), Path(sys.argv[2]), px_per_mm=8.0, fps=100.0,\n"
+            "              figures=False, workers=2, executor=sys.argv[3])\n"
+            "    print(time.perf_counter() - t0)\n"
+        )
+        script = tmp / "cold_run.py"
+        script.write_text(code)
+        for path in paths:
+            for executor in ("thread", "process"):
+                best = math.inf
+                for _ in range(max(1, repeat)):
+                    done = subprocess.run(
+                        [sys.executable, str(script), str(path), str(tmp / "cold_out"), executor],
+                        capture_output=True, text=True, check=True,
+                    )  # fmt: skip
+                    best = min(best, float(done.stdout.split()[-1]))
+                cold[(path.suffix, executor)] = best
+    print("  first run in a fresh process (in-process time of the call, best of the repeats):")
+    for (suffix, executor), t in cold.items():
+        print(f"    {suffix} 2 {executor}s: {t:.2f} s ({n_frames / t:.0f} frames/s)")
     print(
-        "  goals: MJPG ratio <= 1.5; uncompressed (TIFF) >= 1000 frames/s on 2 cores. "
+        "  goals: MJPG ratio <= 1.5; uncompressed (TIFF, cine) >= 1000 frames/s on 2 cores. "
         "robotrack's reader decodes MJPG packets straight to gray (about 2x OpenCV's "
         "BGR decoding + conversion), which makes the first ratio stricter. "
         "`robotrack track` = the whole stage (background, pass, kinematics, tables, "

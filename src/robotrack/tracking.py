@@ -55,9 +55,10 @@ HEAD_HINTS = ("auto", "left", "right", "up", "down")
 #: process (nothing to start, but the per-frame Python holds the GIL about a third of the
 #: time: on two cores they gained 1.1-1.6x where processes gain ~1.9x).
 EXECUTORS = ("auto", "process", "thread")
-#: "auto": processes from this many frames per stream (below, threads: a worker process
-#: would hardly be up before the end)
-PROCESS_MIN_FRAMES_PER_STREAM = 600
+#: "auto": processes from this many frames per stream, else threads (a fresh process pays
+#: ~0.7 s of a core for the workers' fork server, which threads lose to the GIL only over
+#: a few thousand frames; below ~600 a worker would hardly be up before the end)
+PROCESS_MIN_FRAMES_PER_STREAM = 2500
 
 FLAG_OK = "ok"
 
@@ -127,6 +128,27 @@ def _mean_distances(a, b):
         direct += math.hypot(a[i, 0] - b[i, 0], a[i, 1] - b[i, 1])
         rev += math.hypot(a[n - 1 - i, 0] - b[i, 0], a[n - 1 - i, 1] - b[i, 1])
     return direct / n, rev / n
+
+
+_kernels_loaded = threading.Event()
+
+
+def _load_kernels() -> None:
+    """Load the per-frame compiled kernels from numba's disk cache (the first call of each
+    costs ~0.4 s together in a fresh process: numba's own set-up, then one load per kernel)
+    by calling them on tiny inputs; done once per process, from a thread at the start of
+    :func:`track`, while the background is estimated."""
+    if _kernels_loaded.is_set():
+        return
+    frame = np.zeros((9, 31), np.uint8)
+    inv = np.ones((9, 31), np.float32)
+    _bg.frame_gain(frame, inv)
+    dark = _bg.darkness(frame, inv, reciprocal=True)
+    mask = np.zeros((9, 31), bool)
+    mask[3:6, 2:29] = True
+    _sk.extract_centerline(mask, dark + mask, offset=(0, 0), n_points=12)
+    _mean_distances(np.zeros((3, 2)), np.zeros((3, 2)))
+    _kernels_loaded.set()
 
 
 def _blur_sigma(d_px: float) -> float:
@@ -476,6 +498,8 @@ def track(
 
         pool = ThreadPoolExecutor(max_workers=workers - 1, thread_name_prefix="robotrack-track")
     t0 = time.perf_counter()
+    if not _kernels_loaded.is_set():  # a fresh process: load them while the background is made
+        threading.Thread(target=_load_kernels, name="robotrack-kernels", daemon=True).start()
     try:
         if starter is not None:
             starter.start()

@@ -420,7 +420,7 @@ def _figures(rec, res, pts_mm, t_s, per_frame, summ, scale, folder: Path) -> Non
               show_default=True,
               help="The parallel streams are worker processes (which import the tracker "
               "first, ~0.7 s of a core) or threads of this process (nothing to start; the "
-              "GIL limits them); auto = processes from 600 frames per stream.")  # fmt: skip
+              "GIL limits them); auto = processes from 2500 frames per stream.")  # fmt: skip
 @click.option("--allow-border", is_flag=True,
               help="Measure frames whose silhouette touches the frame's edge (still flagged "
               "touches_border); by default they are failures.")  # fmt: skip
