@@ -296,7 +296,7 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
                 cold[(path.suffix, executor)] = best
     print("  first run in a fresh process (in-process time of the call, best of the repeats):")
     for (suffix, executor), t in cold.items():
-        print(f"    {suffix} 2 {executor}s: {t:.2f} s ({n_frames / t:.0f} frames/s)")
+        print(f"    {suffix}, 2 streams ({executor}): {t:.2f} s ({n_frames / t:.0f} frames/s)")
     print(
         "  goals: MJPG ratio <= 1.5; uncompressed (TIFF, cine) >= 1000 frames/s on 2 cores. "
         "robotrack's reader decodes MJPG packets straight to gray (about 2x OpenCV's "
