@@ -130,16 +130,12 @@ def _mean_distances(a, b):
     return direct / n, rev / n
 
 
-_kernels_loaded = threading.Event()
-
-
 def _load_kernels() -> None:
-    """Load the per-frame compiled kernels from numba's disk cache (the first call of each
-    costs ~0.4 s together in a fresh process: numba's own set-up, then one load per kernel)
-    by calling them on tiny inputs; done once per process, from a thread at the start of
-    :func:`track`, while the background is estimated."""
-    if _kernels_loaded.is_set():
-        return
+    """Load the per-frame compiled kernels from numba's disk cache by calling them on tiny
+    inputs (in a fresh process their first calls cost ~0.4 s together: numba's own set-up,
+    then one load per kernel; it holds the GIL, so a thread doing it while the background
+    is estimated gained nothing). The worker processes' fork server does it once for all.
+    """
     frame = np.zeros((9, 31), np.uint8)
     inv = np.ones((9, 31), np.float32)
     _bg.frame_gain(frame, inv)
@@ -148,7 +144,6 @@ def _load_kernels() -> None:
     mask[3:6, 2:29] = True
     _sk.extract_centerline(mask, dark + mask, offset=(0, 0), n_points=12)
     _mean_distances(np.zeros((3, 2)), np.zeros((3, 2)))
-    _kernels_loaded.set()
 
 
 def _blur_sigma(d_px: float) -> float:
@@ -498,8 +493,6 @@ def track(
 
         pool = ThreadPoolExecutor(max_workers=workers - 1, thread_name_prefix="robotrack-track")
     t0 = time.perf_counter()
-    if not _kernels_loaded.is_set():  # a fresh process: load them while the background is made
-        threading.Thread(target=_load_kernels, name="robotrack-kernels", daemon=True).start()
     try:
         if starter is not None:
             starter.start()
