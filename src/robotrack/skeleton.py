@@ -580,11 +580,10 @@ def _thin_corners_nb(img):
 
 @numba.njit(**_JIT)
 def _runs8(p2, p3, p4, p5, p6, p7, p8, p9):
-    """Number of 8-connected groups among a pixel's set neighbours (corners join their two
-    edge neighbours; edge neighbours join each other only through a corner)."""
+    """Number of 8-connected groups among a pixel's set neighbours, in ring order from north
+    (P2..P9): ring neighbours are 8-adjacent, and so are two edge neighbours 90 degrees
+    apart (N and E touch diagonally); corners touch only their ring neighbours."""
     nbr = (p2, p3, p4, p5, p6, p7, p8, p9)
-    # edge neighbours (even index) are 8-adjacent to the neighbours before and after them;
-    # two edge neighbours 90 degrees apart are adjacent too (e.g. N and E)
     seen = 0
     groups = 0
     for start in range(8):
