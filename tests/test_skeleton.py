@@ -136,3 +136,51 @@ def test_free_straight_tip_end_point(rng, cap):
     along = err @ u
     assert lateral < TIP_TOL_PX
     assert abs(along) < 2 * TIP_TOL_PX
+
+
+def _neighbours(skel: np.ndarray) -> np.ndarray:
+    """Set 8-neighbours of every pixel."""
+    k = np.ones((3, 3), np.float32)
+    k[1, 1] = 0
+    return cv2.filter2D(skel.astype(np.uint8), cv2.CV_16S, k, borderType=cv2.BORDER_CONSTANT)
+
+
+@pytest.mark.parametrize("shape", ["band", "thick_head", "tee", "ring"])
+def test_thinning_is_one_pixel_wide_and_connected(shape):
+    """The compiled Zhang-Suen thinning with its corner clean-up: one 8-connected
+    component, no 2x2 block, inside the silhouette; junctions only where the shape forks;
+    a ring stays a closed loop (no end)."""
+    from robotrack.skeleton import _skeletonize_nb
+
+    img = np.zeros((70, 150), np.uint8)
+    x = np.arange(10, 140)
+    pts = np.column_stack([x, 35 + 12 * np.sin(x / 17.0)]).astype(np.int32)
+    if shape in ("band", "thick_head", "tee"):
+        cv2.polylines(img, [pts], False, 1, thickness=9)
+    if shape == "thick_head":
+        cv2.circle(img, (12, 35), 13, 1, -1)
+    if shape == "tee":
+        y_band = int(round(35 + 12 * np.sin(75 / 17.0)))  # the stem ends on the band
+        cv2.line(img, (75, 66), (75, y_band), 1, thickness=7)
+    if shape == "ring":
+        cv2.ellipse(img, (75, 35), (50, 22), 10, 0, 360, 1, thickness=8)
+    mask = img.astype(bool)
+    skel = _skeletonize_nb(mask)
+    assert skel.dtype == bool and skel.shape == mask.shape
+    assert np.all(mask[skel])
+    n_lab, _ = cv2.connectedComponents(skel.astype(np.uint8), connectivity=8)
+    assert n_lab - 1 == 1
+    blocks = skel[:-1, :-1] & skel[1:, :-1] & skel[:-1, 1:] & skel[1:, 1:]
+    assert not blocks.any()
+    nb = _neighbours(skel)[skel]
+    ends, forks = int(np.sum(nb == 1)), int(np.sum(nb >= 3))
+    if shape == "ring":
+        assert ends == 0 and forks == 0
+    elif shape == "tee":
+        assert ends == 3 and 1 <= forks <= 3  # the fork (up to 3 pixels meeting there)
+    else:
+        assert ends == 2 and forks == 0
+    # the longest path of the tee runs along the band, end to end, not up the stem
+    if shape == "tee":
+        path = longest_path(skel)
+        assert abs(int(path[0, 1]) - int(path[-1, 1])) > 100
