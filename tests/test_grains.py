@@ -410,7 +410,7 @@ def test_fixed_point_detection_rows_read_back():
     vals[3, 1] = np.nan  # written empty
     vals[5, 0] = -1e-7  # rounds to zero: no minus sign
     dec = np.array([5, 5, 3, 0], np.int64)
-    text = _fixed_rows(12, vals, dec).tobytes().decode("ascii")
+    text = _fixed_rows(12, vals, dec).decode("ascii")
     back = pd.read_csv(io.StringIO(text), header=None).to_numpy(float)
     assert (back[:, 0] == 12).all()
     ok = np.isfinite(vals)

@@ -26,6 +26,7 @@ __all__ = [
     "atomic_write_text",
     "checksum",
     "fixed_columns",
+    "format_rows",
     "read_json",
     "write_csv",
     "write_json",
@@ -128,10 +129,38 @@ def _fixed_point_csv(df: pd.DataFrame, decimals: Mapping[str, int]) -> bytes | N
             places.append(int(decimals[name]))
         else:
             return None
-    body, ok = _format_rows_nb(np.column_stack(cols), np.array(places, np.int64))
-    if not ok:
+    body = format_rows(np.column_stack(cols), places)
+    if body is None:
         return None
-    return (",".join(map(str, df.columns)) + "\n").encode() + body.tobytes()
+    return (",".join(map(str, df.columns)) + "\n").encode() + body
+
+
+def format_rows(
+    values: np.ndarray, places: Sequence[int], *, fixed_width: bool = False
+) -> bytes | None:
+    """CSV rows (ASCII bytes, one per row of ``values``) by a compiled fixed-point formatter.
+
+    Parameters
+    ----------
+    values : ndarray (n, k)
+        The numbers, float64.
+    places : sequence of int (k,)
+        Decimals of each column; a negative entry writes the column as integers.
+    fixed_width : bool
+        False: trailing zeros dropped (one kept: ``2.5``, ``0.0``), NaN empty, infinities
+        as ``inf``, ``None`` returned when a value needs more than 18 digits. True: exactly
+        ``places[j]`` decimals (no point for 0), and a value that is not finite or needs
+        more than 18 digits written empty (for tables written frame by frame).
+
+    Returns
+    -------
+    bytes or None
+    """
+    body, ok = _format_rows_nb(
+        np.ascontiguousarray(values, dtype=np.float64), np.asarray(places, np.int64),
+        bool(fixed_width),
+    )  # fmt: skip
+    return body.tobytes() if ok else None
 
 
 @numba.njit(cache=True, nogil=True)
@@ -154,11 +183,9 @@ def _put_uint(buf, pos, q):
 
 
 @numba.njit(cache=True, nogil=True)
-def _format_rows_nb(values, places):
-    """Rows of ``values`` (n, k) as CSV bytes: column j an integer when ``places[j] < 0``,
-    else fixed-point with ``places[j]`` decimals (trailing zeros dropped, one kept), NaN
-    empty, +-inf as ``inf``. Returns (bytes as uint8, ok); not ok when a value needs more
-    than 18 digits."""
+def _format_rows_nb(values, places, fixed_width):
+    """Rows of ``values`` (n, k) as CSV bytes (see :func:`format_rows`). Returns (bytes as
+    uint8, ok)."""
     n, k = values.shape
     buf = np.empty(n * (k * 24 + 1) + 1, np.uint8)
     pos = 0
@@ -168,7 +195,7 @@ def _format_rows_nb(values, places):
                 buf[pos] = 44  # ","
                 pos += 1
             v = values[r, j]
-            if np.isnan(v):
+            if np.isnan(v) or (fixed_width and np.isinf(v)):
                 continue
             if np.isinf(v):
                 if v < 0:
@@ -181,6 +208,8 @@ def _format_rows_nb(values, places):
             scale = 10.0 ** max(d, 0)
             a = abs(v) * scale
             if a >= 9.0e17:
+                if fixed_width:
+                    continue
                 return buf[:0], False
             q = np.int64(np.rint(a))
             if v < 0 and q != 0:
@@ -193,6 +222,8 @@ def _format_rows_nb(values, places):
             for _ in range(d):
                 p10 *= 10
             pos = _put_uint(buf, pos, q // p10)
+            if fixed_width and d == 0:
+                continue
             buf[pos] = 46  # "."
             pos += 1
             frac = q % p10
@@ -202,7 +233,7 @@ def _format_rows_nb(values, places):
                 buf[pos + i] = 48 + frac % 10
                 frac //= 10
             end = pos + digits
-            while end > pos + 1 and buf[end - 1] == 48:
+            while not fixed_width and end > pos + 1 and buf[end - 1] == 48:
                 end -= 1
             pos = end
         buf[pos] = 10  # "\n"

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import click
-import numba
 import numpy as np
 import pandas as pd
 
@@ -463,58 +462,13 @@ def run_grains(
         return summary
 
 
-@numba.njit(cache=True, nogil=True)
-def _fixed_rows(frame, vals, decimals):
+def _fixed_rows(frame: int, vals: np.ndarray, decimals: np.ndarray) -> bytes:
     """CSV rows ``frame,v0,v1,...`` (ASCII bytes) of ``vals`` (rows x columns) in fixed point
     with ``decimals[j]`` decimals for column ``j``; a non-finite value is written empty."""
-    n, m = vals.shape
-    out = np.empty(n * m * 24 + n * 24 + 24, np.uint8)
-    head = np.empty(24, np.uint8)
-    nh = 0
-    f = frame
-    while True:  # the frame number's digits, reversed
-        head[nh] = 48 + f % 10
-        nh += 1
-        f //= 10
-        if f == 0:
-            break
-    digits = np.empty(24, np.uint8)
-    k = 0
-    for i in range(n):
-        for t in range(nh):
-            out[k] = head[nh - 1 - t]
-            k += 1
-        for j in range(m):
-            out[k] = 44  # ","
-            k += 1
-            v = vals[i, j]
-            if not np.isfinite(v) or abs(v) >= 1e12:
-                continue
-            dec = decimals[j]
-            q = np.int64(np.rint(abs(v) * 10.0**dec))
-            if v < 0 and q > 0:
-                out[k] = 45  # "-"
-                k += 1
-            nd = 0
-            for _ in range(dec):
-                digits[nd] = 48 + q % 10
-                q //= 10
-                nd += 1
-            if dec > 0:
-                digits[nd] = 46  # "."
-                nd += 1
-            while True:
-                digits[nd] = 48 + q % 10
-                q //= 10
-                nd += 1
-                if q == 0:
-                    break
-            for t in range(nd):
-                out[k] = digits[nd - 1 - t]
-                k += 1
-        out[k] = 10  # newline
-        k += 1
-    return out[:k]
+    from ..report import format_rows
+
+    values = np.column_stack([np.full(len(vals), float(frame)), vals])
+    return format_rows(values, [-1, *np.asarray(decimals).tolist()], fixed_width=True)
 
 
 class _DetectionWriter:
@@ -561,7 +515,7 @@ class _DetectionWriter:
                 grains["brightness"].to_numpy(float),
             ]
         )
-        self.fh.write(_fixed_rows(int(frame), vals, self._DECIMALS).tobytes())
+        self.fh.write(_fixed_rows(int(frame), vals, self._DECIMALS))
         self.n_rows += r_px.size
 
     def median_radius_px(self) -> float:
