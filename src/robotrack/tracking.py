@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -45,6 +44,7 @@ import numpy as np
 from . import background as _bg
 from . import segment as _seg
 from . import skeleton as _sk
+from ._cores import sharing_cores
 
 __all__ = ["HEAD_HINTS", "HEAD_RULES", "TrackResult", "estimate_scale", "track"]
 
@@ -541,6 +541,7 @@ class _PoolStarter(threading.Thread):
         self.workers = workers
         self.pool = None
         self.error: BaseException | None = None
+        self.ready: list = []  # a warm-up future per worker: done once it is up
         self._lock = threading.Lock()
         self._created = False
         self._waiting: list = []
@@ -553,7 +554,7 @@ class _PoolStarter(threading.Thread):
                 self._waiting.append(fn)
                 return
         if self.pool is not None:
-            fn(self.pool, self.pool.robotrack_ready)
+            fn(self.pool, self.ready)
 
     def run(self) -> None:
         import multiprocessing as mp
@@ -561,9 +562,9 @@ class _PoolStarter(threading.Thread):
 
         try:
             # "forkserver": forking this process (OpenCV and reader threads may be running)
-            # can deadlock; a fork server that has only imported the tracker forks workers
-            # cheaply (each spawned process would import numpy, OpenCV, SciPy and
-            # scikit-image anew, ~0.5 s)
+            # can deadlock; a fork server that has imported the tracker and loaded its
+            # kernels forks workers cheaply (each spawned process would import numpy,
+            # OpenCV and numba and load the kernels anew, ~0.7 s)
             if "forkserver" in mp.get_all_start_methods():
                 ctx = mp.get_context("forkserver")
                 ctx.set_forkserver_preload(["robotrack._preload"])
@@ -573,15 +574,15 @@ class _PoolStarter(threading.Thread):
             # spawns the processes now; each finished warm-up says a worker is ready (jobs
             # are given to the pool only then: a job queued for a process that is still
             # starting could not be taken back when this process runs out of work first)
-            self.pool.robotrack_ready = [self.pool.submit(_warm_up) for _ in range(self.workers)]
-        except BaseException as exc:  # re-raised in the caller's thread
+            self.ready = [self.pool.submit(_warm_up) for _ in range(self.workers)]
+        except BaseException as exc:  # noted in the result's info; this process does it all
             self.error = exc
         with self._lock:
             self._created = True
             waiting, self._waiting = self._waiting, []
         if self.pool is not None:
             for fn in waiting:
-                fn(self.pool, self.pool.robotrack_ready)
+                fn(self.pool, self.ready)
 
 
 def _warm_up() -> None:
@@ -769,7 +770,7 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
     processes) and this thread take the next job as soon as they are free (each worker has
     at most one job queued). A job whose worker died (a broken pool: a process killed, out
     of memory) is done here instead; any other error is raised."""
-    from concurrent.futures import BrokenExecutor
+    from concurrent.futures import BrokenExecutor, ThreadPoolExecutor
 
     cond = threading.Condition()
     state = {"next": 0, "finished": 0}
@@ -796,8 +797,6 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
                 errors.append(error)
             state["finished"] += 1
             cond.notify_all()
-
-    from concurrent.futures import ThreadPoolExecutor
 
     # threads share this process's OpenCV settings (single-threaded below); processes set
     # their own
@@ -828,17 +827,10 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
         submit(executor)
 
     def attach(executor, ready) -> None:  # worker processes: each takes a job once it is up
-        for k in range(n_procs):
-            ready[k].add_done_callback(lambda f: submit(executor))
+        for fut in ready:
+            fut.add_done_callback(lambda f: submit(executor))
 
-    threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)  # the streams share the cores
-    switch = sys.getswitchinterval()
-    if fn is _chunk:
-        # threads: a thread waiting for the GIL asks for it after this interval; at the
-        # default 5 ms the per-frame Python of one stream kept the other waiting
-        sys.setswitchinterval(min(switch, 0.0005))
-    try:
+    with sharing_cores(threads=fn is _chunk):
         if isinstance(pool, _PoolStarter):
             pool.when_ready(attach)
         else:
@@ -856,9 +848,6 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
                 finish(j, _chunk(jobs[j]))
             except BaseException as exc:
                 finish(j, error=exc)
-    finally:
-        cv2.setNumThreads(threads)
-        sys.setswitchinterval(switch)
     if errors:
         raise errors[0]
     return parts

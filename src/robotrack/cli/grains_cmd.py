@@ -547,9 +547,6 @@ def _umask() -> int:
     return mask
 
 
-#: GIL switch interval while worker threads run, seconds.
-_SWITCH_INTERVAL_S = 0.0005
-
 #: glibc ``mallopt`` parameters: allocations up to this size come from the heap, not fresh
 #: ``mmap`` pages, and freed heap memory up to the trim threshold is kept for reuse.
 _MMAP_THRESHOLD = 32 << 20
@@ -611,37 +608,26 @@ def _segmented(frames, ppm: float, seg_kw: dict[str, Any], workers: int, path):
     from collections import deque
     from concurrent.futures import ThreadPoolExecutor
 
-    import cv2
+    from .._cores import sharing_cores
 
-    cv_threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    # a worker coming back from a GIL-free call waits for the GIL while another thread runs
-    # Python (the main loop's per-frame tables); at the default 5 ms switch interval those
-    # waits serialise the workers (80 frames: 27 frames/s with two threads, 49 at 0.5 ms)
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(min(switch, _SWITCH_INTERVAL_S))
-    try:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            pending: deque = deque()
-            try:
-                for i, frame in enumerate(frames):
-                    frame = check(i, frame)
-                    # (the first frame too: its polarity check runs in this thread while
-                    # the pool goes on with the next frames; an error stops them)
-                    fut = pool.submit(G.segment_grains, frame, px_per_mm=ppm, **seg_kw)
-                    pending.append((i, frame, fut))
-                    if len(pending) >= 2 * workers:
-                        j, f, fut = pending.popleft()
-                        yield j, f, fut.result()
-                while pending:
+    with sharing_cores(threads=True), ThreadPoolExecutor(max_workers=workers) as pool:
+        pending: deque = deque()
+        try:
+            for i, frame in enumerate(frames):
+                frame = check(i, frame)
+                # (the first frame too: its polarity check runs in this thread while
+                # the pool goes on with the next frames; an error stops them)
+                fut = pool.submit(G.segment_grains, frame, px_per_mm=ppm, **seg_kw)
+                pending.append((i, frame, fut))
+                if len(pending) >= 2 * workers:
                     j, f, fut = pending.popleft()
                     yield j, f, fut.result()
-            finally:
-                for _, _, fut in pending:  # stopped early (an error): drop the queued frames
-                    fut.cancel()
-    finally:
-        cv2.setNumThreads(cv_threads)
-        sys.setswitchinterval(switch)
+            while pending:
+                j, f, fut = pending.popleft()
+                yield j, f, fut.result()
+        finally:
+            for _, _, fut in pending:  # stopped early (an error): drop the queued frames
+                fut.cancel()
 
 
 def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
