@@ -197,6 +197,7 @@ def _ellipse(radius: int) -> np.ndarray:
 _JIT = {"cache": True, "nogil": True}
 _NO_REGION = np.zeros((0, 0), np.uint8)
 _NO_MASK = np.zeros((0, 0), np.bool_)
+_NO_RESP = np.zeros((0, 0), np.float32)
 
 
 @numba.njit(**_JIT)
@@ -464,11 +465,13 @@ def _nb_lut_mask(lab, lut):
 
 
 @numba.njit(**_JIT)
-def _nb_laplacian_max(g, scale, best, idx, s, first):
+def _nb_laplacian_max(g, scale, best, idx, s, first, resp):
     """The scale-normalised response ``scale * laplacian(g)`` (4-neighbour, reflected edges,
     as ``cv2.Laplacian`` with ksize 1) folded into a running maximum ``best`` and the index
-    ``idx`` of the scale that gave it (the first scale wins ties); in place."""
+    ``idx`` of the scale that gave it (the first scale wins ties); in place. The response
+    itself is written to ``resp`` too unless that is empty."""
     h, w = g.shape
+    keep = resp.shape[0] > 0
     for y in range(h):
         ya = y - 1 if y > 0 else min(1, h - 1)
         yb = y + 1 if y < h - 1 else max(h - 2, 0)
@@ -477,9 +480,50 @@ def _nb_laplacian_max(g, scale, best, idx, s, first):
             xb = x + 1 if x < w - 1 else max(w - 2, 0)
             c = g[y, x]
             r = (g[ya, x] + g[yb, x] + g[y, xa] + g[y, xb] - 4.0 * c) * scale
+            if keep:
+                resp[y, x] = r
             if first or r > best[y, x]:
                 best[y, x] = r
                 idx[y, x] = s
+
+
+@numba.njit(**_JIT)
+def _nb_nested_peaks(resp, dil, lower, upper, thr, region, y0, x0):
+    """Rows and columns of the pixels of one scale's response ``resp`` at or above ``thr``
+    that equal its dilation ``dil`` (a local maximum at this scale), are at least the
+    responses ``lower`` and ``upper`` of the scales below and above (a maximum in scale;
+    an empty array: no such scale) and are set in ``region`` (frame-sized, ``resp`` its
+    window at ``(y0, x0)``)."""
+    h, w = resp.shape
+    has_lo = lower.shape[0] > 0
+    out = np.empty(h * w, np.int64)
+    k = 0
+    for y in range(h):
+        for x in range(w):
+            v = resp[y, x]
+            if v < thr or v < dil[y, x] or v < upper[y, x] or region[y + y0, x + x0] == 0:
+                continue
+            if has_lo and v < lower[y, x]:
+                continue
+            out[k] = y * w + x
+            k += 1
+    flat = out[:k]
+    rows = flat // w
+    return rows, flat - rows * w
+
+
+@numba.njit(**_JIT)
+def _nb_core(n, dil, thr, frac):
+    """uint8 mask of the pixels of ``n`` above ``thr`` and at least ``frac`` times ``dil``
+    (the local maximum). (Branch-free.)"""
+    h, w = n.shape
+    out = np.empty((h, w), np.uint8)
+    t = np.float32(thr)
+    for y in range(h):
+        for x in range(w):
+            v = n[y, x]
+            out[y, x] = (v > t) & (v >= frac * dil[y, x])
+    return out
 
 
 @numba.njit(**_JIT)
@@ -839,8 +883,24 @@ _BUMP_RATIO = 1.08
 _FREE_MIN_THICK = 0.75
 #: Scale-space blurs from this sigma (pixels) on are done at half resolution.
 _LOG_HALF_SIGMA = 3.0
+#: A core pixel is darker than this fraction of the brightest pixel within
+#: _VALLEY_RADIUS_PX of it is in a valley between grains (not core): the gap between
+#: touching grains a few pixels across, filled by the blur above the global threshold,
+#: still lies well under the grains' plateaus beside it, while a blurred edge drops
+#: below this only in its outer half (the core loses a fraction of a pixel there; the
+#: grain's extent is measured at half its own level, not from the core) and texture
+#: (speckle, streaks, rims) stays above it.
+_VALLEY_FRACTION = np.float32(0.6)
+#: Radius (pixels) of the neighbourhood of the valley test: about twice the blur's sigma.
+_VALLEY_RADIUS_PX = 2
 #: Least normalised LoG response of a blob: the smallest float32 above 0.15.
 _LOG_MIN = np.nextafter(np.float32(0.15), np.float32(1.0))
+#: Least normalised LoG response of a small blob outside the disc of a small grain it is
+#: fused to (a grain under _FUSED_MAX_PX in inscribed radius): there the blur spreads the
+#: larger grain's light over the small one and the negative surround of the larger one's
+#: response lowers the small one's, so a weaker response is a grain; beside a grain that
+#: large the full _LOG_MIN is needed (a weak blob at a resolved grain's edge is texture).
+_LOG_MIN_SIDE = np.float32(0.08)
 #: Least LoG scale radius of a blob in a fused region, as a fraction of the region's
 #: inscribed radius.
 _BLOB_MIN_SCALE = 0.5
@@ -867,14 +927,21 @@ def _log_blobs(
     dist: np.ndarray,
     r_min_px: float,
     r_max_px: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Bright blobs in ``region`` (uint8 mask, bounding box ``bbox`` = y0, y1, x0, x1): maxima
     over space and scale of the scale-normalised Laplacian of Gaussian (sigma = r / sqrt(2)
     for radii r from ``r_min_px`` to ``r_max_px``). Returns x, y (pixels), a radius for the
-    seeds and the blob's scale radius (pixels) and its strength (the normalised LoG
-    response)."""
+    seeds, the blob's scale radius (pixels), its strength (the normalised LoG response) and
+    whether it is *nested*.
+
+    Blobs are the spatial maxima of the maximum response over the scales (at or above
+    ``_LOG_MIN_SIDE``; the caller keeps those at or above ``_LOG_MIN`` for most uses), and,
+    at the scales under ``_TEXTURE_MIN_PX``, the maxima in space and scale of that scale's
+    own response that the maximum over scales hides (*nested*: a small grain beside a larger
+    one, whose larger-scale response spreads over it). Greedy suppression among all of them,
+    strongest first."""
     radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
-    empty = (np.zeros(0),) * 5
+    empty = (np.zeros(0),) * 5 + (np.zeros(0, bool),)
     ya, yb, xa, xb = (int(v) for v in bbox)
     if ya >= yb:
         return empty
@@ -887,17 +954,24 @@ def _log_blobs(
     g = np.ascontiguousarray(n[ya:yb, xa:xb])
     ch, cw = g.shape
     # the running maximum over scales and the scale that gave it (one compiled pass per
-    # scale: Laplacian, maximum and arg-maximum), at full and at half resolution
+    # scale: Laplacian, maximum and arg-maximum), at full and at half resolution; the
+    # full-resolution responses of the small scales (and the one above them) are kept
     best = np.empty((ch, cw), np.float32)
     idx = np.zeros((ch, cw), np.uint8)
     besth = idxh = gh = None
     n_full = n_half = 0
     sig_prev = 0.0
+    small = [s for s, r in enumerate(radii) if r < _TEXTURE_MIN_PX]
+    keep_s = set(small) | {s + 1 for s in small}
+    resp: dict[int, np.ndarray] = {}
     for s, r in enumerate(radii):
         sig = r / math.sqrt(2.0)
         if sig < _LOG_HALF_SIGMA:
             g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
-            _nb_laplacian_max(g, np.float32(-(sig**2)), best, idx, s, n_full == 0)
+            out = np.empty((ch, cw), np.float32) if s in keep_s else _NO_RESP
+            _nb_laplacian_max(g, np.float32(-(sig**2)), best, idx, s, n_full == 0, out)
+            if out.size:
+                resp[s] = out
             n_full += 1
         else:
             # large scales at half resolution (the grain scale: a blob of sigma >= 3 px is
@@ -909,34 +983,65 @@ def _log_blobs(
                 besth = np.empty(gh.shape, np.float32)
                 idxh = np.zeros(gh.shape, np.uint8)
             gh = cv2.GaussianBlur(gh, (0, 0), 0.5 * math.sqrt(max(sig**2 - sig_prev**2, 0.01)))
-            _nb_laplacian_max(gh, np.float32(-(sig**2) / 4.0), besth, idxh, s, n_half == 0)
+            _nb_laplacian_max(
+                gh, np.float32(-(sig**2) / 4.0), besth, idxh, s, n_half == 0, _NO_RESP
+            )
             n_half += 1
         sig_prev = sig
+    up = None
     if n_half:
         up = np.ascontiguousarray(cv2.pyrUp(besth)[:ch, :cw])
         comb = cv2.max(best, up) if n_full else up
     else:
         comb = best
-    py, px = _nb_peaks(comb, cv2.dilate(comb, _ellipse(2)), _LOG_MIN, region, ya, xa)
-    if len(py) == 0:
-        return empty
+    thr = min(_LOG_MIN, _LOG_MIN_SIDE)
+    dil = cv2.dilate(comb, _ellipse(2))
+    py, px = _nb_peaks(comb, dil, thr, region, ya, xa)
     # each peak's scale: of the larger of the full- and half-resolution maxima at it (the
     # full-resolution scales, the smaller ones, win ties)
     si = idx[py, px]
-    if n_half:
+    if n_half and len(py):
         hy = np.minimum((py + 1) // 2, gh.shape[0] - 1)
         hx = np.minimum((px + 1) // 2, gh.shape[1] - 1)
         sh = idxh[hy, hx]
         si = np.where(best[py, px] >= besth[hy, hx], si, sh) if n_full else sh
+    strength = comb[py, px]
+    nested = np.zeros(len(py), bool)
+    # nested blobs: maxima in space and scale of the small scales' own responses, where the
+    # maximum over scales is not itself a peak (a larger blob's response covers them)
+    parts_y, parts_x, parts_s, parts_v = [py], [px], [si], [strength]
+    for s in small:
+        if s not in resp:
+            continue
+        above = resp.get(s + 1, up if up is not None else None)
+        if above is None:
+            above = np.full((ch, cw), -np.inf, np.float32)
+        below = resp.get(s - 1, _NO_RESP)
+        ny, nx = _nb_nested_peaks(
+            resp[s], cv2.dilate(resp[s], _ellipse(2)), below, above, thr, region, ya, xa
+        )
+        # (not where the maximum over scales has its own peak)
+        fresh = comb[ny, nx] < dil[ny, nx]
+        ny, nx = ny[fresh], nx[fresh]
+        parts_y.append(ny)
+        parts_x.append(nx)
+        parts_s.append(np.full(len(ny), s, np.uint8))
+        parts_v.append(resp[s][ny, nx])
+        nested = np.concatenate([nested, np.ones(len(ny), bool)])
+    py = np.concatenate(parts_y)
+    px = np.concatenate(parts_x)
+    if len(py) == 0:
+        return empty
+    si = np.concatenate(parts_s)
     rr = radii[si].astype(np.float32).astype(float)
-    strength = comb[py, px].astype(float)
+    strength = np.concatenate(parts_v).astype(float)
     py, px = py + ya, px + xa
-    order = np.argsort(-strength)
-    px, py, rr, strength = px[order], py[order], rr[order], strength[order]
+    order = np.argsort(-strength, kind="stable")
+    px, py, rr, strength, nested = (a[order] for a in (px, py, rr, strength, nested))
     keep = _suppress(px, py, rr)
-    px, py, rr, strength = px[keep], py[keep], rr[keep], strength[keep]
+    px, py, rr, strength, nested = (a[keep] for a in (px, py, rr, strength, nested))
     d = np.minimum(rr, dist[py, px].astype(float))
-    return px.astype(float), py.astype(float), d, rr, strength
+    return px.astype(float), py.astype(float), d, rr, strength, nested
 
 
 def _box_means(
@@ -1118,7 +1223,10 @@ def segment_grains(
     sample = n[:: max(1, n.shape[0] // 256), :: max(1, n.shape[1] // 256)]
     thr = float(np.clip(_otsu(sample), 0.2, 0.6))
     low = 0.5 * thr
-    core = (n > thr).view(np.uint8)
+    # the core: above the threshold and not in a valley (darker than _VALLEY_FRACTION of the
+    # brightest pixel within _VALLEY_RADIUS_PX): the blur fills the gaps between touching
+    # small grains (the interstice of three, the neck of two) above a global threshold
+    core = _nb_core(n, cv2.dilate(n, _ellipse(_VALLEY_RADIUS_PX)), thr, _VALLEY_FRACTION)
     extent = n > low
     core = _fill_texture_holes(core, n, thr)
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
@@ -1176,7 +1284,9 @@ def segment_grains(
     # it is found as a blob too
     region, bbox = _nb_fused_region(lab, core, np.concatenate([[False], bumpy]))
     if bbox[0] < bbox[1]:
-        bx, by, bd, br_, _strength = _log_blobs(n, region, bbox, dist, r_min_px, float(kd.max()))
+        bx, by, bd, br_, _strength, nested = _log_blobs(
+            n, region, bbox, dist, r_min_px, float(kd.max())
+        )
         # blur fuses touching grains only when they are a few pixels across; larger blobs
         # inside a region are its texture or striations, not grains. A blob is a grain when
         # it is about as large as the region's inscribed disc (fused grains of one size),
@@ -1190,13 +1300,16 @@ def segment_grains(
         sep = np.hypot(
             bx - np.concatenate([[0.0], kx])[owner], by - np.concatenate([[0.0], ky])[owner]
         )
+        strong = (_strength >= _LOG_MIN) & ~nested
         small = br_ <= _FUSED_MAX_PX
-        comparable = small & (br_ >= _BLOB_MIN_SCALE * dk0[owner])
+        comparable = small & strong & (br_ >= _BLOB_MIN_SCALE * dk0[owner])
         # (outside the disc of the region's own area too: a rim or notch of a large
         # textured grain makes its inscribed disc smaller than the grain)
         r_eq0 = np.concatenate([[0.0], np.sqrt(core_area / np.pi)])
         reach = np.maximum(dk0[owner], r_eq0[owner])
-        outside = small & (br_ < _TEXTURE_MIN_PX) & (sep >= reach + 0.5 * br_)
+        # (a weaker response is enough beside a grain small enough to be blurred into it)
+        side = strong | (dk0[owner] <= _FUSED_MAX_PX)
+        outside = small & side & (br_ < _TEXTURE_MIN_PX) & (sep >= reach + 0.5 * br_)
         n_comp = np.bincount(owner[comparable], minlength=len(kx) + 1)
         n_out = np.bincount(owner[outside], minlength=len(kx) + 1)
         replace = np.zeros(len(kx) + 1, bool)
@@ -1230,7 +1343,7 @@ def segment_grains(
         # disc's)
         hh, ww = n.shape
         inframe = (bx >= br_) & (by >= br_) & (bx <= ww - 1 - br_) & (by <= hh - 1 - br_)
-        new = (owner == 0) & small & inframe & (dist[byi, bxi] >= _FREE_MIN_THICK * br_)
+        new = (owner == 0) & small & strong & inframe & (dist[byi, bxi] >= _FREE_MIN_THICK * br_)
         if new.any():
             nx, ny, nd = bx[new], by[new], bd[new]
             if method == "seeded":
