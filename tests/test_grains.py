@@ -28,9 +28,9 @@ HEAD_TOL_MM = 3.0
 HEADING_TOL_DEG = 10.0
 #: Relative error of the medium area in a box moving with the robot.
 MEDIUM_TOL = 0.10
-#: Relative count error at 8 px/mm (median section radius ~5.5 px: below the resolved
-#: scale, where the stage warns; touching grains are fused by the blur).
-LOWRES_COUNT_TOL = 0.04
+#: Relative count error on clusters of three mutually tangent equal small grains (no gap
+#: at all between them: the blur fuses them into one trefoil) at 10 px/mm.
+TREFOIL_COUNT_TOL = 0.1
 
 CFG = load_config()
 RMIN, RMAX = G.default_radii_mm(CFG)
@@ -347,14 +347,17 @@ def test_dilation_at_points_equals_opencv():
         np.testing.assert_array_equal(G._dilate_at(img, ys, xs, radius), full[ys, xs])
 
 
-def test_low_resolution_counts_touching_small_grains():
-    # at 8 px/mm the distance peaks of touching grains merge; the grains beyond every
-    # marker's reach are found as blobs (without that: 5-6 % low on these renders)
+@pytest.mark.parametrize("phi", [0.4, 0.6])
+def test_low_resolution_counts_touching_small_grains(phi):
+    # at 8 px/mm (median section radius ~5.5 px, where the stage warns) the blur fills the
+    # gaps between touching grains above the global threshold and their distance peaks
+    # merge: the valley test of the core, the grains beyond every marker's reach and the
+    # blobs nested under a cluster's response find them (before: 2.6 % low at phi 0.4)
     ppm = 8.0
     box = (1.5, 1.5, W / ppm - 1.5, H / ppm - 1.5)
     n_true = n_det = 0
     for seed in (3, 4, 5, 6):
-        res = _render(0.4, seed, px_per_mm=ppm)
+        res = _render(phi, seed, px_per_mm=ppm)
         frame = next(iter(res.frames()))
         t = truth_in_box(res.truth["frames"][0], box, px_per_mm=ppm, shape=(H, W))
         seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
@@ -362,7 +365,71 @@ def test_low_resolution_counts_touching_small_grains():
         m = G.box_measure(seg, b.pixel_mask(frame.shape, ppm), b, px_per_mm=ppm)
         n_true += t["n_grains"]
         n_det += m["n_grains"]
-    assert abs(n_det - n_true) / n_true <= LOWRES_COUNT_TOL
+    assert abs(n_det - n_true) / n_true <= COUNT_TOL
+
+
+def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
+    """A frame of isolated clusters of touching grains drawn by the renderer
+    (``robotrack.synth.grains``' frame drawing, blur 0.9 px, noise 3): ``"pair"``, a grain of
+    0.5 mm radius with one of 0.28 mm touching it at a random angle; ``"trefoil"``, three
+    mutually tangent grains of 0.6 mm (radii +-10 %). Returns the frame and the discs (mm)."""
+    from robotrack.synth.grains import _draw_frame
+
+    rng = np.random.default_rng(seed)
+    discs = []
+    for cy in np.arange(spacing_mm / 2, h / ppm - spacing_mm / 2, spacing_mm):
+        for cx in np.arange(spacing_mm / 2, w / ppm - spacing_mm / 2, spacing_mm):
+            a = rng.uniform(0, 2 * np.pi)
+            if kind == "pair":
+                rb, rs = 0.5 * rng.uniform(0.9, 1.1), 0.28 * rng.uniform(0.9, 1.1)
+                d = rb + rs
+                discs += [(cx, cy, rb), (cx + d * np.cos(a), cy + d * np.sin(a), rs)]
+            else:
+                r = 0.6 * rng.uniform(0.9, 1.1)
+                for k in range(3):
+                    t = a + 2 * np.pi * k / 3
+                    d = 2 * r / np.sqrt(3)
+                    discs.append((cx + d * np.cos(t), cy + d * np.sin(t), r))
+    discs = np.array(discs)
+    frame = _draw_frame(
+        discs,
+        rng.uniform(0.7, 1.0, len(discs)),
+        rng.uniform(0, 6.3, (len(discs), 2)),
+        None,
+        np.ones((h, w), np.float32),
+        px_per_mm=ppm,
+        fluid_level=0.08,
+        blur=0.9,
+        noise=3.0,
+        level=220.0,
+        bit_depth=8,
+        rng=rng,
+    )
+    return frame, discs
+
+
+def test_small_grain_touching_a_larger_one_is_found():
+    # a 2.8 px grain touching a 5 px one at 10 px/mm: the larger one's scale-space response
+    # covers the small one's (found as a nested blob; before: 21 % of the grains missed)
+    n_true = n_det = 0
+    for seed in (1, 2):
+        frame, discs = _clusters(seed, "pair", 10.0)
+        seg = G.segment_grains(frame, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        n_true += len(discs)
+        n_det += len(seg.grains)
+    assert abs(n_det - n_true) / n_true <= COUNT_TOL
+
+
+def test_three_touching_small_grains_are_split():
+    # three mutually tangent 6 px grains at 10 px/mm, fused by the blur into one trefoil
+    # (before: 39 % of the grains missed)
+    n_true = n_det = 0
+    for seed in (1, 2):
+        frame, discs = _clusters(seed, "trefoil", 10.0)
+        seg = G.segment_grains(frame, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        n_true += len(discs)
+        n_det += len(seg.grains)
+    assert abs(n_det - n_true) / n_true <= TREFOIL_COUNT_TOL
 
 
 def test_seed_labels_are_the_nearest_seed_disc():

@@ -875,6 +875,9 @@ _TEXTURE_MIN_PX = 4.0
 #: Least level of a texture hole's darkest pixel, as a fraction of the brightest level at
 #: its edge (gaps between touching blurred grains drop lower).
 _TEXTURE_DEPTH = 0.6
+#: A region whose core is this many times its inscribed disc holds several grains (two
+#: equal touching discs: 2).
+_MULTI_RATIO = 1.8
 #: A region whose core is this many times its inscribed disc may have small grains fused to
 #: its side.
 _BUMP_RATIO = 1.08
@@ -936,10 +939,10 @@ def _log_blobs(
 
     Blobs are the spatial maxima of the maximum response over the scales (at or above
     ``_LOG_MIN_SIDE``; the caller keeps those at or above ``_LOG_MIN`` for most uses), and,
-    at the scales under ``_TEXTURE_MIN_PX``, the maxima in space and scale of that scale's
-    own response that the maximum over scales hides (*nested*: a small grain beside a larger
-    one, whose larger-scale response spreads over it). Greedy suppression among all of them,
-    strongest first."""
+    at the full-resolution scales, the maxima in space and scale of that scale's own response
+    that the maximum over scales hides (*nested*: a small grain beside a larger one, or three
+    touching small grains, whose larger-scale response spreads over them). Greedy
+    suppression among all of them, strongest first."""
     radii = np.geomspace(max(r_min_px, 1.5), max(r_max_px, r_min_px + 1.0), 5)
     empty = (np.zeros(0),) * 5 + (np.zeros(0, bool),)
     ya, yb, xa, xb = (int(v) for v in bbox)
@@ -955,23 +958,21 @@ def _log_blobs(
     ch, cw = g.shape
     # the running maximum over scales and the scale that gave it (one compiled pass per
     # scale: Laplacian, maximum and arg-maximum), at full and at half resolution; the
-    # full-resolution responses of the small scales (and the one above them) are kept
+    # full-resolution responses are kept (for the nested blobs)
     best = np.empty((ch, cw), np.float32)
     idx = np.zeros((ch, cw), np.uint8)
     besth = idxh = gh = None
     n_full = n_half = 0
     sig_prev = 0.0
-    small = [s for s, r in enumerate(radii) if r < _TEXTURE_MIN_PX]
-    keep_s = set(small) | {s + 1 for s in small}
+    full_scales = [s for s, r in enumerate(radii) if r / math.sqrt(2.0) < _LOG_HALF_SIGMA]
     resp: dict[int, np.ndarray] = {}
     for s, r in enumerate(radii):
         sig = r / math.sqrt(2.0)
         if sig < _LOG_HALF_SIGMA:
             g = cv2.GaussianBlur(g, (0, 0), math.sqrt(sig**2 - sig_prev**2))
-            out = np.empty((ch, cw), np.float32) if s in keep_s else _NO_RESP
+            out = np.empty((ch, cw), np.float32)
             _nb_laplacian_max(g, np.float32(-(sig**2)), best, idx, s, n_full == 0, out)
-            if out.size:
-                resp[s] = out
+            resp[s] = out
             n_full += 1
         else:
             # large scales at half resolution (the grain scale: a blob of sigma >= 3 px is
@@ -1007,13 +1008,12 @@ def _log_blobs(
         si = np.where(best[py, px] >= besth[hy, hx], si, sh) if n_full else sh
     strength = comb[py, px]
     nested = np.zeros(len(py), bool)
-    # nested blobs: maxima in space and scale of the small scales' own responses, where the
-    # maximum over scales is not itself a peak (a larger blob's response covers them)
+    # nested blobs: maxima in space and scale of the full-resolution scales' own responses,
+    # where the maximum over scales is not itself a peak (a larger blob's response covers
+    # them); the scale above the last of them is the half-resolution maximum
     parts_y, parts_x, parts_s, parts_v = [py], [px], [si], [strength]
-    for s in small:
-        if s not in resp:
-            continue
-        above = resp.get(s + 1, up if up is not None else None)
+    for s in full_scales:
+        above = resp.get(s + 1, up)
         if above is None:
             above = np.full((ch, cw), -np.inf, np.float32)
         below = resp.get(s - 1, _NO_RESP)
@@ -1302,7 +1302,15 @@ def segment_grains(
         )
         strong = (_strength >= _LOG_MIN) & ~nested
         small = br_ <= _FUSED_MAX_PX
-        comparable = small & strong & (br_ >= _BLOB_MIN_SCALE * dk0[owner])
+        # (a nested blob too, in a region that holds several grains' area: the response of
+        # the cluster of three touching small grains covers theirs)
+        multi = np.concatenate([[False], core_area > _MULTI_RATIO * disc_area])
+        comparable = (
+            small
+            & (_strength >= _LOG_MIN)
+            & (~nested | multi[owner])
+            & (br_ >= _BLOB_MIN_SCALE * dk0[owner])
+        )
         # (outside the disc of the region's own area too: a rim or notch of a large
         # textured grain makes its inscribed disc smaller than the grain)
         r_eq0 = np.concatenate([[0.0], np.sqrt(core_area / np.pi)])
