@@ -396,6 +396,47 @@ def test_more_chunks_than_streams_from_a_file(tmp_path):
     assert par.flags == serial.flags
 
 
+@pytest.mark.parametrize("executor", ["thread", "process"])
+def test_parallel_chunks_of_a_view_of_a_file(tmp_path, executor):
+    """A view (a slice) of a recording tracked in parallel: every stream reads the view's
+    frames, not the file's first ones; the streams keep their reader from chunk to chunk,
+    and this thread reads through the caller's recording, which stays open."""
+    import tifffile
+
+    from robotrack.readers import open_recording
+
+    kw = dict(n_frames=100, fps=100.0, px_per_mm=6.0, width=250, height=130, f_hz=6.0,
+              amplitude_mm=3.0, speed_mm_s=5.0, heading_deg=10.0, noise=3.0,
+              motion_blur=False, seed=5)  # fmt: skip
+    clip = render_robot(**kw).array()
+    blank = np.full_like(clip[:50], 200)  # no robot: frames a wrong mapping would read
+    path = tmp_path / "long.tif"
+    tifffile.imwrite(path, np.concatenate([blank, clip, clip[::-1], clip, blank]))
+    with open_recording(path, fps=100.0) as rec:
+        view = rec[50:350]
+        serial = tracking.track(view, px_per_mm=6.0)
+        opened = []
+        real_get = tracking._Readers.get
+
+        def get(self, *args):
+            out = real_get(self, *args)
+            opened.append(out)
+            return out
+
+        try:
+            tracking._Readers.get = get  # (seen in this process's streams only)
+            par = tracking.track(view, px_per_mm=6.0, workers=2, executor=executor)
+        finally:
+            tracking._Readers.get = real_get
+        assert len(rec) == 400 and np.asarray(view[0]).shape == clip.shape[1:]  # still open
+    assert serial.tracked.all()
+    chunks = par.info["timing_s"]["chunks"]
+    assert len(chunks) == 2 and sum(c["frames"] for c in chunks) == 300
+    np.testing.assert_allclose(par.points_px, serial.points_px, atol=1e-3)
+    assert par.flags == serial.flags
+    assert all(o._indices == range(50, 350) for o in opened)
+
+
 def test_cli_short_run_with_worker_processes_exits_cleanly(tmp_path):
     """A recording finished before its worker process is up: the command still ends with
     status 0 and nothing on stderr (a process exiting under a starting worker made the

@@ -29,6 +29,7 @@ The background is estimated before the pass from an evenly spaced subsample of f
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import threading
@@ -680,29 +681,76 @@ def _source(frames) -> tuple[str, Any] | None:
     """How a worker process gets the frames: reopen the file, or a pickled array chunk."""
     path = getattr(frames, "path", None)
     if path is not None and hasattr(frames, "fps"):
-        return ("path", (str(path), getattr(frames, "fps", None)))
+        # (a view of a recording: the file's frames it shows)
+        indices = getattr(frames, "_indices", range(len(frames)))
+        return ("path", (str(path), getattr(frames, "fps", None), indices))
     if isinstance(frames, np.ndarray):
         return ("array", None)
     return None
 
 
+class _Readers:
+    """The recording each stream (thread) keeps open from one of its chunks to the next:
+    reopening costs a video ~20 ms (its frame count is checked) and the skip to the chunk's
+    first frame then starts from the file's beginning. :meth:`close` closes those it opened.
+    """
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+        self._lock = threading.Lock()
+        self._opened: list = []
+
+    def lend(self, recording) -> None:
+        """This thread reads ``recording`` (already open, not closed here) for its chunks."""
+        self._local.rec = recording
+
+    def get(self, path: str, fps: float | None, indices: range):
+        """The recording ``path`` as the view of the file's frames ``indices``."""
+        rec = getattr(self._local, "rec", None)
+        if rec is None or str(rec.path) != path:
+            from .readers import open_recording
+
+            rec = open_recording(path, fps=fps)
+            self._local.rec = rec
+            with self._lock:
+                self._opened.append(rec)
+        if rec._indices != indices:
+            rec = rec[:]  # a view sharing the open file
+            rec._indices = indices
+        return rec
+
+    def close(self) -> None:
+        with self._lock:
+            opened, self._opened = self._opened, []
+        for rec in opened:
+            rec.close()
+
+    def __enter__(self) -> _Readers:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+#: a worker process's readers (closed with the process, which ends with the pool)
+_WORKER_READERS = _Readers()
+
+
 def _chunk_worker(args):
     """A chunk in a worker process (OpenCV single-threaded: the processes share the cores)."""
     cv2.setNumThreads(1)
-    return _chunk(args)
+    return _chunk(args, _WORKER_READERS)
 
 
-def _chunk(args):
+def _chunk(args, readers: _Readers | None = None):
     source, kind, a, b, background, tracker_kw, thresholds = args
     cpu0, wall0 = time.thread_time(), time.perf_counter()
     tracker = _Tracker(background=background, **tracker_kw)
     tracker.thresholds = thresholds
     if kind == "path":
-        from .readers import open_recording
-
-        path, fps = source
-        with open_recording(path, fps=fps) as rec:
-            out = _run_chunk(tracker, rec, a, b)
+        path, fps, indices = source
+        with _Readers() if readers is None else contextlib.nullcontext(readers) as r:
+            out = _run_chunk(tracker, r.get(path, fps, indices), a, b)
     else:  # the chunk itself was sent
         out = _run_chunk(tracker, source, 0, len(source))
     timing = {"first_frame": a, "frames": b - a, "pid": os.getpid(),
@@ -730,7 +778,13 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
         a, b = int(bounds[j]), int(bounds[j + 1])
         chunk = src if kind == "path" else np.asarray(frames[a:b])
         jobs.append((chunk, kind, a, b, background, tracker_kw, probe.thresholds))
-    parts = _run_chunks(pool, jobs, workers - 1)
+    readers = _Readers()
+    if kind == "path":
+        readers.lend(frames)  # this thread reads the caller's recording
+    try:
+        parts = _run_chunks(pool, jobs, workers - 1, readers)
+    finally:
+        readers.close()
     pts = np.concatenate([p[0] for p in parts])
     lengths = np.concatenate([p[1] for p in parts])
     flags = [f for p in parts for f in p[2]]
@@ -765,13 +819,17 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
     return pts, lengths, flags, contrast, chains, n_chains, probe.thresholds, [p[6] for p in parts]
 
 
-def _run_chunks(pool, jobs: list, n_procs: int) -> list:
+def _run_chunks(pool, jobs: list, n_procs: int, readers: _Readers | None = None) -> list:
     """Results of ``_chunk`` for every job: the ``n_procs`` workers of ``pool`` (threads or
     processes) and this thread take the next job as soon as they are free (each worker has
     at most one job queued). A job whose worker died (a broken pool: a process killed, out
-    of memory) is done here instead; any other error is raised."""
+    of memory) is done here instead; any other error is raised. This thread and worker
+    threads read through ``readers`` (processes through their own)."""
     from concurrent.futures import BrokenExecutor, ThreadPoolExecutor
 
+    if readers is None:
+        with _Readers() as readers:
+            return _run_chunks(pool, jobs, n_procs, readers)
     cond = threading.Condition()
     state = {"next": 0, "finished": 0}
     parts: list = [None] * len(jobs)
@@ -800,7 +858,8 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
 
     # threads share this process's OpenCV settings (single-threaded below); processes set
     # their own
-    fn = _chunk if isinstance(pool, ThreadPoolExecutor) else _chunk_worker  # or a starter
+    threads = isinstance(pool, ThreadPoolExecutor)
+    fn = _chunk_worker if not threads else (lambda job: _chunk(job, readers))  # or a starter
 
     def submit(executor) -> None:
         j = take()
@@ -830,7 +889,7 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
         for fut in ready:
             fut.add_done_callback(lambda f: submit(executor))
 
-    with sharing_cores(threads=fn is _chunk):
+    with sharing_cores(threads=threads):
         if isinstance(pool, _PoolStarter):
             pool.when_ready(attach)
         else:
@@ -845,7 +904,7 @@ def _run_chunks(pool, jobs: list, n_procs: int) -> list:
                         break
                 continue
             try:
-                finish(j, _chunk(jobs[j]))
+                finish(j, _chunk(jobs[j], readers))
             except BaseException as exc:
                 finish(j, error=exc)
     if errors:
