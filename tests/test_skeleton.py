@@ -184,3 +184,24 @@ def test_thinning_is_one_pixel_wide_and_connected(shape):
     if shape == "tee":
         path = longest_path(skel)
         assert abs(int(path[0, 1]) - int(path[-1, 1])) > 100
+
+
+def test_zhang_suen_table():
+    """The deletion table against the conditions of Zhang & Suen (1984), by hand: neighbour
+    bits P2 (north) ... P9 (north-west) clockwise."""
+    from robotrack.skeleton import _ZS_LUT
+
+    def code(*set_):  # neighbours by name P2..P9
+        return sum(1 << (p - 2) for p in set_)
+
+    assert _ZS_LUT.shape == (2, 256)
+    for second in (0, 1):
+        assert not _ZS_LUT[second, code()]  # isolated pixel: B < 2
+        assert not _ZS_LUT[second, code(4)]  # end of a line: B < 2
+        assert not _ZS_LUT[second, 255]  # interior: B = 8
+        assert not _ZS_LUT[second, code(2, 6)]  # middle of a vertical line: A = 2
+    # a pixel on a block's east edge (the block to its west: P2, P6, P7, P8, P9) goes in the
+    # first sub-iteration (P4 = 0), not in the second (P2 P6 P8 = 1) ...
+    assert _ZS_LUT[0, code(2, 6, 7, 8, 9)] and not _ZS_LUT[1, code(2, 6, 7, 8, 9)]
+    # ... and one on its west edge (P2 ... P6) the other way round
+    assert _ZS_LUT[1, code(2, 3, 4, 5, 6)] and not _ZS_LUT[0, code(2, 3, 4, 5, 6)]

@@ -472,22 +472,35 @@ _NB_DR = np.array([-1, -1, 0, 1, 1, 1, 0, -1])
 _NB_DC = np.array([0, 1, 1, 1, 0, -1, -1, -1])
 
 
-@numba.njit(**_JIT)
-def _zs_removable(img, r, c, second):
-    """Zhang-Suen deletion test of pixel (r, c) in sub-iteration ``second`` (0 or 1)."""
-    p2, p3, p4, p5 = img[r - 1, c], img[r - 1, c + 1], img[r, c + 1], img[r + 1, c + 1]
-    p6, p7, p8, p9 = img[r + 1, c], img[r + 1, c - 1], img[r, c - 1], img[r - 1, c - 1]
+def _zs_removable(p2, p3, p4, p5, p6, p7, p8, p9, second):
+    """Zhang-Suen deletion test of a pixel with neighbours P2..P9 (0/1, ring order from
+    north) in sub-iteration ``second`` (0 or 1)."""
     b = p2 + p3 + p4 + p5 + p6 + p7 + p8 + p9
     if b < 2 or b > 6:
         return False
-    a = ((p2 == 0) & (p3 == 1)) + ((p3 == 0) & (p4 == 1)) + ((p4 == 0) & (p5 == 1))
-    a += ((p5 == 0) & (p6 == 1)) + ((p6 == 0) & (p7 == 1)) + ((p7 == 0) & (p8 == 1))
-    a += ((p8 == 0) & (p9 == 1)) + ((p9 == 0) & (p2 == 1))
-    if a != 1:
+    ring = (p2, p3, p4, p5, p6, p7, p8, p9, p2)
+    if sum(ring[k] == 0 and ring[k + 1] == 1 for k in range(8)) != 1:
         return False
     if second == 0:
         return p2 * p4 * p6 == 0 and p4 * p6 * p8 == 0
     return p2 * p4 * p8 == 0 and p2 * p6 * p8 == 0
+
+
+#: the deletion test as a table: [sub-iteration, neighbourhood code], the code's bit k set
+#: when neighbour P(k+2) is (ring order from north)
+_ZS_LUT = np.array(
+    [[_zs_removable(*((code >> k) & 1 for k in range(8)), second) for code in range(256)]
+     for second in range(2)],
+    dtype=np.uint8,
+)  # fmt: skip
+
+
+@numba.njit(**_JIT)
+def _nb_code(img, r, c):
+    """Neighbourhood code of pixel (r, c): bit k = neighbour P(k+2) (see ``_ZS_LUT``)."""
+    return (img[r - 1, c] | (img[r - 1, c + 1] << 1) | (img[r, c + 1] << 2)
+            | (img[r + 1, c + 1] << 3) | (img[r + 1, c] << 4) | (img[r + 1, c - 1] << 5)
+            | (img[r, c - 1] << 6) | (img[r - 1, c - 1] << 7))  # fmt: skip
 
 
 @numba.njit(**_JIT)
@@ -498,7 +511,8 @@ def _skeletonize_nb(mask):
     neighbours of the deleted ones), so a pass costs the perimeter, not the area.
     """
     h, w = mask.shape
-    img = np.zeros((h, w), np.int64)
+    img = np.zeros((h, w), np.uint8)
+    lut = _ZS_LUT
     n_on = 0
     for r in range(1, h - 1):
         for c in range(1, w - 1):
@@ -525,7 +539,7 @@ def _skeletonize_nb(mask):
             nd = 0
             for i in range(n):
                 r, c = cand[i, 0], cand[i, 1]
-                if img[r, c] and _zs_removable(img, r, c, second):
+                if img[r, c] and lut[second, _nb_code(img, r, c)]:
                     dele[nd, 0] = r
                     dele[nd, 1] = c
                     nd += 1
