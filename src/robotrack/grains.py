@@ -488,28 +488,42 @@ def _nb_laplacian_max(g, scale, best, idx, s, first, resp):
 
 
 @numba.njit(**_JIT)
-def _nb_nested_peaks(resp, dil, lower, upper, thr, region, y0, x0):
-    """Rows and columns of the pixels of one scale's response ``resp`` at or above ``thr``
-    that equal its dilation ``dil`` (a local maximum at this scale), are at least the
-    responses ``lower`` and ``upper`` of the scales below and above (a maximum in scale;
-    an empty array: no such scale) and are set in ``region`` (frame-sized, ``resp`` its
-    window at ``(y0, x0)``)."""
-    h, w = resp.shape
-    has_lo = lower.shape[0] > 0
-    out = np.empty(h * w, np.int64)
+def _nb_nested_mask(resp, rdil, lower, upper, thr, comb, dil, region, out):
+    """``out`` (uint8, in place) = the pixels of one scale's response ``resp`` that equal
+    its dilation ``rdil`` (a local maximum at this scale), at or above ``thr`` and the
+    responses ``lower`` and ``upper`` of the scales below and above (a maximum in scale),
+    where the maximum over scales ``comb`` is under its dilation ``dil`` (not a peak of its
+    own) and ``region`` is set. Arrays of one shape, C-contiguous. (Branch-free.)"""
+    r = resp.ravel()
+    rd = rdil.ravel()
+    lo = lower.ravel()
+    up = upper.ravel()
+    cb = comb.ravel()
+    dl = dil.ravel()
+    rg = region.ravel()
+    o = out.ravel()
+    for f in range(r.size):
+        v = r[f]
+        a = (v >= rd[f]) & (v >= thr) & (v >= up[f]) & (v >= lo[f])
+        o[f] = a & (cb[f] < dl[f]) & (rg[f] != 0)
+
+
+@numba.njit(**_JIT)
+def _nb_mask_pixels(mask):
+    """Rows and columns of the pixels set in ``mask`` (uint8, C-contiguous, mostly 0)."""
+    h, w = mask.shape
+    m = mask.ravel()
+    n = 0
+    for f in range(m.size):
+        n += m[f] != 0
+    out = np.empty(n, np.int64)
     k = 0
-    for y in range(h):
-        for x in range(w):
-            v = resp[y, x]
-            if v < thr or v < dil[y, x] or v < upper[y, x] or region[y + y0, x + x0] == 0:
-                continue
-            if has_lo and v < lower[y, x]:
-                continue
-            out[k] = y * w + x
+    for f in range(m.size):
+        if m[f] != 0:
+            out[k] = f
             k += 1
-    flat = out[:k]
-    rows = flat // w
-    return rows, flat - rows * w
+    rows = out // w
+    return rows, out - rows * w
 
 
 @numba.njit(**_JIT)
@@ -1012,17 +1026,17 @@ def _log_blobs(
     # where the maximum over scales is not itself a peak (a larger blob's response covers
     # them); the scale above the last of them is the half-resolution maximum
     parts_y, parts_x, parts_s, parts_v = [py], [px], [si], [strength]
+    reg = np.ascontiguousarray(region[ya:yb, xa:xb])
+    mask = np.empty((ch, cw), np.uint8)
     for s in full_scales:
         above = resp.get(s + 1, up)
         if above is None:
             above = np.full((ch, cw), -np.inf, np.float32)
-        below = resp.get(s - 1, _NO_RESP)
-        ny, nx = _nb_nested_peaks(
-            resp[s], cv2.dilate(resp[s], _ellipse(2)), below, above, thr, region, ya, xa
-        )
+        below = resp.get(s - 1, resp[s])
         # (not where the maximum over scales has its own peak)
-        fresh = comb[ny, nx] < dil[ny, nx]
-        ny, nx = ny[fresh], nx[fresh]
+        rdil = cv2.dilate(resp[s], _ellipse(2))
+        _nb_nested_mask(resp[s], rdil, below, above, thr, comb, dil, reg, mask)
+        ny, nx = _nb_mask_pixels(mask)
         parts_y.append(ny)
         parts_x.append(nx)
         parts_s.append(np.full(len(ny), s, np.uint8))
@@ -1036,6 +1050,9 @@ def _log_blobs(
     rr = radii[si].astype(np.float32).astype(float)
     strength = np.concatenate(parts_v).astype(float)
     py, px = py + ya, px + xa
+    # (a weak blob is of use only as a small grain beside another, under _TEXTURE_MIN_PX)
+    useful = (strength >= _LOG_MIN) | (rr < _TEXTURE_MIN_PX)
+    py, px, rr, strength, nested = (a[useful] for a in (py, px, rr, strength, nested))
     order = np.argsort(-strength, kind="stable")
     px, py, rr, strength, nested = (a[order] for a in (px, py, rr, strength, nested))
     keep = _suppress(px, py, rr)
