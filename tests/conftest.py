@@ -26,3 +26,16 @@ def realdata() -> Path:
 def rng() -> np.random.Generator:
     """A seeded generator; tests that need other seeds make their own."""
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _checksum_cache(tmp_path_factory):
+    """The tests' own checksum cache (never the user's ~/.cache), for subprocesses too."""
+    folder = tmp_path_factory.mktemp("robotrack-cache")
+    old = os.environ.get("ROBOTRACK_CACHE_DIR")
+    os.environ["ROBOTRACK_CACHE_DIR"] = str(folder)
+    yield folder
+    if old is None:
+        os.environ.pop("ROBOTRACK_CACHE_DIR", None)
+    else:
+        os.environ["ROBOTRACK_CACHE_DIR"] = old

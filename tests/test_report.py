@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pandas as pd
@@ -120,6 +121,54 @@ def test_checksum_file_and_folder(tmp_path):
     first = report.checksum(folder)
     (folder / "1.png").write_bytes(b"y")
     assert report.checksum(folder) != first
+
+
+def test_checksum_cache(tmp_path, monkeypatch):
+    """A settled file's checksum is cached under its stat; a change of the file (size or
+    modification time) is hashed anew; a file modified just now, and folders, are not
+    cached; the cache can be turned off."""
+    import hashlib
+    import time
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv(report.CACHE_DIR_ENV, str(cache))
+    a = tmp_path / "a.bin"
+    a.write_bytes(b"abc")
+    sha_abc = "sha256:ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+    assert report.checksum(a) == sha_abc
+    assert not (cache / "checksums").exists()  # modified just now: not cached
+    old = time.time() - 3600
+    os.utime(a, (old, old))
+    calls = []
+    real_new = hashlib.new
+
+    def counting_new(name, *args, **kwargs):
+        calls.append(name)
+        return real_new(name, *args, **kwargs)
+
+    monkeypatch.setattr(report.hashlib, "new", counting_new)
+    assert report.checksum(a) == sha_abc and len(calls) == 1  # hashed, then cached
+    assert len(list((cache / "checksums").iterdir())) == 1
+    assert report.checksum(a) == sha_abc and len(calls) == 1  # from the cache
+    assert report.checksum(a, algorithm="sha1").startswith("sha1:") and len(calls) == 2
+    a.write_bytes(b"abd")  # same size, new modification time
+    os.utime(a, (old + 1, old + 1))
+    assert report.checksum(a) == "sha256:" + real_new("sha256", b"abd").hexdigest()
+    assert len(calls) == 3
+    assert report.checksum(a, cache=False) == report.checksum(a) and len(calls) == 4
+    folder = tmp_path / "f"
+    folder.mkdir()
+    (folder / "1.png").write_bytes(b"x")
+    os.utime(folder / "1.png", (old, old))
+    report.checksum(folder)
+    report.checksum(folder)
+    assert len(calls) == 6  # folders are hashed every time
+    monkeypatch.setenv(report.CACHE_DIR_ENV, "off")
+    report.checksum(a)
+    assert len(calls) == 7
+    # a cache folder that cannot be written: checksums still work
+    monkeypatch.setenv(report.CACHE_DIR_ENV, str(a))  # a file, not a folder
+    assert report.checksum(a).startswith("sha256:")
 
 
 def test_sidecar_records_version_parameters_checksum(tmp_path):
