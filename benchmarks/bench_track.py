@@ -10,7 +10,9 @@ Speed: a 1024x512, 1500-frame render written as MJPG .avi, uncompressed TIFF and
 .cine; ``run_track`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the
 TIFF and .cine (goal >= 1000 on 2 cores); one stream, two threads, two processes; each timing the best
 of ``--repeat`` runs (the machine is shared); then the first run in a fresh process (numba's
-set-up and kernel loading and the fork server's imports are paid once per process).
+set-up and kernel loading and the fork server's imports are paid once per process). The
+timings are of a first analysis (the input's SHA-256 computed), and, for TIFF and cine, of a
+re-run (the checksum from the cache).
 
 Usage::
 
@@ -238,11 +240,25 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
                 cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             cap.release()
 
+        cache_dir = tmp / "checksum_cache"
+
+        def cache(on: bool) -> None:  # a first analysis (no cached checksum) or a re-run
+            os.environ["ROBOTRACK_CACHE_DIR"] = str(cache_dir) if on else "off"
+
+        variants = [(1, "thread", False), (2, "thread", False), (2, "process", False),
+                    (2, "thread", True), (2, "process", True)]  # fmt: skip
         for path in paths:
             t_dec, _ = _best(lambda p=path: decode(p), repeat)
             t_cv = _best(lambda p=path: decode_cv(p), repeat)[0] if path.suffix == ".avi" else None
-            for workers, executor in ((1, "thread"), (2, "thread"), (2, "process")):
+            for workers, executor, cached in variants:
+                if cached and path.suffix == ".avi":  # (hashing the small .avi costs little)
+                    continue
                 out = tmp / f"out_{path.stem}_{workers}_{executor}"
+                cache(cached)
+                if cached:  # settled (the cache takes files not modified in the last 2 s)
+                    old = time.time() - 60
+                    os.utime(path, (old, old))
+                    run_track(path, out, px_per_mm=8.0, fps=100.0, figures=False)
 
                 def run(out=out, workers=workers, executor=executor, path=path):
                     cpu0 = time.process_time()
@@ -254,21 +270,12 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
 
                 t_trk, (row, cpu, timing) = _best(run, repeat)  # all columns of the best run
                 t_pass, t_bg = timing["frame_pass"], timing["background"]
-                rows.append((path.suffix, t_dec, t_cv,
-                             f"{workers} ({executor}es)" if executor == "process" and workers > 1
-                             else (f"{workers} (threads)" if workers > 1 else "1"),
-                             t_trk, cpu, t_bg, t_pass, row["n_tracked"]))  # fmt: skip
-    print("  | input | decode only s (frames/s): robotrack reader; OpenCV BGR+gray | streams "
-          "| `robotrack track` s (frames/s) | ratio to decode: reader; OpenCV "
-          "| CPU s (this process) | background s | frame pass s (frames/s) | tracked |")  # fmt: skip
-    print("  |---|---|---|---|---|---|---|---|---|")
-    for name, t_dec, t_cv, streams, t_trk, cpu, t_bg, t_pass, n_ok in rows:
-        cv_dec = f"; {t_cv:.2f} ({n_frames / t_cv:.0f})" if t_cv else ""
-        cv_ratio = f"; {t_trk / t_cv:.2f}" if t_cv else ""
-        print(f"  | {name} | {t_dec:.2f} ({n_frames / t_dec:.0f}){cv_dec} | {streams} "
-              f"| {t_trk:.2f} ({n_frames / t_trk:.0f}) | {t_trk / t_dec:.2f}{cv_ratio} "
-              f"| {cpu:.2f} | {t_bg:.2f} | {t_pass:.2f} ({n_frames / t_pass:.0f}) "
-              f"| {n_ok}/{n_frames} |")  # fmt: skip
+                streams = (f"{workers} ({executor}es)" if executor == "process" and workers > 1
+                           else (f"{workers} (threads)" if workers > 1 else "1"))  # fmt: skip
+                if cached:
+                    streams += ", checksum cached"
+                rows.append((path.suffix, t_dec, t_cv, streams, t_trk, cpu, t_bg, t_pass,
+                             row["n_tracked"]))  # fmt: skip
         # the first run in a fresh process: numba's set-up and kernel loading (and, with
         # processes, the fork server's imports) are paid once per process
         cold = {}
@@ -286,23 +293,45 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
         script.write_text(code)
         for path in paths:
             for executor in ("thread", "process"):
-                best = math.inf
-                for _ in range(max(1, repeat)):
-                    done = subprocess.run(
-                        [sys.executable, str(script), str(path), str(tmp / "cold_out"), executor],
-                        capture_output=True, text=True, check=True,
-                    )  # fmt: skip
-                    best = min(best, float(done.stdout.split()[-1]))
-                cold[(path.suffix, executor)] = best
+                for cached in (False, True):
+                    if cached and path.suffix == ".avi":
+                        continue
+                    cache(cached)
+                    best = math.inf
+                    for _ in range(max(1, repeat)):
+                        done = subprocess.run(
+                            [sys.executable, str(script), str(path), str(tmp / "cold_out"),
+                             executor],
+                            capture_output=True, text=True, check=True,
+                        )  # fmt: skip
+                        best = min(best, float(done.stdout.split()[-1]))
+                    cold[(path.suffix, executor, cached)] = best
+        os.environ.pop("ROBOTRACK_CACHE_DIR", None)
+    print("  | input | decode only s (frames/s): robotrack reader; OpenCV BGR+gray | streams "
+          "| `robotrack track` s (frames/s) | ratio to decode: reader; OpenCV "
+          "| CPU s (this process) | background s | frame pass s (frames/s) | tracked |")  # fmt: skip
+    print("  |---|---|---|---|---|---|---|---|---|")
+    for name, t_dec, t_cv, streams, t_trk, cpu, t_bg, t_pass, n_ok in rows:
+        cv_dec = f"; {t_cv:.2f} ({n_frames / t_cv:.0f})" if t_cv else ""
+        cv_ratio = f"; {t_trk / t_cv:.2f}" if t_cv else ""
+        print(f"  | {name} | {t_dec:.2f} ({n_frames / t_dec:.0f}){cv_dec} | {streams} "
+              f"| {t_trk:.2f} ({n_frames / t_trk:.0f}) | {t_trk / t_dec:.2f}{cv_ratio} "
+              f"| {cpu:.2f} | {t_bg:.2f} | {t_pass:.2f} ({n_frames / t_pass:.0f}) "
+              f"| {n_ok}/{n_frames} |")  # fmt: skip
     print("  first run in a fresh process (in-process time of the call, best of the repeats):")
-    for (suffix, executor), t in cold.items():
-        print(f"    {suffix}, 2 streams ({executor}): {t:.2f} s ({n_frames / t:.0f} frames/s)")
+    for (suffix, executor, cached), t in cold.items():
+        note = ", checksum cached" if cached else ""
+        print(f"    {suffix}, 2 streams ({executor}{note}): {t:.2f} s "
+              f"({n_frames / t:.0f} frames/s)")  # fmt: skip
     print(
         "  goals: MJPG ratio <= 1.5; uncompressed (TIFF, cine) >= 1000 frames/s on 2 cores. "
         "robotrack's reader decodes MJPG packets straight to gray (about 2x OpenCV's "
         "BGR decoding + conversion), which makes the first ratio stricter. "
         "`robotrack track` = the whole stage (background, pass, kinematics, tables, "
-        "run.json with the input's SHA-256; no figures); streams = this thread plus "
+        "run.json with the input's SHA-256, hashed while the frames are tracked; no "
+        "figures), as a first analysis of the recording, except the rows 'checksum "
+        "cached' (a re-run: the SHA-256 from robotrack's checksum cache, as a resumed "
+        "batch or a second analysis finds it); streams = this thread plus "
         "workers - 1 worker processes (default) or threads; frame pass = decoding, "
         "segmentation and centerlines of every frame"
     )

@@ -306,7 +306,7 @@ def _refine_nb(dark, pts, radius, contrast, n_iter):
         for j in range(max(i - 5, 0), min(i + 6, n)):
             r = max(r, radius[j])
         halfw[i] = 1.3 * r + 2.0
-        n_off[i] = int(math.ceil(2.0 * halfw[i] / 0.5)) | 1  # samples at most 0.5 px apart
+        n_off[i] = int(math.ceil(2.0 * halfw[i] / 1.0)) | 1  # samples 1 px apart at most
     win = max(5, (n // 10) | 1)
     for _ in range(n_iter):
         tan = _tangents_nb(_smooth_nb(pts, win) if n >= 9 else pts)
