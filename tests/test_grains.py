@@ -31,6 +31,9 @@ MEDIUM_TOL = 0.10
 #: Relative count error on clusters of three mutually tangent equal small grains (no gap
 #: at all between them: the blur fuses them into one trefoil) at 10 px/mm.
 TREFOIL_COUNT_TOL = 0.1
+#: Relative count error of grains half of them dim (0.38-0.46 of the bright ones' level, near
+#: the core threshold) crossed by dark striations (30 % deep, 2 px wide, every 13 px).
+STRIATED_COUNT_TOL = 0.05
 
 CFG = load_config()
 RMIN, RMAX = G.default_radii_mm(CFG)
@@ -406,6 +409,35 @@ def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
         rng=rng,
     )
     return frame, discs
+
+
+def test_dim_grains_crossed_by_striations_are_not_split():
+    # a dim grain's core breaks along dark streaks at the global threshold; the cracks are
+    # healed inside thick grains (before: 17 % too many grains on these frames)
+    from robotrack.synth.grains import _draw_frame
+
+    ppm, w, h = 20.0, 420, 260
+    n_true = n_det = 0
+    for seed in (1, 2, 3, 4):
+        rng = np.random.default_rng(seed)
+        cx, cy = np.meshgrid(np.arange(1.2, w / ppm - 1.0, 2.2), np.arange(1.2, h / ppm - 1.0, 2.2))
+        k = cx.size
+        discs = np.column_stack([
+            cx.ravel() + rng.uniform(-0.2, 0.2, k),
+            cy.ravel() + rng.uniform(-0.2, 0.2, k),
+            rng.uniform(0.6, 0.9, k),
+        ])  # fmt: skip
+        dim = rng.random(k) < 0.5
+        bright = np.where(dim, rng.uniform(0.38, 0.46, k), rng.uniform(0.85, 1.0, k))
+        yy, xx = np.mgrid[0:h, 0:w]
+        illum = np.where((yy + 0.1 * xx) % 13.0 < 2.0, 0.7, 1.0).astype(np.float32)
+        frame = _draw_frame(discs, bright, rng.uniform(0, 6.3, (k, 2)), None, illum,
+                            px_per_mm=ppm, fluid_level=0.08, blur=0.9, noise=3.0, level=220.0,
+                            bit_depth=8, rng=rng)  # fmt: skip
+        seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        n_true += k
+        n_det += len(seg.grains)
+    assert abs(n_det - n_true) / n_true <= STRIATED_COUNT_TOL
 
 
 def test_small_grain_touching_a_larger_one_is_found():

@@ -1193,6 +1193,31 @@ def _fill_texture_holes(core: np.ndarray, n: np.ndarray, thr: float) -> np.ndarr
     return core
 
 
+#: Cracks of the core are healed down to this fraction of the core threshold.
+_HEAL_FRACTION = 0.8
+#: Steps of the healing (each a one-pixel geodesic dilation: cracks up to twice as wide).
+_HEAL_STEPS = 2
+
+
+def _heal_cracks(core: np.ndarray, n: np.ndarray, ndil: np.ndarray, thr: float) -> np.ndarray:
+    """Close the cracks of the core inside thick grains (uint8 mask; returns a new one).
+
+    A dim grain crossed by a dark streak (a striation, the bead's own texture) falls apart
+    into pieces of core at a global threshold, whose distance maxima then split it. The core
+    is grown by ``_HEAL_STEPS`` one-pixel geodesic dilations into the pixels above
+    ``_HEAL_FRACTION`` of the threshold (and not in a valley, as the core), only within
+    3 px of core at least 2 px deep: a crack across a grain is healed, while a dim blob
+    with little or no core of its own (a grain out of the sheet, a speck) does not grow into
+    one, and the valleys between touching grains stay open.
+    """
+    low = _nb_core(n, ndil, thr * _HEAL_FRACTION, _VALLEY_FRACTION)
+    zone = cv2.dilate(cv2.erode(core, _ellipse(2)), _ellipse(3))
+    low = cv2.bitwise_and(low, zone, dst=low)
+    for _ in range(_HEAL_STEPS):
+        core = cv2.bitwise_or(core, cv2.bitwise_and(low, cv2.dilate(core, _ellipse(1))))
+    return core
+
+
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -1243,7 +1268,8 @@ def segment_grains(
     # the core: above the threshold and not in a valley (darker than _VALLEY_FRACTION of the
     # brightest pixel within _VALLEY_RADIUS_PX): the blur fills the gaps between touching
     # small grains (the interstice of three, the neck of two) above a global threshold
-    core = _nb_core(n, cv2.dilate(n, _ellipse(_VALLEY_RADIUS_PX)), thr, _VALLEY_FRACTION)
+    ndil = cv2.dilate(n, _ellipse(_VALLEY_RADIUS_PX))
+    core = _heal_cracks(_nb_core(n, ndil, thr, _VALLEY_FRACTION), n, ndil, thr)
     extent = n > low
     core = _fill_texture_holes(core, n, thr)
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
