@@ -9,16 +9,22 @@ for dark grains on a bright one):
    top-hat); the result is divided by a smooth *envelope* of the grains' plateau level
    (a large-scale dilation), so the sheet's fall-off and slow brightness changes cancel.
 2. **Segmentation.** A global Otsu threshold of the normalised image (clipped to a sane
-   range) gives the core mask; a lower threshold gives the grains' full extent.
+   range) gives the core mask, less the pixels in a *valley* (darker than 0.6 of the
+   brightest pixel within 2 px: the blur-filled gap between touching small grains) and
+   with the cracks of thick grains healed (a dim grain crossed by a dark streak); a lower
+   threshold gives the grains' full extent.
 3. **Splitting touching grains.** Holes of the core mask that stay above 0.6 of the level
    at their edge (in grains of 4 px or more) are the grain's texture and are filled.
    Markers are the local maxima of the core mask's Euclidean distance transform (OpenCV);
    two maxima are merged when the distance transform does not drop between them (an
    elongated grain or a noisy edge, not two grains). The extent mask is divided among the
    markers by the nearest seed disc (an additively weighted Voronoi diagram, exact
-   distances in each seed's window) or a watershed (``skimage.segmentation.watershed``). Regions larger than their inscribed
-   disc (small grains fused by the blur) are re-seeded by scale-space (LoG) blobs, with the
-   marker scale tied to the region's inscribed radius so that texture seeds nothing. Core
+   distances in each seed's window) or a watershed (``skimage.segmentation.watershed``).
+   Regions larger than their inscribed disc (small grains fused by the blur) are re-seeded
+   by scale-space (LoG) blobs, with the marker scale tied to the region's inscribed radius
+   so that texture seeds nothing; blobs *nested* under a larger one's response (a small
+   grain beside a larger one, three touching small grains) are maxima in space and scale of
+   each small scale's own response. Core
    pixels that no marker reaches (a grain whose distance peak was merged into a touching
    neighbour's) are searched for blobs too: one there, whole in the frame and thick for its
    scale, is a grain.
@@ -133,10 +139,10 @@ SUMMARY_COLUMNS = [
 
 #: Median grain radius (pixels) below which the count is not reliable and the stage warns:
 #: touching small grains are fused by the blur. Benchmarks on two independent renderers
-#: (benchmarks/bench_grains.py): counts within 2 % at a median radius of 8 px and more;
-#: 2-10 % low at 4.4-5.7 px and within 1 % at 6.5-6.7 px on textured beads; our plain
-#: discs within 1 % at 7 px, 0.6-4 % low at 5-6 px.
-MIN_RESOLVED_RADIUS_PX = 7.5
+#: (benchmarks/bench_grains.py): counts within 2 % at a median radius of 5.1 px and more
+#: (our plain discs at 8 px/mm: -1.7 to 0 %; textured beads at 10 px/mm, 5.4-5.7 px: -0.8
+#: to -1.0 %), 1.4-5 % low at 4.4-4.7 px (textured beads at 8 px/mm); 6 px leaves a margin.
+MIN_RESOLVED_RADIUS_PX = 6.0
 
 #: Smallest equivalent radius that can be measured at all, pixels (a disc of 1.8 px radius
 #: covers about 10 pixels; anything smaller is noise, dust or a glint).
