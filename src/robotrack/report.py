@@ -367,7 +367,7 @@ def checksum(path: str | os.PathLike, *, algorithm: str = "sha256", cache: bool 
         return _hash_files(path, algorithm)
     key = _stat_key(path, algorithm)
     # one entry per file and algorithm, replaced when the file changes
-    name = hashlib.sha1(f"{key[0]}\0{algorithm}".encode()).hexdigest()
+    name = hashlib.sha1(f"{key[0]}\0{algorithm}".encode(), usedforsecurity=False).hexdigest()
     entry = folder / "checksums" / f"{name}.json"
     try:
         cached = json.loads(entry.read_text(encoding="utf-8"))
