@@ -29,7 +29,6 @@ The background is estimated before the pass from an evenly spaced subsample of f
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import threading
@@ -742,15 +741,14 @@ def _chunk_worker(args):
     return _chunk(args, _WORKER_READERS)
 
 
-def _chunk(args, readers: _Readers | None = None):
+def _chunk(args, readers: _Readers):
     source, kind, a, b, background, tracker_kw, thresholds = args
     cpu0, wall0 = time.thread_time(), time.perf_counter()
     tracker = _Tracker(background=background, **tracker_kw)
     tracker.thresholds = thresholds
     if kind == "path":
         path, fps, indices = source
-        with _Readers() if readers is None else contextlib.nullcontext(readers) as r:
-            out = _run_chunk(tracker, r.get(path, fps, indices), a, b)
+        out = _run_chunk(tracker, readers.get(path, fps, indices), a, b)
     else:  # the chunk itself was sent
         out = _run_chunk(tracker, source, 0, len(source))
     timing = {"first_frame": a, "frames": b - a, "pid": os.getpid(),
@@ -778,13 +776,10 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
         a, b = int(bounds[j]), int(bounds[j + 1])
         chunk = src if kind == "path" else np.asarray(frames[a:b])
         jobs.append((chunk, kind, a, b, background, tracker_kw, probe.thresholds))
-    readers = _Readers()
-    if kind == "path":
-        readers.lend(frames)  # this thread reads the caller's recording
-    try:
+    with _Readers() as readers:
+        if kind == "path":
+            readers.lend(frames)  # this thread reads the caller's recording
         parts = _run_chunks(pool, jobs, workers - 1, readers)
-    finally:
-        readers.close()
     pts = np.concatenate([p[0] for p in parts])
     lengths = np.concatenate([p[1] for p in parts])
     flags = [f for p in parts for f in p[2]]
@@ -819,7 +814,7 @@ def _track_parallel(frames, pool, source, background, tracker_kw, n, workers):
     return pts, lengths, flags, contrast, chains, n_chains, probe.thresholds, [p[6] for p in parts]
 
 
-def _run_chunks(pool, jobs: list, n_procs: int, readers: _Readers | None = None) -> list:
+def _run_chunks(pool, jobs: list, n_procs: int, readers: _Readers) -> list:
     """Results of ``_chunk`` for every job: the ``n_procs`` workers of ``pool`` (threads or
     processes) and this thread take the next job as soon as they are free (each worker has
     at most one job queued). A job whose worker died (a broken pool: a process killed, out
@@ -827,9 +822,6 @@ def _run_chunks(pool, jobs: list, n_procs: int, readers: _Readers | None = None)
     threads read through ``readers`` (processes through their own)."""
     from concurrent.futures import BrokenExecutor, ThreadPoolExecutor
 
-    if readers is None:
-        with _Readers() as readers:
-            return _run_chunks(pool, jobs, n_procs, readers)
     cond = threading.Condition()
     state = {"next": 0, "finished": 0}
     parts: list = [None] * len(jobs)
