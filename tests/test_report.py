@@ -95,6 +95,26 @@ def test_atomic_write_gives_usual_permissions(tmp_path):
     assert path.stat().st_mode & 0o777 == 0o666 & ~report._UMASK
 
 
+def test_atomic_file_written_in_pieces(tmp_path):
+    """Pieces appear at ``path`` only on commit; an error inside the ``with`` block leaves
+    the old file and no temporary one."""
+    target = tmp_path / "t.csv"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), report.AtomicFile(target) as fh:
+        fh.write(b"a,b\n")
+        raise RuntimeError("a frame failed")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv"]
+    with report.AtomicFile(target) as fh:
+        fh.write(b"a,b\n")
+        fh.write(b"1,2\n")
+        assert target.read_text() == "old"
+        assert fh.commit() == target
+    assert target.read_text() == "a,b\n1,2\n"
+    assert target.stat().st_mode & 0o777 == 0o666 & ~report._UMASK
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv"]
+
+
 def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
     target = tmp_path / "x.txt"
     target.write_text("old")

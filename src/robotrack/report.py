@@ -24,6 +24,7 @@ import pandas as pd
 
 __all__ = [
     "CACHE_DIR_ENV",
+    "AtomicFile",
     "atomic_write_bytes",
     "atomic_write_text",
     "checksum",
@@ -45,22 +46,59 @@ def _current_umask() -> int:
 _UMASK = _current_umask()
 
 
+class AtomicFile:
+    """A binary file written through a temporary file beside ``path``, for a file written
+    in pieces (a table streamed frame by frame): :meth:`commit` renames it into place
+    (synced first, with the usual permissions); leaving a ``with`` block without committing,
+    or :meth:`discard`, deletes it, so ``path`` is never half written.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, self._tmp = tempfile.mkstemp(
+            prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent
+        )
+        try:
+            os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
+            self._fh = os.fdopen(fd, "wb")
+        except BaseException:
+            os.close(fd)
+            Path(self._tmp).unlink(missing_ok=True)
+            raise
+        self.done = False
+
+    def write(self, data: bytes) -> None:
+        self._fh.write(data)
+
+    def commit(self) -> Path:
+        """Sync the data and rename the temporary file to ``path``."""
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
+        os.replace(self._tmp, self.path)
+        self.done = True
+        return self.path
+
+    def discard(self) -> None:
+        """Delete the temporary file (nothing happens after :meth:`commit`)."""
+        if not self.done:
+            self._fh.close()
+            Path(self._tmp).unlink(missing_ok=True)
+            self.done = True
+
+    def __enter__(self) -> AtomicFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.discard()
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    with AtomicFile(path) as fh:
+        fh.write(data)
+        return fh.commit()
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -248,7 +286,9 @@ def _numeric_csv(df: pd.DataFrame) -> str | None:
     float64 columns (the large per-point tables), about twice as fast: floats as ``repr``
     (the shortest text that reads back exactly, as pandas writes them), NaN as empty.
     ``None`` for any other table."""
-    if len(df) < 1000 or not all(isinstance(c, str) for c in df.columns):
+    if len(df) < 1000 or not all(
+        isinstance(c, str) and not any(ch in c for ch in ',"\n') for c in df.columns
+    ):
         return None
     cols = []
     for name in df.columns:
@@ -262,8 +302,6 @@ def _numeric_csv(df: pd.DataFrame) -> str | None:
             cols.append(txt)
         else:
             return None
-    if any("," in c or '"' in c or "\n" in c for c in df.columns):
-        return None
     return ",".join(df.columns) + "\n" + "\n".join(map(",".join, zip(*cols))) + "\n"
 
 

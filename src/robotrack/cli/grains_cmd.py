@@ -472,31 +472,25 @@ def _fixed_rows(frame: int, vals: np.ndarray, decimals: np.ndarray) -> bytes:
 
 
 class _DetectionWriter:
-    """``detections.csv`` written frame by frame (memory does not grow with the recording):
-    to a temporary file beside it, renamed over it by :meth:`commit` (atomic, as
-    :func:`robotrack.report.write_csv`), deleted if the run fails. Positions and radii are
-    written to 1e-5 mm, brightness to 1e-4 grey levels, by a compiled fixed-point formatter
-    (~0.1 ms for 2000 grains; Python's float formatting took 1.5-4 ms and held the GIL).
-    Keeps a histogram of the radii (0.01 px bins) for their median."""
+    """``detections.csv`` written frame by frame (memory does not grow with the recording)
+    through a :class:`robotrack.report.AtomicFile`: renamed into place by :meth:`commit`,
+    deleted if the run fails. Positions and radii are written to 1e-5 mm, brightness to
+    1e-4 grey levels, by a compiled fixed-point formatter (~0.1 ms for 2000 grains;
+    Python's float formatting took 1.5-4 ms and held the GIL). Keeps a histogram of the
+    radii (0.01 px bins) for their median."""
 
     _BIN_PX = 0.01
     _DECIMALS = np.array([5, 5, 5, 4], np.int64)
 
     def __init__(self, path: Path, ppm: float) -> None:
-        import tempfile
-
         from ..grains import DETECTION_COLUMNS
+        from ..report import AtomicFile
 
-        self.path = Path(path)
         self.ppm = ppm
         self.n_rows = 0
         self.hist = np.zeros(0, np.int64)
-        fd, self.tmp = tempfile.mkstemp(
-            prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent
-        )
-        self.fh = os.fdopen(fd, "wb")
-        self.fh.write((",".join(DETECTION_COLUMNS) + "\n").encode("ascii"))
-        self.done = False
+        self.file = AtomicFile(path)
+        self.file.write((",".join(DETECTION_COLUMNS) + "\n").encode("ascii"))
 
     def add(self, frame: int, grains: pd.DataFrame) -> None:
         r_px = grains["r_px"].to_numpy(float)
@@ -515,7 +509,7 @@ class _DetectionWriter:
                 grains["brightness"].to_numpy(float),
             ]
         )
-        self.fh.write(_fixed_rows(int(frame), vals, self._DECIMALS))
+        self.file.write(_fixed_rows(int(frame), vals, self._DECIMALS))
         self.n_rows += r_px.size
 
     def median_radius_px(self) -> float:
@@ -525,26 +519,13 @@ class _DetectionWriter:
         return (k + 0.5) * self._BIN_PX
 
     def commit(self) -> None:
-        self.fh.flush()
-        os.fsync(self.fh.fileno())
-        os.fchmod(self.fh.fileno(), 0o666 & ~_umask())
-        self.fh.close()
-        os.replace(self.tmp, self.path)
-        self.done = True
+        self.file.commit()
 
     def __enter__(self) -> _DetectionWriter:
         return self
 
     def __exit__(self, *exc) -> None:
-        if not self.done:
-            self.fh.close()
-            Path(self.tmp).unlink(missing_ok=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+        self.file.discard()
 
 
 #: glibc ``mallopt`` parameters: allocations up to this size come from the heap, not fresh
