@@ -440,28 +440,27 @@ def test_dim_grains_crossed_by_striations_are_not_split():
     assert abs(n_det - n_true) / n_true <= STRIATED_COUNT_TOL
 
 
+def _cluster_count_error(kind: str, ppm: float = 10.0) -> float:
+    """Relative count error over two frames of :func:`_clusters` of ``kind``."""
+    n_true = n_det = 0
+    for seed in (1, 2):
+        frame, discs = _clusters(seed, kind, ppm)
+        seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        n_true += len(discs)
+        n_det += len(seg.grains)
+    return abs(n_det - n_true) / n_true
+
+
 def test_small_grain_touching_a_larger_one_is_found():
     # a 2.8 px grain touching a 5 px one at 10 px/mm: the larger one's scale-space response
     # covers the small one's (found as a nested blob; before: 21 % of the grains missed)
-    n_true = n_det = 0
-    for seed in (1, 2):
-        frame, discs = _clusters(seed, "pair", 10.0)
-        seg = G.segment_grains(frame, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
-        n_true += len(discs)
-        n_det += len(seg.grains)
-    assert abs(n_det - n_true) / n_true <= COUNT_TOL
+    assert _cluster_count_error("pair") <= COUNT_TOL
 
 
 def test_three_touching_small_grains_are_split():
     # three mutually tangent 6 px grains at 10 px/mm, fused by the blur into one trefoil
     # (before: 39 % of the grains missed)
-    n_true = n_det = 0
-    for seed in (1, 2):
-        frame, discs = _clusters(seed, "trefoil", 10.0)
-        seg = G.segment_grains(frame, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
-        n_true += len(discs)
-        n_det += len(seg.grains)
-    assert abs(n_det - n_true) / n_true <= TREFOIL_COUNT_TOL
+    assert _cluster_count_error("trefoil") <= TREFOIL_COUNT_TOL
 
 
 def test_seed_labels_are_the_nearest_seed_disc():
