@@ -547,86 +547,76 @@ def _nb_core(n, dil, thr, frac):
 
 
 @numba.njit(**_JIT)
-def _nb_shallow(core, n, t):
-    """Pixels outside the core at or above ``t`` (uint8)."""
-    out = np.empty(core.shape, np.uint8)
+def _nb_fill_texture(core, n, ndil, t, deep_core, oy4, ox4, depth):
+    """Fill, in place, the holes of ``core`` (uint8) that :func:`_fill_texture_holes`
+    fills: the 4-connected components of the *shallow* pixels (outside the core, at or
+    above ``t``) that touch neither the frame's edge nor a deep pixel (outside the core and
+    under ``t``: a component beside one is part of a gap to the fluid), whose darkest level
+    is at least ``depth`` times the brightest level near their pixels (``ndil``: ``n``
+    dilated by the valley test's disc), and with a ``deep_core`` pixel within the offsets ``(oy4, ox4)`` of one of
+    their pixels. One flood fill per component (the deep pixels, most of the fluid, are
+    never flooded); a fill never changes another component or the tests (which read ``n``
+    and ``deep_core`` only). Returns the number of holes filled."""
+    h, w = core.shape
     c = core.ravel()
     v = n.ravel()
-    o = out.ravel()
-    for i in range(c.size):
-        o[i] = (c[i] == 0) & (v[i] >= t)
-    return out
-
-
-@numba.njit(**_JIT)
-def _nb_inner_holes(lab, nl, core, n, t):
-    """Components of ``lab`` (1..nl-1) touching neither the frame's edge nor, 4-connected, a
-    deep pixel (outside the core and below ``t``)."""
-    h, w = lab.shape
-    a = lab.ravel()
-    c = core.ravel()
-    v = n.ravel()
-    inner = np.ones(nl, np.bool_)
-    inner[0] = False
-    for i in range(a.size):
-        lv = a[i]
-        if lv == 0 or not inner[lv]:
+    vd = ndil.ravel()
+    seen = np.zeros(h * w, np.uint8)
+    comp = np.empty(h * w, np.int32)
+    filled = 0
+    for i0 in range(h * w):
+        if c[i0] != 0 or seen[i0] or v[i0] < t:
             continue
-        y = i // w
-        x = i - y * w
-        if y == 0 or x == 0 or y == h - 1 or x == w - 1:
-            inner[lv] = False
+        seen[i0] = 1
+        comp[0] = i0
+        k = 1
+        j = 0
+        ok = True
+        while j < k:
+            i = comp[j]
+            j += 1
+            y = i // w
+            x = i - y * w
+            if y == 0 or x == 0 or y == h - 1 or x == w - 1:
+                ok = False
+            # (a neighbour across the frame's left or right edge is the row's other end:
+            # only for a pixel at the edge, whose component is rejected anyway)
+            for q in (i - w, i + w, i - 1, i + 1):
+                if q < 0 or q >= h * w or c[q] != 0 or seen[q]:
+                    continue
+                if v[q] < t:
+                    ok = False
+                    continue
+                seen[q] = 1
+                comp[k] = q
+                k += 1
+        if not ok:
             continue
-        for j in (i - w, i + w, i - 1, i + 1):
-            if c[j] == 0 and v[j] < t:
-                inner[lv] = False
-                break
-    return inner
-
-
-@numba.njit(**_JIT)
-def _nb_hole_stats(lab, inner, n, deep_core, oy2, ox2, oy4, ox4):
-    """Per inner hole: its darkest level, the brightest level within the ellipse offsets
-    ``(oy2, ox2)`` of its pixels, and whether a ``deep_core`` pixel lies within the offsets
-    ``(oy4, ox4)`` of one of them."""
-    h, w = lab.shape
-    a = lab.ravel()
-    nl = inner.size
-    hole_min = np.full(nl, np.inf, np.float32)
-    edge_max = np.zeros(nl, np.float32)
-    thick = np.zeros(nl, np.bool_)
-    for i in range(a.size):
-        lv = a[i]
-        if lv == 0 or not inner[lv]:
+        hole_min = np.inf
+        edge_max = -np.inf
+        for q in range(k):
+            hole_min = min(hole_min, v[comp[q]])
+            edge_max = max(edge_max, vd[comp[q]])
+        if hole_min < depth * edge_max:
             continue
-        y = i // w
-        x = i - y * w
-        hole_min[lv] = min(hole_min[lv], n[y, x])
-        m = edge_max[lv]
-        for t in range(oy2.size):
-            yy = y + oy2[t]
-            xx = x + ox2[t]
-            if 0 <= yy < h and 0 <= xx < w and n[yy, xx] > m:
-                m = n[yy, xx]
-        edge_max[lv] = m
-        if not thick[lv]:
-            for t in range(oy4.size):
-                yy = y + oy4[t]
-                xx = x + ox4[t]
+        thick = False
+        for q in range(k):
+            i = comp[q]
+            y = i // w
+            x = i - y * w
+            for o in range(oy4.size):
+                yy = y + oy4[o]
+                xx = x + ox4[o]
                 if 0 <= yy < h and 0 <= xx < w and deep_core[yy, xx]:
-                    thick[lv] = True
+                    thick = True
                     break
-    return hole_min, edge_max, thick
-
-
-@numba.njit(**_JIT)
-def _nb_fill_holes(core, lab, fill):
-    """Set the pixels of ``core`` in the components of ``lab`` flagged in ``fill`` (in
-    place)."""
-    c = core.ravel()
-    a = lab.ravel()
-    for i in range(a.size):
-        c[i] |= fill[a[i]]
+            if thick:
+                break
+        if thick:
+            for q in range(k):
+                c[comp[q]] = 1
+            filled += 1
+    return filled
 
 
 @numba.njit(**_JIT)
@@ -1157,7 +1147,9 @@ def _dilate_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, radius: int) -> 
     return v.max(axis=1)
 
 
-def _fill_texture_holes(core: np.ndarray, n: np.ndarray, thr: float) -> np.ndarray:
+def _fill_texture_holes(
+    core: np.ndarray, n: np.ndarray, ndil: np.ndarray, thr: float
+) -> np.ndarray:
     """Fill the holes of the core mask that stay above half the level around them (in
     place; returns ``core``).
 
@@ -1165,37 +1157,31 @@ def _fill_texture_holes(core: np.ndarray, n: np.ndarray, thr: float) -> np.ndarr
     grain) leaves holes in the core mask of one grain, whose distance transform then has
     several maxima. By the half-level definition of a grain's extent, a hole whose darkest
     pixel is still above half the brightest level at its edge lies inside the grain; a gap
-    between two grains drops below that.
+    between two grains drops below that. (``ndil``: ``n`` dilated by the disc of
+    ``_VALLEY_RADIUS_PX``, the brightest level near each pixel.)
 
     The brightest level at a hole's edge is above the core threshold ``thr``, so a hole with
     a pixel under ``_TEXTURE_DEPTH * thr`` (a gap to the fluid: most holes) cannot be
-    filled; the level and thickness tests are evaluated on the pixels of the other holes
-    only. (The thickness test reads an erosion of the core by a disc of radius 4 px, the
-    pixels at least 4 px from the core's edge, instead of a distance transform.)
+    filled: only the components of the pixels above that level with no deep pixel beside
+    them are flooded and tested (:func:`_nb_fill_texture`). The thickness test reads an
+    erosion of the core by a disc of radius 4 px, the pixels at least 4 px from the core's
+    edge, instead of a distance transform.
     """
-    # a hole without a deep pixel is a 4-connected component of the shallow holes (above
-    # the depth) with no deep pixel beside it: only those components are labelled
-    t = np.float32(_TEXTURE_DEPTH * thr)
-    nl, lab = cv2.connectedComponents(_nb_shallow(core, n, t), connectivity=4)
-    if nl <= 1:
-        return core
-    # not cut by the frame, no pixel next to a deep one (part of a hole that reaches the
-    # fluid)
-    inner = _nb_inner_holes(lab, nl, core, n, t)
-    if not inner.any():
-        return core
-    # and only in grains large enough to show texture: below a few pixels of radius the
-    # blur smooths a grain's texture away, and a hole is a gap between grains
+    # (only in grains large enough to show texture: below a few pixels of radius the blur
+    # smooths a grain's texture away, and a hole is a gap between grains)
     rad = int(_TEXTURE_MIN_PX)
     oy, ox = np.mgrid[-rad + 1 : rad, -rad + 1 : rad]
     disc = (oy**2 + ox**2 < _TEXTURE_MIN_PX**2).astype(np.uint8)
     deep_core = cv2.erode(core, disc)  # 1 where the core's distance transform is >= 4 px
-    hole_min, edge_max, thick = _nb_hole_stats(
-        lab, inner, n, deep_core, *_offsets(2), *_offsets(rad)
+    _nb_fill_texture(
+        core,
+        n,
+        ndil,
+        np.float32(_TEXTURE_DEPTH * thr),
+        deep_core,
+        *_offsets(rad),
+        float(_TEXTURE_DEPTH),
     )
-    fill = inner & (hole_min >= _TEXTURE_DEPTH * edge_max) & thick
-    if fill.any():
-        _nb_fill_holes(core, lab, fill)
     return core
 
 
@@ -1277,7 +1263,7 @@ def segment_grains(
     ndil = cv2.dilate(n, _ellipse(_VALLEY_RADIUS_PX))
     core = _heal_cracks(_nb_core(n, ndil, thr, _VALLEY_FRACTION), n, ndil, thr)
     extent = n > low
-    core = _fill_texture_holes(core, n, thr)
+    core = _fill_texture_holes(core, n, ndil, thr)
     dist = cv2.distanceTransform(core, cv2.DIST_L2, 5)
     m = max(2, round(0.5 * r_min_px))
     # every local-maximum pixel is a candidate (plateaus and ridges give several; they are
