@@ -516,3 +516,66 @@ def test_fixed_point_detection_rows_read_back():
     err = np.abs(back[:, 1:] - vals)[ok]
     assert (err <= (0.5 * 10.0 ** -dec.astype(float) + 1e-9)[np.nonzero(ok)[1]]).all()
     assert text.splitlines()[5].split(",")[1] == "0.00000"
+
+
+def _reference_texture_fill(core, n, thr):
+    """The texture-hole rule written plainly (scipy labels, per-component tests): fill each
+    4-connected component of the shallow pixels (outside the core, at or above
+    ``_TEXTURE_DEPTH * thr``) that touches neither the frame's edge nor a deep pixel, whose
+    darkest level is at least ``_TEXTURE_DEPTH`` of the brightest level within 2 px (the
+    valley test's disc) of it, and that has a pixel within 4 px of core 4 px deep."""
+    import cv2
+    from scipy import ndimage
+
+    t = np.float32(G._TEXTURE_DEPTH * thr)
+    shallow = (core == 0) & (n >= t)
+    deep = (core == 0) & (n < t)
+    lab, nl = ndimage.label(shallow)  # 4-connected (the default structure)
+    near_deep = ndimage.binary_dilation(deep)  # (4-neighbours)
+    disc4 = np.zeros((7, 7), np.uint8)
+    oy, ox = np.mgrid[-3:4, -3:4]
+    disc4[oy**2 + ox**2 < 16] = 1
+    deep_core = cv2.erode(core, disc4)
+    thick = cv2.dilate(deep_core, G._ellipse(4)) > 0
+    ndil = cv2.dilate(n, G._ellipse(2))
+    out = core.copy()
+    h, w = core.shape
+    for k in range(1, nl + 1):
+        m = lab == k
+        ys, xs = np.nonzero(m)
+        if ys.min() == 0 or xs.min() == 0 or ys.max() == h - 1 or xs.max() == w - 1:
+            continue
+        if (m & near_deep).any() or not (m & thick).any():
+            continue
+        if n[m].min() >= G._TEXTURE_DEPTH * ndil[m].max():
+            out[m] = 1
+    return out
+
+
+def test_texture_holes_filled_by_the_rule():
+    # textured discs (bright rims, dim speckled centres, dark streaks) on a noisy floor:
+    # the compiled flood fill fills exactly the holes the plainly written rule fills
+    import cv2
+
+    rng = np.random.default_rng(11)
+    shape = (53, 91)  # non-square
+    filled_any = 0
+    for _ in range(12):
+        img = rng.normal(0.05, 0.04, shape).astype(np.float32)
+        yy, xx = np.mgrid[: shape[0], : shape[1]]
+        for _ in range(6):
+            cy, cx, r = rng.uniform(0, shape[0]), rng.uniform(0, shape[1]), rng.uniform(4, 11)
+            rr = np.hypot(yy - cy, xx - cx)
+            level = rng.uniform(0.5, 1.0)
+            inside = rr < r
+            tex = level * (0.75 + 0.25 * (rr / r)) * (1 - 0.5 * (rng.random(shape) < 0.15))
+            img[inside] = np.maximum(img[inside], tex[inside].astype(np.float32))
+        img = cv2.GaussianBlur(img, (0, 0), 0.8)
+        thr = 0.45
+        core = (img > thr).astype(np.uint8)
+        ndil = cv2.dilate(img, G._ellipse(G._VALLEY_RADIUS_PX))
+        want = _reference_texture_fill(core, img, thr)
+        got = G._fill_texture_holes(core.copy(), img, ndil, thr)
+        np.testing.assert_array_equal(got, want)
+        filled_any += int((want != core).any())
+    assert filled_any >= 3  # (the renders do have texture holes to fill)
