@@ -269,6 +269,23 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "outside the frame" in err and "Traceback" not in err
+    with pytest.raises(SystemExit) as exc:
+        main(["grains", str(tmp_path / "laser.tif"), "--out", str(tmp_path / "o3"),
+              "--px-per-mm", "12", "--reduction", "half"])  # fmt: skip
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--reduction" in err and "Traceback" not in err
+    # (an explicit factor is used and recorded)
+    r = CliRunner().invoke(
+        cli,
+        ["grains", str(tmp_path / "laser.tif"), "--out", str(tmp_path / "o4"), "--px-per-mm",
+         "12", "--reduction", "2", "--no-figures"],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    import json
+
+    run = json.loads((tmp_path / "o4" / "run.json").read_text())
+    assert run["parameters"]["reduction"] == 2
 
 
 def test_real_orbeez_slice(realdata, tmp_path):
@@ -579,3 +596,70 @@ def test_texture_holes_filled_by_the_rule():
         np.testing.assert_array_equal(got, want)
         filled_any += int((want != core).any())
     assert filled_any >= 3  # (the renders do have texture holes to fill)
+
+
+#: Least fraction of the beads MATLAB marked (white dots burned into the upstream figure)
+#: that lie inside exactly one detected grain (none missed, none split).
+MARKED_ONCE_MIN = 0.85
+
+
+def test_reduced_frames_keep_positions_counts_and_areas():
+    # beads drawn large (36 px/mm: the largest radius 47 px) are detected on the frame
+    # reduced 4 times; positions, radii, areas and masks come back in the frame's pixels
+    ppm = 36.0
+    w, h = 540, 380  # non-square
+    res = render_grains(n_frames=1, phi=0.5, px_per_mm=ppm, width=w, height=h, seed=3,
+                        robot=False, burrow=False)  # fmt: skip
+    frame = next(iter(res.frames()))
+    assert G.reduction_factor(ppm, RMAX) == 4
+    seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    assert seg.extra["reduction"] == 4
+    assert seg.grain_mask.shape == frame.shape and seg.dark_mask.shape == frame.shape
+    box_mm = (1.5, 1.5, w / ppm - 1.5, h / ppm - 1.5)
+    box = G.Box.from_corners(*box_mm)
+    m = G.box_measure(seg, box.pixel_mask(frame.shape, ppm), box, px_per_mm=ppm)
+    truth = truth_in_box(res.truth["frames"][0], box_mm, px_per_mm=ppm, shape=(h, w))
+    assert abs(m["n_grains"] - truth["n_grains"]) / truth["n_grains"] <= COUNT_TOL
+    assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
+    d = np.asarray(res.truth["frames"][0]["discs"]) * ppm
+    g = seg.grains[["x_px", "y_px", "r_px"]].to_numpy()
+    inner = (d[:, 0] > 60) & (d[:, 0] < w - 60) & (d[:, 1] > 60) & (d[:, 1] < h - 60)
+    d = d[inner]
+    dist = np.hypot(d[:, None, 0] - g[None, :, 0], d[:, None, 1] - g[None, :, 1])
+    j = dist.argmin(axis=1)
+    assert np.median(dist[np.arange(len(d)), j]) < 0.3 * 4  # px (0.3 px at the reduced size)
+    rel = (g[j, 2] - d[:, 2]) / d[:, 2]
+    assert abs(np.median(rel)) < 0.03
+    # (the same frame as it is, for the sizes: the areas are in the frame's pixels)
+    full = G.segment_grains(
+        frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX, reduction=1
+    )
+    assert full.extra["reduction"] == 1
+    ratio = seg.grains["area_px"].sum() / full.grains["area_px"].sum()
+    assert abs(ratio - 1) < AF_TOL
+    with pytest.raises(RobotrackError, match="reduction"):
+        G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX,
+                         reduction=0)  # fmt: skip
+
+
+def test_real_slice_drawn_large_beads_found_once(realdata):
+    # a full slice of the same kind of beads (upstream MATLAB figure, the image drawn about
+    # 3x larger than the raw slice: beads ~70 px across, striated, some dim), with a white
+    # dot burned in at each bead MATLAB detected: each dot should lie in exactly one grain
+    import cv2
+
+    path = realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures" / "matlab_detect_500.png"
+    fig = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    img = fig[67:744, 124:935]  # the image inside the figure's axes
+    # (the dots: saturated specks of 5-9 px; the bright wall at the left edge excluded)
+    n, _, st, cen = cv2.connectedComponentsWithStats((img >= 250).astype(np.uint8))
+    a, bw, bh = st[1:, cv2.CC_STAT_AREA], st[1:, cv2.CC_STAT_WIDTH], st[1:, cv2.CC_STAT_HEIGHT]
+    dots = cen[1:][(a >= 5) & (a <= 9) & (bw <= 3) & (bh <= 3) & (cen[1:, 0] > 40)]
+    assert len(dots) >= 50
+    # beads ~70 px across taken as the config's largest (2 mm): 35 px/mm
+    seg = G.segment_grains(img, px_per_mm=35.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    g = seg.grains[["x_px", "y_px", "r_px"]].to_numpy()
+    inside = (np.hypot(dots[:, None, 0] - g[None, :, 0], dots[:, None, 1] - g[None, :, 1])
+              <= g[None, :, 2]).sum(axis=1)  # fmt: skip
+    assert (inside == 1).mean() >= MARKED_ONCE_MIN
+    assert G.polarity_score(seg) >= 0.88

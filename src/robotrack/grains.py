@@ -75,6 +75,7 @@ __all__ = [
     "box_measure",
     "default_radii_mm",
     "find_robot",
+    "reduction_factor",
     "fit_recovery",
     "follow_box",
     "polarity_score",
@@ -1210,6 +1211,49 @@ def _heal_cracks(core: np.ndarray, n: np.ndarray, ndil: np.ndarray, thr: float) 
     return core
 
 
+#: Largest grain radius (pixels) per unit of reduction: frames whose largest radius
+#: (``max_radius_mm`` at ``px_per_mm``) is ``k`` times this or more are reduced ``k`` times.
+_WORK_MAX_RADIUS_PX = 11.0
+
+
+def reduction_factor(px_per_mm: float, max_radius_mm: float) -> int:
+    """The integer factor :func:`segment_grains` reduces frames by (``reduction="auto"``):
+    the largest radius in pixels over 11, rounded down, at least 1 (so none under 22 px of
+    largest radius: 1.3 mm up to 16.9 px/mm; 2 at 20 px/mm, 4 at 35 px/mm).
+
+    The detector's fixed pixel scales (the light blur, the valley test's neighbourhood,
+    crack healing, the seed offset, the size under which touching grains are fused by the
+    blur) are those of grains 2-20 px in radius, where it is validated (8-20 px/mm). On
+    beads drawn larger their striations, cracks and glints are resolved into features as
+    large as small grains and split them (a real slice with beads ~70 px across: 48 % of
+    the beads found once unreduced, 94 % reduced 4 times). Reduced by area averaging to a
+    largest radius of 11-22 px the texture averages out while the grains keep their
+    shapes; sections under 1.8 px of radius at the reduced size are not detected.
+
+    Parameters
+    ----------
+    px_per_mm : float
+        Image scale, pixels per mm.
+    max_radius_mm : float
+        Largest equivalent section radius kept, mm.
+
+    Returns
+    -------
+    int
+    """
+    return max(1, int(max_radius_mm * px_per_mm // _WORK_MAX_RADIUS_PX))
+
+
+def _enlarge_mask(mask: np.ndarray, k: int, shape: tuple[int, int]) -> np.ndarray:
+    """A mask of a frame reduced by ``k`` brought back to ``shape`` (each pixel a k x k
+    block; rows and columns the reduction left out repeat the last ones)."""
+    big = np.repeat(np.repeat(mask, k, axis=0), k, axis=1)
+    h, w = shape
+    if big.shape != (h, w):
+        big = np.pad(big, ((0, h - big.shape[0]), (0, w - big.shape[1])), mode="edge")
+    return big
+
+
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -1218,6 +1262,7 @@ def segment_grains(
     max_radius_mm: float,
     invert: bool = False,
     method: str = "seeded",
+    reduction: int | str = "auto",
 ) -> Segmentation:
     """Detect grains (bright discs on a dark field) in one frame.
 
@@ -1236,11 +1281,59 @@ def segment_grains(
         pixel to the nearest seed disc (one OpenCV distance transform, exact for touching
         discs, fast); ``"watershed"`` floods the extent mask's distance transform
         (``skimage.segmentation.watershed``; follows irregular necks, slower).
+    reduction : int or "auto"
+        Integer factor the frame is reduced by (area averaging) before detection: "auto"
+        (default) is :func:`reduction_factor` (1 unless the largest grain radius is 22 px
+        or more); 1 works on the frame as it is. Positions, radii and areas are returned in
+        the frame's own pixels, the masks at its size; ``extra["reduction"]`` is the factor
+        and ``normalised`` and the other ``extra`` images are at the reduced size.
 
     Returns
     -------
     Segmentation
     """
+    if reduction == "auto":
+        k = reduction_factor(px_per_mm, max_radius_mm) if px_per_mm > 0 else 1
+    elif (
+        isinstance(reduction, int | np.integer)
+        and not isinstance(reduction, bool)
+        and reduction >= 1
+    ):
+        k = int(reduction)
+    else:
+        raise RobotrackError(f"reduction must be 'auto' or an integer >= 1, got {reduction!r}")
+    f = np.asarray(frame)
+    if k == 1 or f.ndim != 2 or min(f.shape) < 2 * k:
+        return _segment(f, px_per_mm, min_radius_mm, max_radius_mm, invert, method)
+    h, w = f.shape
+    if f.dtype not in (np.uint8, np.uint16, np.int16, np.float32):
+        f = f.astype(np.float32)
+    small = cv2.resize(
+        np.ascontiguousarray(f[: h // k * k, : w // k * k]),
+        (w // k, h // k),
+        interpolation=cv2.INTER_AREA,
+    )
+    seg = _segment(small, px_per_mm / k, min_radius_mm, max_radius_mm, invert, method)
+    g = seg.grains
+    g["x_px"] = (g["x_px"] + 0.5) * k - 0.5
+    g["y_px"] = (g["y_px"] + 0.5) * k - 0.5
+    g["r_px"] = g["r_px"] * k
+    g["area_px"] = g["area_px"] * (k * k)
+    seg.grain_mask = _enlarge_mask(seg.grain_mask, k, (h, w))
+    seg.dark_mask = _enlarge_mask(seg.dark_mask, k, (h, w))
+    seg.extra["reduction"] = k
+    return seg
+
+
+def _segment(
+    frame: np.ndarray,
+    px_per_mm: float,
+    min_radius_mm: float,
+    max_radius_mm: float,
+    invert: bool,
+    method: str,
+) -> Segmentation:
+    """:func:`segment_grains` on a frame as it is (no reduction)."""
     if method not in _METHODS:
         known = ", ".join(sorted(_METHODS))
         raise RobotrackError(f"unknown detection method {method!r} (known: {known})")
@@ -1453,7 +1546,7 @@ def segment_grains(
         dark_mask=~extent,
         normalised=n,
         threshold=thr,
-        extra={"half_labels": hl, "dmax": dmax_l, "accepted": ok},
+        extra={"half_labels": hl, "dmax": dmax_l, "accepted": ok, "reduction": 1},
     )
 
 

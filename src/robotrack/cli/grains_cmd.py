@@ -123,6 +123,7 @@ def run_grains(
     method: str = "seeded",
     robot: bool | None = None,
     workers: int = 1,
+    reduction: int | str = "auto",
 ) -> dict[str, Any]:
     """Detect grains in a laser-sheet recording and write the grains stage's outputs.
 
@@ -168,6 +169,10 @@ def run_grains(
         Look for the robot's dark silhouette in the frames (excluded from the medium,
         origin of the map). Default: yes, unless ``plane_mm`` is given and not 0 (the robot
         is only in the sheet in its own plane) or ``follow_track`` gives it.
+    reduction : int or "auto"
+        Integer factor frames are reduced by before detection ("auto": from the largest
+        radius in pixels, :func:`robotrack.grains.reduction_factor`; 1: none). See
+        :func:`robotrack.grains.segment_grains`.
     workers : int
         Frames segmented at once by a pool of worker threads (1: in this thread). The
         outputs do not depend on it. While the pool runs, OpenCV's threads are set to 1
@@ -210,7 +215,19 @@ def run_grains(
     rmax = dmax if max_radius_mm is None else float(max_radius_mm)
     if not 0 < rmin < rmax:
         raise RobotrackError(f"need 0 < min radius < max radius, got {rmin:g} and {rmax:g} mm")
-    seg_kw = {"min_radius_mm": rmin, "max_radius_mm": rmax, "invert": invert, "method": method}
+    if reduction == "auto":
+        k_used = G.reduction_factor(ppm, rmax)
+    elif isinstance(reduction, int) and not isinstance(reduction, bool) and reduction >= 1:
+        k_used = int(reduction)
+    else:
+        raise RobotrackError(f"--reduction must be 'auto' or an integer >= 1, got {reduction!r}")
+    seg_kw = {
+        "min_radius_mm": rmin,
+        "max_radius_mm": rmax,
+        "invert": invert,
+        "method": method,
+        "reduction": k_used,
+    }
     rob_cfg = cfg["robot"]
     robot_kw = {
         "body_half_width_mm": 0.5 * rob_cfg["body_diameter_mm"],
@@ -407,12 +424,16 @@ def run_grains(
         summary["px_per_mm"] = ppm
         med_r_px = det_out.median_radius_px()
         summary["median_radius_px"] = med_r_px
+        summary["reduction"] = k_used
         summary["warning"] = None
-        if med_r_px < G.MIN_RESOLVED_RADIUS_PX:
+        # (the resolution the detection worked at: the frames reduced k_used times)
+        if med_r_px / k_used < G.MIN_RESOLVED_RADIUS_PX:
+            at = f" at the {k_used}x reduced size (--reduction)" if k_used > 1 else ""
             summary["warning"] = (
-                f"median grain radius {med_r_px:.1f} px is under "
+                f"median grain radius {med_r_px / k_used:.1f} px{at} is under "
                 f"{G.MIN_RESOLVED_RADIUS_PX:g} px: touching grains are fused by the blur and "
                 "counts are low; record at a higher px/mm"
+                + (" or give a smaller --reduction" if k_used > 1 else "")
             )
 
         write_csv(series, out / "grains.csv", columns=G.GRAINS_COLUMNS)
@@ -453,6 +474,7 @@ def run_grains(
                 "max_radius_mm": rmax,
                 "map_cell_mm": map_cell_mm,
                 "method": method,
+                "reduction": k_used,
                 "robot": look_for_robot,
                 "config": cfg,
             },
@@ -697,6 +719,19 @@ def _figures(
             plt.close(fig)
 
 
+def _reduction(text: str) -> int | str:
+    """``--reduction``: "auto" or an integer >= 1 (a bad value is a one-line error)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        k = int(text)
+    except ValueError:
+        k = 0
+    if k < 1:
+        raise RobotrackError(f"--reduction must be 'auto' or an integer >= 1, got {text!r}")
+    return k
+
+
 def _floats(n: int):
     return click.FLOAT if n == 1 else click.Tuple([float] * n)
 
@@ -754,6 +789,14 @@ def _floats(n: int):
     default=None,
     help="Look for the robot's dark silhouette (default: yes, unless --plane-mm is not 0).",
 )
+@click.option(
+    "--reduction",
+    type=str,
+    default="auto",
+    show_default=True,
+    help="Reduce frames by this integer factor before detection ('auto': by the largest "
+    "radius in pixels, none under 22 px; 1: never).",
+)
 @click.option("--config", type=click.Path(), default=None, help="Config file (TOML).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 @click.option(
@@ -781,6 +824,7 @@ def command(
     map_cell: float,
     method: str,
     robot: bool | None,
+    reduction: str,
     config,
     no_figures: bool,
     jobs: int,
@@ -806,6 +850,7 @@ def command(
         method=method,
         robot=robot,
         workers=jobs,
+        reduction=_reduction(reduction),
     )
 
     def fmt(v):
