@@ -22,6 +22,10 @@ COUNT_TOL = 0.02
 AF_TOL = 0.02
 #: Relative error of phi/phi_o (issue 4).
 RATIO_TOL = 0.03
+#: Median centroid error of the grains, pixels (of the size detection works at).
+CENTROID_TOL_PX = 0.3
+#: Median relative error of the grains' equivalent radii.
+RADIUS_TOL = 0.03
 #: Head position error of the robot found in a laser frame, mm.
 HEAD_TOL_MM = 3.0
 #: Heading error of the robot found in a laser frame, degrees.
@@ -70,19 +74,27 @@ def test_count_and_area_fraction_bounds(phi):
     assert abs(n_det - n_true) / n_true <= COUNT_TOL
 
 
+def _centroid_and_radius_errors(res, seg, ppm, margin_px):
+    """Median distance (px) from each true disc at least ``margin_px`` inside the frame to
+    the nearest detection, and the median relative error of that detection's radius."""
+    d = np.asarray(res.truth["frames"][0]["discs"]) * ppm
+    g = seg.grains[["x_px", "y_px", "r_px"]].to_numpy()
+    h, w = seg.grain_mask.shape
+    m = margin_px
+    d = d[(d[:, 0] > m) & (d[:, 0] < w - m) & (d[:, 1] > m) & (d[:, 1] < h - m)]
+    dist = np.hypot(d[:, None, 0] - g[None, :, 0], d[:, None, 1] - g[None, :, 1])
+    j = dist.argmin(axis=1)
+    rel = (g[j, 2] - d[:, 2]) / d[:, 2]
+    return float(np.median(dist[np.arange(len(d)), j])), float(np.median(rel))
+
+
 def test_radii_and_centroids_match_truth():
     res = _render(0.5, 3)
     frame = next(iter(res.frames()))
     seg, _ = _measure(frame, _inset_box())
-    d = np.asarray(res.truth["frames"][0]["discs"]) * PPM
-    g = seg.grains[["x_px", "y_px", "r_px"]].to_numpy()
-    inner = (d[:, 0] > 20) & (d[:, 0] < W - 20) & (d[:, 1] > 20) & (d[:, 1] < H - 20)
-    d = d[inner]
-    dist = np.hypot(d[:, None, 0] - g[None, :, 0], d[:, None, 1] - g[None, :, 1])
-    j = dist.argmin(axis=1)
-    assert np.median(dist[np.arange(len(d)), j]) < 0.3  # px
-    rel = (g[j, 2] - d[:, 2]) / d[:, 2]
-    assert abs(np.median(rel)) < 0.03
+    dist, rel = _centroid_and_radius_errors(res, seg, PPM, 20)
+    assert dist < CENTROID_TOL_PX
+    assert abs(rel) < RADIUS_TOL
 
 
 def test_phi_over_phi_o_against_reference_file(tmp_path):
@@ -621,15 +633,9 @@ def test_reduced_frames_keep_positions_counts_and_areas():
     truth = truth_in_box(res.truth["frames"][0], box_mm, px_per_mm=ppm, shape=(h, w))
     assert abs(m["n_grains"] - truth["n_grains"]) / truth["n_grains"] <= COUNT_TOL
     assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
-    d = np.asarray(res.truth["frames"][0]["discs"]) * ppm
-    g = seg.grains[["x_px", "y_px", "r_px"]].to_numpy()
-    inner = (d[:, 0] > 60) & (d[:, 0] < w - 60) & (d[:, 1] > 60) & (d[:, 1] < h - 60)
-    d = d[inner]
-    dist = np.hypot(d[:, None, 0] - g[None, :, 0], d[:, None, 1] - g[None, :, 1])
-    j = dist.argmin(axis=1)
-    assert np.median(dist[np.arange(len(d)), j]) < 0.3 * 4  # px (0.3 px at the reduced size)
-    rel = (g[j, 2] - d[:, 2]) / d[:, 2]
-    assert abs(np.median(rel)) < 0.03
+    dist, rel = _centroid_and_radius_errors(res, seg, ppm, 60)
+    assert dist < CENTROID_TOL_PX * 4  # (in pixels of the size detection works at)
+    assert abs(rel) < RADIUS_TOL
     # (the same frame as it is, for the sizes: the areas are in the frame's pixels)
     full = G.segment_grains(
         frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX, reduction=1
