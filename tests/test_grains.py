@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -516,3 +517,48 @@ def test_fixed_point_detection_rows_read_back():
     err = np.abs(back[:, 1:] - vals)[ok]
     assert (err <= (0.5 * 10.0 ** -dec.astype(float) + 1e-9)[np.nonzero(ok)[1]]).all()
     assert text.splitlines()[5].split(",")[1] == "0.00000"
+
+
+def _speckled_grain(seed: int) -> np.ndarray:
+    """A 17 px grain with three dark speckles (0.45 of its level, 3 px across 6) 9 px from
+    its centre, and a 13 px and a 6 px grain touching, at 20 px/mm (72 x 120 px)."""
+    rng = np.random.default_rng(seed)
+    h, w = 72, 120
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    img = np.zeros((h, w), np.float32)
+    for cx, cy, r, v in ((36, 36, 17, 1.0), (82, 30, 13, 0.9), (101, 30, 6, 0.8)):
+        img = np.maximum(img, v * np.clip(r - np.hypot(xx - cx, yy - cy) + 0.5, 0, 1))
+    for ang in rng.uniform(0, 2 * np.pi) + np.array([0.0, 2.1, 4.2]):
+        img[np.hypot(xx - 36 - 9 * np.cos(ang), yy - 36 - 9 * np.sin(ang)) < 3.0] *= 0.45
+    img = cv2.GaussianBlur(20 + 180 * img, (0, 0), 0.9) + rng.normal(0, 3, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def test_speckled_large_grain_is_one_grain():
+    # the speckles leave holes in the large grain's core, whose distance maxima split it into
+    # pieces; their union is a disc and is joined, the touching pair is not (before: 4
+    # grains instead of 3 in three of the eight frames)
+    for seed in range(8):
+        seg = G.segment_grains(
+            _speckled_grain(seed), px_per_mm=20.0, min_radius_mm=RMIN, max_radius_mm=RMAX
+        )
+        assert len(seg.grains) == 3
+
+
+def test_pieces_of_a_disc_are_joined_touching_discs_are_not():
+    # a 16 px disc in two labels (cut along a chord 6 px from its centre), a 14 px and a 5 px
+    # disc touching (radii 1 : 0.36, a union almost as round as the most disc-like allowed)
+    h, w = 64, 112  # non-square
+    yy, xx = np.mgrid[0:h, 0:w]
+    hl = np.zeros((h, w), np.int32)
+    a = np.hypot(xx - 30, yy - 32) <= 16
+    hl[a & (xx < 36)] = 1
+    hl[a & (xx >= 36)] = 3
+    hl[np.hypot(xx - 75, yy - 32) <= 14] = 4
+    hl[np.hypot(xx - 94, yy - 32) <= 5] = 5
+    area, sx, sy = (np.bincount(hl.ravel(), v.ravel(), 6) for v in (np.ones_like(xx), xx, yy))
+    area[0] = sx[0] = sy[0] = 0.0
+    root = G._merge_pieces(area, sx, sy, hl, 20.0)
+    assert root is not None
+    assert root[1] == root[3]
+    assert list(root[[0, 2, 4, 5]]) == [0, 2, 4, 5]

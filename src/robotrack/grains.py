@@ -317,6 +317,67 @@ def _nb_merged_children(xs, ys, vals, dist, reach):
 
 
 @numba.njit(**_JIT)
+def _nb_piece_pairs(xs, ys, area, cell, a_min, j_max):
+    """Pairs ``(i, j)``, ``i < j``, of regions (centroids ``xs, ys``, pixel counts
+    ``area``) that could be pieces of one disc: together at least ``a_min`` pixels, and the
+    least normalised polar moment their union can have (each a disc, their centroids as they
+    are: ``(Ai**2 + Aj**2 + 2 pi Ai Aj d**2 / A) / A**2``, exact for two discs) at most
+    ``j_max``. A grid of cells ``cell`` wide (the largest grain's radius: farther pairs
+    cannot be)."""
+    n = xs.size
+    buf_i = [0][:0]
+    buf_j = [0][:0]
+    if n >= 2:
+        cx, cy, ncx, ncy, order, start = _nb_cell_grid(xs, ys, max(cell, 1.0), 0.0, 0.0)
+        for i in range(n):
+            for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ncy)):
+                for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, ncx)):
+                    c = gy * ncx + gx
+                    for t in range(start[c], start[c + 1]):
+                        j = order[t]
+                        if j <= i:
+                            continue
+                        ai = area[i]
+                        aj = area[j]
+                        au = ai + aj
+                        if au < a_min:
+                            continue
+                        dx = xs[i] - xs[j]
+                        dy = ys[i] - ys[j]
+                        jl = ai * ai + aj * aj + 2.0 * math.pi * ai * aj * (dx * dx + dy * dy) / au
+                        if jl <= j_max * au * au:
+                            buf_i.append(i)
+                            buf_j.append(j)
+    out_i = np.empty(len(buf_i), np.int64)
+    out_j = np.empty(len(buf_j), np.int64)
+    for k in range(len(buf_i)):
+        out_i[k] = buf_i[k]
+        out_j[k] = buf_j[k]
+    return out_i, out_j
+
+
+@numba.njit(**_JIT)
+def _nb_window_moments(hl, labs, xs, ys, rad):
+    """For each label ``labs[k]``: its pixels in ``hl`` within a square of half side
+    ``rad`` about ``(xs[k], ys[k])``, and the sum of their ``x**2 + y**2``."""
+    h, w = hl.shape
+    cnt = np.zeros(labs.size)
+    s2 = np.zeros(labs.size)
+    for k in range(labs.size):
+        lv = labs[k]
+        y0 = max(int(ys[k] - rad), 0)
+        y1 = min(int(ys[k] + rad) + 1, h)
+        x0 = max(int(xs[k] - rad), 0)
+        x1 = min(int(xs[k] + rad) + 1, w)
+        for y in range(y0, y1):
+            for x in range(x0, x1):
+                if hl[y, x] == lv:
+                    cnt[k] += 1.0
+                    s2[k] += x * x + y * y
+    return cnt, s2
+
+
+@numba.njit(**_JIT)
 def _nb_seed_labels(ext, xs, ys, rad, reach):
     """Nearest-seed-disc labels (int32, 0 none) of the extent pixels: pixel ``p`` goes to the
     seed ``k`` (label ``k + 1``) whose disc (centre ``xs[k], ys[k]``, radius ``rad[k]``) has
@@ -468,6 +529,14 @@ def _nb_lut_mask(lab, lut):
     for i in range(a.size):
         o[i] = lut[a[i]]
     return out
+
+
+@numba.njit(**_JIT)
+def _nb_relabel(lab, lut):
+    """``lab = lut[lab]`` in place (int32 labels)."""
+    a = lab.ravel()
+    for i in range(a.size):
+        a[i] = lut[a[i]]
 
 
 @numba.njit(**_JIT)
@@ -1224,6 +1293,94 @@ def _heal_cracks(core: np.ndarray, n: np.ndarray, ndil: np.ndarray, thr: float) 
     return core
 
 
+#: A union of regions is one grain's pieces when its normalised polar moment
+#: (:func:`_polar_moment`) is at most this (a disc: 1; a digitised disc with a rough edge:
+#: up to about 1.03; two touching discs of radii 1 and 0.3, the most unequal pair kept
+#: apart: 1.08).
+_PIECE_DISC_J = 1.08
+#: Least equivalent radius (pixels) of a union of pieces: grains of 12 px radius or more
+#: are textured enough to fall apart (3 times _TEXTURE_MIN_PX); smaller ones are whole, or
+#: fused, and a small grain beside a larger one makes a union of about that moment. Pieces
+#: are looked for only when the largest grains can be that large (``r_max_px``, 1.3 times
+#: the largest sphere radius by default, at least 1.3 times this).
+_PIECE_MIN_PX = 12.0
+
+
+def _polar_moment(area, sx, sy, s2):
+    """Normalised polar moment of inertia ``2 pi I / A**2`` of pixel sets from their pixel
+    count ``A``, column and row sums and sum of ``x**2 + y**2`` (pixel squares: each adds
+    its own 1/6): 1 for a disc, more for any other shape (the disc has the least moment for
+    its area)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inertia = s2 - (sx * sx + sy * sy) / area + area / 6.0
+        return 2.0 * np.pi * inertia / (area * area)
+
+
+def _merge_pieces(
+    area: np.ndarray, sx: np.ndarray, sy: np.ndarray, hl: np.ndarray, r_max_px: float
+) -> np.ndarray | None:
+    """The root label of each label after joining the pieces of textured grains (``None``:
+    nothing joined).
+
+    A large grain whose texture (dark speckle, a streak across it, a bright rim around a dim
+    centre) leaves holes in its core can get several markers, each with a piece of it
+    (``area``, ``sx``, ``sy``: each label's pixels in ``hl`` and their column and row sums).
+    Two regions are pieces of one grain when their union is a disc, rounder than either
+    piece (:func:`_polar_moment` at most ``_PIECE_DISC_J`` and below both pieces'), of
+    ``_PIECE_MIN_PX`` to ``r_max_px`` in equivalent radius (the candidates: the pairs whose
+    union could be that round from their areas and centroids alone,
+    :func:`_nb_piece_pairs`). A grain is a disc already: its union with a touching grain is
+    not rounder. Pairs are joined greedily, the roundest union first (three pieces or more
+    only when each join makes a rounder region: not the sectors of a disc, whose unions two
+    by two are less round than each).
+    """
+    if r_max_px < 1.3 * _PIECE_MIN_PX:
+        return None
+    a_min = math.pi * _PIECE_MIN_PX**2
+    ids = np.flatnonzero(area > 0)
+    if ids.size < 2:
+        return None
+    cx = sx[ids] / area[ids]
+    cy = sy[ids] / area[ids]
+    # (of three pieces, two together reach half the least area)
+    pi_, pj_ = _nb_piece_pairs(cx, cy, area[ids], float(r_max_px), 0.5 * a_min, _PIECE_DISC_J)
+    if pi_.size == 0:
+        return None
+    # the second moments of the candidates only, in windows about their centroids (a region
+    # reaching beyond its window is left as it is)
+    cand = np.unique(np.concatenate([pi_, pj_]))
+    cnt, s2c = _nb_window_moments(hl, ids[cand], cx[cand], cy[cand], 1.5 * r_max_px + 2.0)
+    s2 = np.zeros(area.size)
+    s2[ids[cand]] = s2c
+    whole = np.zeros(area.size, bool)
+    whole[ids[cand]] = cnt == area[ids[cand]]
+    pa, pb = ids[pi_], ids[pj_]
+    keep = whole[pa] & whole[pb]
+    pa, pb = pa[keep], pb[keep]
+    a, x, y = area.copy(), sx.copy(), sy.copy()
+    jm = _polar_moment(a, x, y, s2)
+    root = np.arange(area.size)
+    a_max = math.pi * r_max_px**2
+    merged = False
+    while pa.size:
+        ra, rb = root[pa], root[pb]
+        au = a[ra] + a[rb]
+        ju = _polar_moment(au, x[ra] + x[rb], y[ra] + y[rb], s2[ra] + s2[rb])
+        ok = (ra != rb) & (au >= a_min) & (au <= a_max) & (ju <= _PIECE_DISC_J)
+        ok &= ju < np.minimum(jm[ra], jm[rb])
+        if not ok.any():
+            break
+        i = np.flatnonzero(ok)[np.argmin(ju[ok])]
+        ka, kb = ra[i], rb[i]
+        for v in (a, x, y, s2):
+            v[ka] += v[kb]
+            v[kb] = 0.0
+        jm[ka] = ju[i]
+        root[root == kb] = ka
+        merged = True
+    return root if merged else None
+
+
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -1437,6 +1594,17 @@ def segment_grains(
     half_level = 0.5 * level
     half_level[0] = np.inf
     area, sx, sy, hl = _nb_half_sums(lab, n, half_level, nl + 1)
+    # pieces of one textured grain (several markers in it) are joined
+    root = _merge_pieces(area, sx, sy, hl, r_max_px)
+    if root is not None:
+        _nb_relabel(hl, root.astype(np.int32))
+        # (a group's level and brightness: its pieces', weighted by their areas)
+        wsum = np.bincount(root, weights=area, minlength=nl + 1)
+        grp = wsum > 0
+        for v in (level, bright):
+            v[grp] = np.bincount(root, weights=area * v, minlength=nl + 1)[grp] / wsum[grp]
+        sx, sy = (np.bincount(root, weights=v, minlength=nl + 1) for v in (sx, sy))
+        area = wsum
     with np.errstate(invalid="ignore", divide="ignore"):
         x = sx / area
         y = sy / area
