@@ -32,6 +32,9 @@ MEDIUM_TOL = 0.10
 #: Relative count error on clusters of three mutually tangent equal small grains (no gap
 #: at all between them: the blur fuses them into one trefoil) at 10 px/mm.
 TREFOIL_COUNT_TOL = 0.1
+#: Relative count error on pairs of touching grains of 8.5 and 4.6 px at 10 px/mm (one grain
+#: in the 180 of the test frames, half a percent).
+BUMP_COUNT_TOL = 0.005
 #: Relative count error of grains half of them dim (0.38-0.46 of the bright ones' level, near
 #: the core threshold) crossed by dark striations (30 % deep, 2 px wide, every 13 px).
 STRIATED_COUNT_TOL = 0.05
@@ -375,8 +378,9 @@ def test_low_resolution_counts_touching_small_grains(phi):
 def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
     """A frame of isolated clusters of touching grains drawn by the renderer
     (``robotrack.synth.grains``' frame drawing, blur 0.9 px, noise 3): ``"pair"``, a grain of
-    0.5 mm radius with one of 0.28 mm touching it at a random angle; ``"trefoil"``, three
-    mutually tangent grains of 0.6 mm (radii +-10 %). Returns the frame and the discs (mm)."""
+    0.5 mm radius with one of 0.28 mm touching it at a random angle; ``"bump"``, the same
+    with radii 0.85 and 0.46 mm; ``"trefoil"``, three mutually tangent grains of 0.6 mm
+    (radii +-10 %). Returns the frame and the discs (mm)."""
     from robotrack.synth.grains import _draw_frame
 
     rng = np.random.default_rng(seed)
@@ -384,8 +388,9 @@ def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
     for cy in np.arange(spacing_mm / 2, h / ppm - spacing_mm / 2, spacing_mm):
         for cx in np.arange(spacing_mm / 2, w / ppm - spacing_mm / 2, spacing_mm):
             a = rng.uniform(0, 2 * np.pi)
-            if kind == "pair":
-                rb, rs = 0.5 * rng.uniform(0.9, 1.1), 0.28 * rng.uniform(0.9, 1.1)
+            if kind in ("pair", "bump"):
+                big, sml = (0.5, 0.28) if kind == "pair" else (0.85, 0.46)
+                rb, rs = big * rng.uniform(0.9, 1.1), sml * rng.uniform(0.9, 1.1)
                 d = rb + rs
                 discs += [(cx, cy, rb), (cx + d * np.cos(a), cy + d * np.sin(a), rs)]
             else:
@@ -456,6 +461,13 @@ def test_small_grain_touching_a_larger_one_is_found():
     # a 2.8 px grain touching a 5 px one at 10 px/mm: the larger one's scale-space response
     # covers the small one's (found as a nested blob; before: 21 % of the grains missed)
     assert _cluster_count_error("pair") <= COUNT_TOL
+
+
+def test_medium_grain_touching_a_larger_one_is_found():
+    # a 4.6 px grain touching an 8.5 px one at 10 px/mm, fused to it (no seam): its blob is
+    # outside the larger one's disc, a grain though larger than texture could be (before:
+    # 1.7 % of the grains missed)
+    assert _cluster_count_error("bump") <= BUMP_COUNT_TOL
 
 
 def test_three_touching_small_grains_are_split():

@@ -1496,9 +1496,9 @@ def segment_grains(
         # blur fuses touching grains only when they are a few pixels across; larger blobs
         # inside a region are its texture or striations, not grains. A blob is a grain when
         # it is about as large as the region's inscribed disc (fused grains of one size),
-        # or when it is too small to be texture (under _TEXTURE_MIN_PX: the blur smooths
-        # texture that fine away) and lies outside that disc (a small grain fused to a
-        # larger one's side); a small blob inside a larger grain's disc is its texture.
+        # or when it lies outside that disc (a small grain fused to a larger one's side, of
+        # any size up to _FUSED_MAX_PX: a grain's texture lies inside it); a small blob
+        # inside a larger grain's disc is its texture.
         # the region under each blob (0: none)
         bxi, byi = bx.astype(np.intp), by.astype(np.intp)
         owner = lab[byi, bxi].astype(np.intp)
@@ -1523,7 +1523,7 @@ def segment_grains(
         reach = np.maximum(dk0[owner], r_eq0[owner])
         # (a weaker response is enough beside a grain small enough to be blurred into it)
         side = strong | (dk0[owner] <= _FUSED_MAX_PX)
-        outside = small & side & (br_ < _TEXTURE_MIN_PX) & (sep >= reach + 0.5 * br_)
+        outside = small & side & (sep >= reach + 0.5 * br_)
         n_comp = np.bincount(owner[comparable], minlength=len(kx) + 1)
         n_out = np.bincount(owner[outside], minlength=len(kx) + 1)
         replace = np.zeros(len(kx) + 1, bool)
