@@ -558,19 +558,25 @@ def test_speckled_large_grain_is_one_grain():
 
 
 def test_pieces_of_a_disc_are_joined_touching_discs_are_not():
-    # a 16 px disc in two labels (cut along a chord 6 px from its centre), a 14 px and a 5 px
-    # disc touching (radii 1 : 0.36, a union almost as round as the most disc-like allowed)
-    h, w = 64, 112  # non-square
+    # a 16 px disc in two labels (cut along a chord 6 px from its centre), one in five
+    # sectors (any two of them less round than each), a 14 px and a 5 px disc touching
+    # (radii 1 : 0.36, a union almost as round as the most disc-like allowed)
+    h, w = 70, 150  # non-square
     yy, xx = np.mgrid[0:h, 0:w]
     hl = np.zeros((h, w), np.int32)
-    a = np.hypot(xx - 30, yy - 32) <= 16
-    hl[a & (xx < 36)] = 1
-    hl[a & (xx >= 36)] = 3
-    hl[np.hypot(xx - 75, yy - 32) <= 14] = 4
-    hl[np.hypot(xx - 94, yy - 32) <= 5] = 5
-    area, sx, sy = (np.bincount(hl.ravel(), v.ravel(), 6) for v in (np.ones_like(xx), xx, yy))
+    a = np.hypot(xx - 20, yy - 35) <= 16
+    hl[a & (xx < 26)] = 1
+    hl[a & (xx >= 26)] = 2
+    b = np.hypot(xx - 60, yy - 35) <= 16
+    sector = np.minimum((np.arctan2(yy - 35, xx - 60) + np.pi) // (2 * np.pi / 5), 4)
+    hl[b] = 3 + sector[b].astype(np.int32)
+    hl[np.hypot(xx - 110, yy - 35) <= 14] = 8
+    hl[np.hypot(xx - 129, yy - 35) <= 5] = 9
+    area, sx, sy = (np.bincount(hl.ravel(), v.ravel(), 10) for v in (np.ones_like(xx), xx, yy))
     area[0] = sx[0] = sy[0] = 0.0
     root = G._merge_pieces(area, sx, sy, hl, 20.0)
     assert root is not None
-    assert root[1] == root[3]
-    assert list(root[[0, 2, 4, 5]]) == [0, 2, 4, 5]
+    assert root[1] == root[2]
+    assert len(set(root[3:8])) == 1
+    assert list(root[[0, 8, 9]]) == [0, 8, 9]
+    assert root[1] != root[3]

@@ -357,24 +357,88 @@ def _nb_piece_pairs(xs, ys, area, cell, a_min, j_max):
 
 
 @numba.njit(**_JIT)
-def _nb_window_moments(hl, labs, xs, ys, rad):
-    """For each label ``labs[k]``: its pixels in ``hl`` within a square of half side
-    ``rad`` about ``(xs[k], ys[k])``, and the sum of their ``x**2 + y**2``."""
+def _nb_lut_moments(hl, lut, m):
+    """The sum of ``x**2 + y**2`` over the pixels of each label ``L`` of ``hl`` with
+    ``lut[L] >= 0`` (at index ``lut[L]`` of ``m`` sums)."""
     h, w = hl.shape
-    cnt = np.zeros(labs.size)
-    s2 = np.zeros(labs.size)
-    for k in range(labs.size):
-        lv = labs[k]
-        y0 = max(int(ys[k] - rad), 0)
-        y1 = min(int(ys[k] + rad) + 1, h)
-        x0 = max(int(xs[k] - rad), 0)
-        x1 = min(int(xs[k] + rad) + 1, w)
-        for y in range(y0, y1):
-            for x in range(x0, x1):
-                if hl[y, x] == lv:
-                    cnt[k] += 1.0
-                    s2[k] += x * x + y * y
-    return cnt, s2
+    s2 = np.zeros(m)
+    for y in range(h):
+        yy = y * y
+        for x in range(w):
+            k = lut[hl[y, x]]
+            if k >= 0:
+                s2[k] += x * x + yy
+    return s2
+
+
+@numba.njit(**_JIT)
+def _nb_grow_pieces(a, x, y, s2, jm, start, nbr, max_members, a_min, a_max, j_max):
+    """Groups of regions that are one disc's pieces (see :func:`_merge_pieces`): from each
+    region, neighbours (``nbr[start[i]:start[i + 1]]``) are added one at a time, each time
+    the one that makes the union roundest, up to ``max_members``; the roundest union on the
+    way is a group when it has two members or more, is rounder than each of them and than
+    ``j_max``, and has ``a_min`` to ``a_max`` pixels. Returns each group's moment and its
+    members (rows of ``max_members``, -1 padded)."""
+    m = a.size
+    gj = np.full(m, np.inf)
+    gm = np.full((m, max_members), -1, np.int64)
+    mem = np.empty(max_members, np.int64)
+    for s in range(m):
+        mem[0] = s
+        cnt = 1
+        ta, tx, ty, t2 = a[s], x[s], y[s], s2[s]
+        best_j = np.inf
+        best_n = 0
+        while cnt < max_members:
+            bc = -1
+            bj = np.inf
+            for q in range(cnt):
+                i = mem[q]
+                for t in range(start[i], start[i + 1]):
+                    c = nbr[t]
+                    dup = False
+                    for r in range(cnt):
+                        if mem[r] == c:
+                            dup = True
+                            break
+                    if dup:
+                        continue
+                    ua = ta + a[c]
+                    ux = tx + x[c]
+                    uy = ty + y[c]
+                    uj = (
+                        2.0
+                        * math.pi
+                        * (t2 + s2[c] - (ux * ux + uy * uy) / ua + ua / 6.0)
+                        / (ua * ua)
+                    )
+                    if uj < bj:
+                        bj = uj
+                        bc = c
+            if bc < 0 or ta + a[bc] > a_max:
+                break
+            mem[cnt] = bc
+            cnt += 1
+            ta += a[bc]
+            tx += x[bc]
+            ty += y[bc]
+            t2 += s2[bc]
+            if bj < best_j:
+                best_j = bj
+                best_n = cnt
+        if best_n < 2 or best_j > j_max:
+            continue
+        ga = 0.0
+        jmin = np.inf
+        for q in range(best_n):
+            ga += a[mem[q]]
+            jmin = min(jmin, jm[mem[q]])
+        if ga < a_min or best_j >= jmin:
+            continue
+        gj[s] = best_j
+        for q in range(best_n):
+            gm[s, q] = mem[q]
+    return gj, gm
 
 
 @numba.njit(**_JIT)
@@ -1304,6 +1368,12 @@ _PIECE_DISC_J = 1.08
 #: are looked for only when the largest grains can be that large (``r_max_px``, 1.3 times
 #: the largest sphere radius by default, at least 1.3 times this).
 _PIECE_MIN_PX = 12.0
+#: Candidate pieces: pairs whose union could have a normalised polar moment below this
+#: (two equal touching discs: 1.5, of radii 1 and 0.5: 1.26; two adjacent fifths of a disc:
+#: 1.17, quarters: 1.22).
+_PIECE_PAIR_J = 1.3
+#: Most pieces of one grain.
+_PIECE_MAX = 6
 
 
 def _polar_moment(area, sx, sy, s2):
@@ -1325,14 +1395,14 @@ def _merge_pieces(
     A large grain whose texture (dark speckle, a streak across it, a bright rim around a dim
     centre) leaves holes in its core can get several markers, each with a piece of it
     (``area``, ``sx``, ``sy``: each label's pixels in ``hl`` and their column and row sums).
-    Two regions are pieces of one grain when their union is a disc, rounder than either
-    piece (:func:`_polar_moment` at most ``_PIECE_DISC_J`` and below both pieces'), of
-    ``_PIECE_MIN_PX`` to ``r_max_px`` in equivalent radius (the candidates: the pairs whose
-    union could be that round from their areas and centroids alone,
-    :func:`_nb_piece_pairs`). A grain is a disc already: its union with a touching grain is
-    not rounder. Pairs are joined greedily, the roundest union first (three pieces or more
-    only when each join makes a rounder region: not the sectors of a disc, whose unions two
-    by two are less round than each).
+    Regions are one grain's pieces when their union is a disc, rounder than each piece
+    (:func:`_polar_moment` at most ``_PIECE_DISC_J`` and below every piece's), of
+    ``_PIECE_MIN_PX`` to ``r_max_px`` in equivalent radius. A grain is a disc already: its
+    union with touching grains is not rounder than it. Groups of up to ``_PIECE_MAX``
+    regions are grown from each region over the pairs whose union could be round from their
+    areas and centroids alone (:func:`_nb_piece_pairs`, moment under ``_PIECE_PAIR_J``: two
+    adjacent fifths of a disc, less round than each, are candidates too), the roundest union
+    first (:func:`_nb_grow_pieces`); disjoint groups are joined, the roundest first.
     """
     if r_max_px < 1.3 * _PIECE_MIN_PX:
         return None
@@ -1342,43 +1412,40 @@ def _merge_pieces(
         return None
     cx = sx[ids] / area[ids]
     cy = sy[ids] / area[ids]
-    # (of three pieces, two together reach half the least area)
-    pi_, pj_ = _nb_piece_pairs(cx, cy, area[ids], float(r_max_px), 0.5 * a_min, _PIECE_DISC_J)
+    pi_, pj_ = _nb_piece_pairs(cx, cy, area[ids], float(r_max_px), 0.25 * a_min, _PIECE_PAIR_J)
     if pi_.size == 0:
         return None
-    # the second moments of the candidates only, in windows about their centroids (a region
-    # reaching beyond its window is left as it is)
-    cand = np.unique(np.concatenate([pi_, pj_]))
-    cnt, s2c = _nb_window_moments(hl, ids[cand], cx[cand], cy[cand], 1.5 * r_max_px + 2.0)
-    s2 = np.zeros(area.size)
-    s2[ids[cand]] = s2c
-    whole = np.zeros(area.size, bool)
-    whole[ids[cand]] = cnt == area[ids[cand]]
-    pa, pb = ids[pi_], ids[pj_]
-    keep = whole[pa] & whole[pb]
-    pa, pb = pa[keep], pb[keep]
-    a, x, y = area.copy(), sx.copy(), sy.copy()
-    jm = _polar_moment(a, x, y, s2)
-    root = np.arange(area.size)
+    # the second moments of the candidates only
+    cand, inv = np.unique(np.concatenate([pi_, pj_]), return_inverse=True)
+    lab_c = ids[cand]
+    lut = np.full(area.size, -1, np.int64)
+    lut[lab_c] = np.arange(cand.size)
+    s2c = _nb_lut_moments(hl, lut, cand.size)
+    ia, ib = inv[: pi_.size], inv[pi_.size :]
+    # neighbour lists of the candidates (both ways)
+    src = np.concatenate([ia, ib])
+    dst = np.concatenate([ib, ia])
+    order = np.argsort(src, kind="stable")
+    nbr = dst[order]
+    start = np.searchsorted(src[order], np.arange(cand.size + 1))
+    ac, xc, yc = area[lab_c], sx[lab_c], sy[lab_c]
+    jm = _polar_moment(ac, xc, yc, s2c)
     a_max = math.pi * r_max_px**2
-    merged = False
-    while pa.size:
-        ra, rb = root[pa], root[pb]
-        au = a[ra] + a[rb]
-        ju = _polar_moment(au, x[ra] + x[rb], y[ra] + y[rb], s2[ra] + s2[rb])
-        ok = (ra != rb) & (au >= a_min) & (au <= a_max) & (ju <= _PIECE_DISC_J)
-        ok &= ju < np.minimum(jm[ra], jm[rb])
-        if not ok.any():
-            break
-        i = np.flatnonzero(ok)[np.argmin(ju[ok])]
-        ka, kb = ra[i], rb[i]
-        for v in (a, x, y, s2):
-            v[ka] += v[kb]
-            v[kb] = 0.0
-        jm[ka] = ju[i]
-        root[root == kb] = ka
-        merged = True
-    return root if merged else None
+    gj, gm = _nb_grow_pieces(
+        ac, xc, yc, s2c, jm, start, nbr, _PIECE_MAX, a_min, a_max, _PIECE_DISC_J
+    )
+    found = np.flatnonzero(np.isfinite(gj))
+    if found.size == 0:
+        return None
+    root = np.arange(area.size)
+    used = np.zeros(cand.size, bool)
+    for g in found[np.argsort(gj[found], kind="stable")]:
+        mem = gm[g][gm[g] >= 0]
+        if used[mem].any():
+            continue
+        used[mem] = True
+        root[lab_c[mem]] = lab_c[mem[0]]
+    return root
 
 
 def segment_grains(
