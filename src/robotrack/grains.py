@@ -375,10 +375,11 @@ def _nb_lut_moments(hl, lut, m):
 def _nb_grow_pieces(a, x, y, s2, jm, start, nbr, max_members, a_min, a_max, j_max):
     """Groups of regions that are one disc's pieces (see :func:`_merge_pieces`): from each
     region, neighbours (``nbr[start[i]:start[i + 1]]``) are added one at a time, each time
-    the one that makes the union roundest, up to ``max_members``; the roundest union on the
-    way is a group when it has two members or more, is rounder than each of them and than
-    ``j_max``, and has ``a_min`` to ``a_max`` pixels. Returns each group's moment and its
-    members (rows of ``max_members``, -1 padded)."""
+    the one that makes the union roundest, up to ``max_members`` or ``a_max`` pixels; the
+    group is the longest run from the start whose union is rounder than each of its members
+    and than ``j_max`` and has ``a_min`` pixels or more (two members at least; small
+    fragments of the grain are taken in while the union stays that round). Returns each
+    group's moment and its members (rows of ``max_members``, -1 padded)."""
     m = a.size
     gj = np.full(m, np.inf)
     gm = np.full((m, max_members), -1, np.int64)
@@ -387,6 +388,7 @@ def _nb_grow_pieces(a, x, y, s2, jm, start, nbr, max_members, a_min, a_max, j_ma
         mem[0] = s
         cnt = 1
         ta, tx, ty, t2 = a[s], x[s], y[s], s2[s]
+        jmin = jm[s]
         best_j = np.inf
         best_n = 0
         while cnt < max_members:
@@ -423,17 +425,12 @@ def _nb_grow_pieces(a, x, y, s2, jm, start, nbr, max_members, a_min, a_max, j_ma
             tx += x[bc]
             ty += y[bc]
             t2 += s2[bc]
-            if bj < best_j:
+            jmin = min(jmin, jm[bc])
+            # (the most members whose union is a disc rounder than each of them)
+            if bj <= j_max and bj < jmin and ta >= a_min:
                 best_j = bj
                 best_n = cnt
-        if best_n < 2 or best_j > j_max:
-            continue
-        ga = 0.0
-        jmin = np.inf
-        for q in range(best_n):
-            ga += a[mem[q]]
-            jmin = min(jmin, jm[mem[q]])
-        if ga < a_min or best_j >= jmin:
+        if best_n < 2:
             continue
         gj[s] = best_j
         for q in range(best_n):
