@@ -1362,8 +1362,9 @@ _PIECE_DISC_J = 1.08
 #: Least equivalent radius (pixels) of a union of pieces: grains of 12 px radius or more
 #: are textured enough to fall apart (3 times _TEXTURE_MIN_PX); smaller ones are whole, or
 #: fused, and a small grain beside a larger one makes a union of about that moment. Pieces
-#: are looked for only when the largest grains can be that large (``r_max_px``, 1.3 times
-#: the largest sphere radius by default, at least 1.3 times this).
+#: are looked for only when grains that large are common: ``r_max_px`` (by default 1.3
+#: times the largest sphere radius) at least 1.5 times this (20 px/mm: 26 px; not at 10 or
+#: 12 px/mm, where no grain was found in pieces and the search would cost 2-3 % of a frame).
 _PIECE_MIN_PX = 12.0
 #: Candidate pieces: pairs whose union could have a normalised polar moment below this
 #: (two equal touching discs: 1.5, of radii 1 and 0.5: 1.26; two adjacent fifths of a disc:
@@ -1401,7 +1402,7 @@ def _merge_pieces(
     adjacent fifths of a disc, less round than each, are candidates too), the roundest union
     first (:func:`_nb_grow_pieces`); disjoint groups are joined, the roundest first.
     """
-    if r_max_px < 1.3 * _PIECE_MIN_PX:
+    if r_max_px < 1.5 * _PIECE_MIN_PX:
         return None
     a_min = math.pi * _PIECE_MIN_PX**2
     ids = np.flatnonzero(area > 0)
