@@ -31,6 +31,9 @@ for dark grains on a bright one):
 4. **Per grain.** Each grain's own plateau level is measured in its core, and the grain is
    the part of its region above half that level (so bright and dim grains, and blurred
    edges, are measured alike: the half-level contour of a blurred edge lies on the edge).
+   At scales where grains are large enough for their texture to break their core into
+   pieces (several markers in one grain), regions whose union is a disc rounder than each
+   of them are joined (a grain is a disc already: no union with its neighbours is rounder).
    Centroid, equivalent radius ``sqrt(area / pi)`` and brightness follow.
 
 Whole-frame filters are OpenCV's; the steps that were chains of NumPy passes over flat pixel
