@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -35,6 +36,9 @@ MEDIUM_TOL = 0.10
 #: Relative count error on clusters of three mutually tangent equal small grains (no gap
 #: at all between them: the blur fuses them into one trefoil) at 10 px/mm.
 TREFOIL_COUNT_TOL = 0.1
+#: Relative count error on pairs of touching grains of 8.5 and 4.6 px at 10 px/mm (one grain
+#: in the 180 of the test frames, half a percent).
+BUMP_COUNT_TOL = 0.005
 #: Relative count error of grains half of them dim (0.38-0.46 of the bright ones' level, near
 #: the core threshold) crossed by dark striations (30 % deep, 2 px wide, every 13 px).
 STRIATED_COUNT_TOL = 0.05
@@ -403,8 +407,9 @@ def test_low_resolution_counts_touching_small_grains(phi):
 def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
     """A frame of isolated clusters of touching grains drawn by the renderer
     (``robotrack.synth.grains``' frame drawing, blur 0.9 px, noise 3): ``"pair"``, a grain of
-    0.5 mm radius with one of 0.28 mm touching it at a random angle; ``"trefoil"``, three
-    mutually tangent grains of 0.6 mm (radii +-10 %). Returns the frame and the discs (mm)."""
+    0.5 mm radius with one of 0.28 mm touching it at a random angle; ``"bump"``, the same
+    with radii 0.85 and 0.46 mm; ``"trefoil"``, three mutually tangent grains of 0.6 mm
+    (radii +-10 %). Returns the frame and the discs (mm)."""
     from robotrack.synth.grains import _draw_frame
 
     rng = np.random.default_rng(seed)
@@ -412,8 +417,9 @@ def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
     for cy in np.arange(spacing_mm / 2, h / ppm - spacing_mm / 2, spacing_mm):
         for cx in np.arange(spacing_mm / 2, w / ppm - spacing_mm / 2, spacing_mm):
             a = rng.uniform(0, 2 * np.pi)
-            if kind == "pair":
-                rb, rs = 0.5 * rng.uniform(0.9, 1.1), 0.28 * rng.uniform(0.9, 1.1)
+            if kind in ("pair", "bump"):
+                big, sml = (0.5, 0.28) if kind == "pair" else (0.85, 0.46)
+                rb, rs = big * rng.uniform(0.9, 1.1), sml * rng.uniform(0.9, 1.1)
                 d = rb + rs
                 discs += [(cx, cy, rb), (cx + d * np.cos(a), cy + d * np.sin(a), rs)]
             else:
@@ -484,6 +490,13 @@ def test_small_grain_touching_a_larger_one_is_found():
     # a 2.8 px grain touching a 5 px one at 10 px/mm: the larger one's scale-space response
     # covers the small one's (found as a nested blob; before: 21 % of the grains missed)
     assert _cluster_count_error("pair") <= COUNT_TOL
+
+
+def test_medium_grain_touching_a_larger_one_is_found():
+    # a 4.6 px grain touching an 8.5 px one at 10 px/mm, fused to it (no seam): its blob is
+    # outside the larger one's disc, a grain though larger than texture could be (before:
+    # 1.7 % of the grains missed)
+    assert _cluster_count_error("bump") <= BUMP_COUNT_TOL
 
 
 def test_three_touching_small_grains_are_split():
@@ -669,3 +682,54 @@ def test_real_slice_drawn_large_beads_found_once(realdata):
               <= g[None, :, 2]).sum(axis=1)  # fmt: skip
     assert (inside == 1).mean() >= MARKED_ONCE_MIN
     assert G.polarity_score(seg) >= 0.88
+
+
+def _speckled_grain(seed: int) -> np.ndarray:
+    """A 17 px grain with three dark speckles (0.45 of its level, 3 px across 6) 9 px from
+    its centre, and a 13 px and a 6 px grain touching, at 20 px/mm (72 x 120 px)."""
+    rng = np.random.default_rng(seed)
+    h, w = 72, 120
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    img = np.zeros((h, w), np.float32)
+    for cx, cy, r, v in ((36, 36, 17, 1.0), (82, 30, 13, 0.9), (101, 30, 6, 0.8)):
+        img = np.maximum(img, v * np.clip(r - np.hypot(xx - cx, yy - cy) + 0.5, 0, 1))
+    for ang in rng.uniform(0, 2 * np.pi) + np.array([0.0, 2.1, 4.2]):
+        img[np.hypot(xx - 36 - 9 * np.cos(ang), yy - 36 - 9 * np.sin(ang)) < 3.0] *= 0.45
+    img = cv2.GaussianBlur(20 + 180 * img, (0, 0), 0.9) + rng.normal(0, 3, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def test_speckled_large_grain_is_one_grain():
+    # the speckles leave holes in the large grain's core, whose distance maxima split it into
+    # pieces; their union is a disc and is joined, the touching pair is not (before: 4
+    # grains instead of 3 in three of the eight frames)
+    for seed in range(8):
+        seg = G.segment_grains(
+            _speckled_grain(seed), px_per_mm=20.0, min_radius_mm=RMIN, max_radius_mm=RMAX
+        )
+        assert len(seg.grains) == 3
+
+
+def test_pieces_of_a_disc_are_joined_touching_discs_are_not():
+    # a 16 px disc in two labels (cut along a chord 6 px from its centre), one in five
+    # sectors (any two of them less round than each), a 14 px and a 5 px disc touching
+    # (radii 1 : 0.36, a union almost as round as the most disc-like allowed)
+    h, w = 70, 150  # non-square
+    yy, xx = np.mgrid[0:h, 0:w]
+    hl = np.zeros((h, w), np.int32)
+    a = np.hypot(xx - 20, yy - 35) <= 16
+    hl[a & (xx < 26)] = 1
+    hl[a & (xx >= 26)] = 2
+    b = np.hypot(xx - 60, yy - 35) <= 16
+    sector = np.minimum((np.arctan2(yy - 35, xx - 60) + np.pi) // (2 * np.pi / 5), 4)
+    hl[b] = 3 + sector[b].astype(np.int32)
+    hl[np.hypot(xx - 110, yy - 35) <= 14] = 8
+    hl[np.hypot(xx - 129, yy - 35) <= 5] = 9
+    area, sx, sy = (np.bincount(hl.ravel(), v.ravel(), 10) for v in (np.ones_like(xx), xx, yy))
+    area[0] = sx[0] = sy[0] = 0.0
+    root = G._merge_pieces(area, sx, sy, hl, 20.0)
+    assert root is not None
+    assert root[1] == root[2]
+    assert len(set(root[3:8])) == 1
+    assert list(root[[0, 8, 9]]) == [0, 8, 9]
+    assert root[1] != root[3]

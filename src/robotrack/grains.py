@@ -31,6 +31,9 @@ for dark grains on a bright one):
 4. **Per grain.** Each grain's own plateau level is measured in its core, and the grain is
    the part of its region above half that level (so bright and dim grains, and blurred
    edges, are measured alike: the half-level contour of a blurred edge lies on the edge).
+   At scales where grains are large enough for their texture to break their core into
+   pieces (several markers in one grain), regions whose union is a disc rounder than each
+   of them are joined (a grain is a disc already: no union with its neighbours is rounder).
    Centroid, equivalent radius ``sqrt(area / pi)`` and brightness follow.
 
 Whole-frame filters are OpenCV's; the steps that were chains of NumPy passes over flat pixel
@@ -318,6 +321,128 @@ def _nb_merged_children(xs, ys, vals, dist, reach):
 
 
 @numba.njit(**_JIT)
+def _nb_piece_pairs(xs, ys, area, cell, a_min, j_max):
+    """Pairs ``(i, j)``, ``i < j``, of regions (centroids ``xs, ys``, pixel counts
+    ``area``) that could be pieces of one disc: together at least ``a_min`` pixels, and the
+    least normalised polar moment their union can have (each a disc, their centroids as they
+    are: ``(Ai**2 + Aj**2 + 2 pi Ai Aj d**2 / A) / A**2``, exact for two discs) at most
+    ``j_max``. A grid of cells ``cell`` wide (the largest grain's radius: farther pairs
+    cannot be)."""
+    n = xs.size
+    buf_i = [0][:0]
+    buf_j = [0][:0]
+    if n >= 2:
+        cx, cy, ncx, ncy, order, start = _nb_cell_grid(xs, ys, max(cell, 1.0), 0.0, 0.0)
+        for i in range(n):
+            for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ncy)):
+                for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, ncx)):
+                    c = gy * ncx + gx
+                    for t in range(start[c], start[c + 1]):
+                        j = order[t]
+                        if j <= i:
+                            continue
+                        ai = area[i]
+                        aj = area[j]
+                        au = ai + aj
+                        if au < a_min:
+                            continue
+                        dx = xs[i] - xs[j]
+                        dy = ys[i] - ys[j]
+                        jl = ai * ai + aj * aj + 2.0 * math.pi * ai * aj * (dx * dx + dy * dy) / au
+                        if jl <= j_max * au * au:
+                            buf_i.append(i)
+                            buf_j.append(j)
+    out_i = np.empty(len(buf_i), np.int64)
+    out_j = np.empty(len(buf_j), np.int64)
+    for k in range(len(buf_i)):
+        out_i[k] = buf_i[k]
+        out_j[k] = buf_j[k]
+    return out_i, out_j
+
+
+@numba.njit(**_JIT)
+def _nb_lut_moments(hl, lut, m):
+    """The sum of ``x**2 + y**2`` over the pixels of each label ``L`` of ``hl`` with
+    ``lut[L] >= 0`` (at index ``lut[L]`` of ``m`` sums)."""
+    h, w = hl.shape
+    s2 = np.zeros(m)
+    for y in range(h):
+        yy = y * y
+        for x in range(w):
+            k = lut[hl[y, x]]
+            if k >= 0:
+                s2[k] += x * x + yy
+    return s2
+
+
+@numba.njit(**_JIT)
+def _nb_grow_pieces(a, x, y, s2, jm, start, nbr, max_members, a_min, a_max, j_max):
+    """Groups of regions that are one disc's pieces (see :func:`_merge_pieces`): from each
+    region, neighbours (``nbr[start[i]:start[i + 1]]``) are added one at a time, each time
+    the one that makes the union roundest, up to ``max_members`` or ``a_max`` pixels; the
+    group is the longest run from the start whose union is rounder than each of its members
+    and than ``j_max`` and has ``a_min`` pixels or more (two members at least; small
+    fragments of the grain are taken in while the union stays that round). Returns each
+    group's moment and its members (rows of ``max_members``, -1 padded)."""
+    m = a.size
+    gj = np.full(m, np.inf)
+    gm = np.full((m, max_members), -1, np.int64)
+    mem = np.empty(max_members, np.int64)
+    for s in range(m):
+        mem[0] = s
+        cnt = 1
+        ta, tx, ty, t2 = a[s], x[s], y[s], s2[s]
+        jmin = jm[s]
+        best_j = np.inf
+        best_n = 0
+        while cnt < max_members:
+            bc = -1
+            bj = np.inf
+            for q in range(cnt):
+                i = mem[q]
+                for t in range(start[i], start[i + 1]):
+                    c = nbr[t]
+                    dup = False
+                    for r in range(cnt):
+                        if mem[r] == c:
+                            dup = True
+                            break
+                    if dup:
+                        continue
+                    ua = ta + a[c]
+                    ux = tx + x[c]
+                    uy = ty + y[c]
+                    uj = (
+                        2.0
+                        * math.pi
+                        * (t2 + s2[c] - (ux * ux + uy * uy) / ua + ua / 6.0)
+                        / (ua * ua)
+                    )
+                    if uj < bj:
+                        bj = uj
+                        bc = c
+            if bc < 0 or ta + a[bc] > a_max:
+                break
+            mem[cnt] = bc
+            cnt += 1
+            ta += a[bc]
+            tx += x[bc]
+            ty += y[bc]
+            t2 += s2[bc]
+            jmin = min(jmin, jm[bc])
+            # (the most members whose union is a disc rounder than each of them)
+            if bj <= j_max and bj < jmin and ta >= a_min:
+                best_j = bj
+                best_n = cnt
+        if best_n < 2:
+            continue
+        gj[s] = best_j
+        for q in range(best_n):
+            gm[s, q] = mem[q]
+    return gj, gm
+
+
+@numba.njit(**_JIT)
 def _nb_seed_labels(ext, xs, ys, rad, reach):
     """Nearest-seed-disc labels (int32, 0 none) of the extent pixels: pixel ``p`` goes to the
     seed ``k`` (label ``k + 1``) whose disc (centre ``xs[k], ys[k]``, radius ``rad[k]``) has
@@ -469,6 +594,14 @@ def _nb_lut_mask(lab, lut):
     for i in range(a.size):
         o[i] = lut[a[i]]
     return out
+
+
+@numba.njit(**_JIT)
+def _nb_relabel(lab, lut):
+    """``lab = lut[lab]`` in place (int32 labels)."""
+    a = lab.ravel()
+    for i in range(a.size):
+        a[i] = lut[a[i]]
 
 
 @numba.njit(**_JIT)
@@ -1254,6 +1387,98 @@ def _enlarge_mask(mask: np.ndarray, k: int, shape: tuple[int, int]) -> np.ndarra
     return big
 
 
+#: A union of regions is one grain's pieces when its normalised polar moment
+#: (:func:`_polar_moment`) is at most this (a disc: 1; a digitised disc with a rough edge:
+#: up to about 1.03; two touching discs of radii 1 and 0.3, the most unequal pair kept
+#: apart: 1.08).
+_PIECE_DISC_J = 1.08
+#: Least equivalent radius (pixels) of a union of pieces: grains of 12 px radius or more
+#: are textured enough to fall apart (3 times _TEXTURE_MIN_PX); smaller ones are whole, or
+#: fused, and a small grain beside a larger one makes a union of about that moment. Pieces
+#: are looked for only when grains that large are common: ``r_max_px`` (by default 1.3
+#: times the largest sphere radius) at least 1.5 times this (20 px/mm: 26 px; not at 10 or
+#: 12 px/mm, where no grain was found in pieces and the search would cost 2-3 % of a frame).
+_PIECE_MIN_PX = 12.0
+#: Candidate pieces: pairs whose union could have a normalised polar moment below this
+#: (two equal touching discs: 1.5, of radii 1 and 0.5: 1.26; two adjacent fifths of a disc:
+#: 1.17, quarters: 1.22).
+_PIECE_PAIR_J = 1.3
+#: Most pieces of one grain.
+_PIECE_MAX = 6
+
+
+def _polar_moment(area, sx, sy, s2):
+    """Normalised polar moment of inertia ``2 pi I / A**2`` of pixel sets from their pixel
+    count ``A``, column and row sums and sum of ``x**2 + y**2`` (pixel squares: each adds
+    its own 1/6): 1 for a disc, more for any other shape (the disc has the least moment for
+    its area)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inertia = s2 - (sx * sx + sy * sy) / area + area / 6.0
+        return 2.0 * np.pi * inertia / (area * area)
+
+
+def _merge_pieces(
+    area: np.ndarray, sx: np.ndarray, sy: np.ndarray, hl: np.ndarray, r_max_px: float
+) -> np.ndarray | None:
+    """The root label of each label after joining the pieces of textured grains (``None``:
+    nothing joined).
+
+    A large grain whose texture (dark speckle, a streak across it, a bright rim around a dim
+    centre) leaves holes in its core can get several markers, each with a piece of it
+    (``area``, ``sx``, ``sy``: each label's pixels in ``hl`` and their column and row sums).
+    Regions are one grain's pieces when their union is a disc, rounder than each piece
+    (:func:`_polar_moment` at most ``_PIECE_DISC_J`` and below every piece's), of
+    ``_PIECE_MIN_PX`` to ``r_max_px`` in equivalent radius. A grain is a disc already: its
+    union with touching grains is not rounder than it. Groups of up to ``_PIECE_MAX``
+    regions are grown from each region over the pairs whose union could be round from their
+    areas and centroids alone (:func:`_nb_piece_pairs`, moment under ``_PIECE_PAIR_J``: two
+    adjacent fifths of a disc, less round than each, are candidates too), the roundest union
+    first (:func:`_nb_grow_pieces`); disjoint groups are joined, the roundest first.
+    """
+    if r_max_px < 1.5 * _PIECE_MIN_PX:
+        return None
+    a_min = math.pi * _PIECE_MIN_PX**2
+    ids = np.flatnonzero(area > 0)
+    if ids.size < 2:
+        return None
+    cx = sx[ids] / area[ids]
+    cy = sy[ids] / area[ids]
+    pi_, pj_ = _nb_piece_pairs(cx, cy, area[ids], float(r_max_px), 0.25 * a_min, _PIECE_PAIR_J)
+    if pi_.size == 0:
+        return None
+    # the second moments of the candidates only
+    cand, inv = np.unique(np.concatenate([pi_, pj_]), return_inverse=True)
+    lab_c = ids[cand]
+    lut = np.full(area.size, -1, np.int64)
+    lut[lab_c] = np.arange(cand.size)
+    s2c = _nb_lut_moments(hl, lut, cand.size)
+    ia, ib = inv[: pi_.size], inv[pi_.size :]
+    # neighbour lists of the candidates (both ways)
+    src = np.concatenate([ia, ib])
+    dst = np.concatenate([ib, ia])
+    order = np.argsort(src, kind="stable")
+    nbr = dst[order]
+    start = np.searchsorted(src[order], np.arange(cand.size + 1))
+    ac, xc, yc = area[lab_c], sx[lab_c], sy[lab_c]
+    jm = _polar_moment(ac, xc, yc, s2c)
+    a_max = math.pi * r_max_px**2
+    gj, gm = _nb_grow_pieces(
+        ac, xc, yc, s2c, jm, start, nbr, _PIECE_MAX, a_min, a_max, _PIECE_DISC_J
+    )
+    found = np.flatnonzero(np.isfinite(gj))
+    if found.size == 0:
+        return None
+    root = np.arange(area.size)
+    used = np.zeros(cand.size, bool)
+    for g in found[np.argsort(gj[found], kind="stable")]:
+        mem = gm[g][gm[g] >= 0]
+        if used[mem].any():
+            continue
+        used[mem] = True
+        root[lab_c[mem]] = lab_c[mem[0]]
+    return root
+
+
 def segment_grains(
     frame: np.ndarray,
     *,
@@ -1418,9 +1643,9 @@ def _segment(
         # blur fuses touching grains only when they are a few pixels across; larger blobs
         # inside a region are its texture or striations, not grains. A blob is a grain when
         # it is about as large as the region's inscribed disc (fused grains of one size),
-        # or when it is too small to be texture (under _TEXTURE_MIN_PX: the blur smooths
-        # texture that fine away) and lies outside that disc (a small grain fused to a
-        # larger one's side); a small blob inside a larger grain's disc is its texture.
+        # or when it lies outside that disc (a small grain fused to a larger one's side, of
+        # any size up to _FUSED_MAX_PX: a grain's texture lies inside it); a small blob
+        # inside a larger grain's disc is its texture.
         # the region under each blob (0: none)
         bxi, byi = bx.astype(np.intp), by.astype(np.intp)
         owner = lab[byi, bxi].astype(np.intp)
@@ -1445,7 +1670,7 @@ def _segment(
         reach = np.maximum(dk0[owner], r_eq0[owner])
         # (a weaker response is enough beside a grain small enough to be blurred into it)
         side = strong | (dk0[owner] <= _FUSED_MAX_PX)
-        outside = small & side & (br_ < _TEXTURE_MIN_PX) & (sep >= reach + 0.5 * br_)
+        outside = small & side & (sep >= reach + 0.5 * br_)
         n_comp = np.bincount(owner[comparable], minlength=len(kx) + 1)
         n_out = np.bincount(owner[outside], minlength=len(kx) + 1)
         replace = np.zeros(len(kx) + 1, bool)
@@ -1516,6 +1741,17 @@ def _segment(
     half_level = 0.5 * level
     half_level[0] = np.inf
     area, sx, sy, hl = _nb_half_sums(lab, n, half_level, nl + 1)
+    # pieces of one textured grain (several markers in it) are joined
+    root = _merge_pieces(area, sx, sy, hl, r_max_px)
+    if root is not None:
+        _nb_relabel(hl, root.astype(np.int32))
+        # (a group's level and brightness: its pieces', weighted by their areas)
+        wsum = np.bincount(root, weights=area, minlength=nl + 1)
+        grp = wsum > 0
+        for v in (level, bright):
+            v[grp] = np.bincount(root, weights=area * v, minlength=nl + 1)[grp] / wsum[grp]
+        sx, sy = (np.bincount(root, weights=v, minlength=nl + 1) for v in (sx, sy))
+        area = wsum
     with np.errstate(invalid="ignore", divide="ignore"):
         x = sx / area
         y = sy / area
