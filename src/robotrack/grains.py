@@ -78,10 +78,10 @@ __all__ = [
     "box_measure",
     "default_radii_mm",
     "find_robot",
-    "reduction_factor",
     "fit_recovery",
     "follow_box",
     "polarity_score",
+    "reduction_factor",
     "reference_density",
     "robot_from_track",
     "segment_grains",
@@ -175,8 +175,8 @@ class Segmentation:
     grains : pandas.DataFrame
         One row per grain: ``x_px``, ``y_px`` (centroid, pixels), ``r_px`` (equivalent
         radius, pixels), ``area_px`` (pixels), ``brightness`` (mean grey level of the
-        grain's core in the input frame, the frame's own units), ``level`` (plateau level relative to the local
-        envelope, dimensionless).
+        grain's core in the input frame, the frame's own units), ``level`` (plateau level
+        relative to the local envelope, dimensionless).
     grain_mask : numpy.ndarray of bool
         Pixels belonging to accepted grains (the half-level area).
     dark_mask : numpy.ndarray of bool
@@ -687,8 +687,8 @@ def _nb_fill_texture(core, n, ndil, t, deep_core, oy4, ox4, depth):
     above ``t``) that touch neither the frame's edge nor a deep pixel (outside the core and
     under ``t``: a component beside one is part of a gap to the fluid), whose darkest level
     is at least ``depth`` times the brightest level near their pixels (``ndil``: ``n``
-    dilated by the valley test's disc), and with a ``deep_core`` pixel within the offsets ``(oy4, ox4)`` of one of
-    their pixels. One flood fill per component (the deep pixels, most of the fluid, are
+    dilated by the valley test's disc), and with a ``deep_core`` pixel within the offsets
+    ``(oy4, ox4)`` of one of their pixels. One flood fill per component (the deep pixels, most of the fluid, are
     never flooded); a fill never changes another component or the tests (which read ``n``
     and ``deep_core`` only). Returns the number of holes filled."""
     h, w = core.shape
