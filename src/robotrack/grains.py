@@ -83,6 +83,7 @@ __all__ = [
     "polarity_score",
     "reduction_factor",
     "reference_density",
+    "resolve_reduction",
     "robot_from_track",
     "segment_grains",
     "summarize",
@@ -1377,6 +1378,36 @@ def reduction_factor(px_per_mm: float, max_radius_mm: float) -> int:
     return max(1, int(max_radius_mm * px_per_mm // _WORK_MAX_RADIUS_PX))
 
 
+def resolve_reduction(reduction: int | str, px_per_mm: float, max_radius_mm: float) -> int:
+    """The factor a ``reduction`` option stands for: :func:`reduction_factor` for "auto"
+    (1 when ``px_per_mm`` is not positive), else the integer itself (>= 1).
+
+    Parameters
+    ----------
+    reduction : int or "auto"
+        The option's value.
+    px_per_mm : float
+        Image scale, pixels per mm.
+    max_radius_mm : float
+        Largest equivalent section radius kept, mm.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    RobotrackError
+        For anything else than "auto" or an integer >= 1.
+    """
+    if isinstance(reduction, str) and reduction == "auto":
+        return reduction_factor(px_per_mm, max_radius_mm) if px_per_mm > 0 else 1
+    if isinstance(reduction, int | np.integer) and not isinstance(reduction, bool):
+        if reduction >= 1:
+            return int(reduction)
+    raise RobotrackError(f"reduction must be 'auto' or an integer >= 1, got {reduction!r}")
+
+
 def _enlarge_mask(mask: np.ndarray, k: int, shape: tuple[int, int]) -> np.ndarray:
     """A mask of a frame reduced by ``k`` brought back to ``shape`` (each pixel a k x k
     block; rows and columns the reduction left out repeat the last ones)."""
@@ -1517,16 +1548,7 @@ def segment_grains(
     -------
     Segmentation
     """
-    if reduction == "auto":
-        k = reduction_factor(px_per_mm, max_radius_mm) if px_per_mm > 0 else 1
-    elif (
-        isinstance(reduction, int | np.integer)
-        and not isinstance(reduction, bool)
-        and reduction >= 1
-    ):
-        k = int(reduction)
-    else:
-        raise RobotrackError(f"reduction must be 'auto' or an integer >= 1, got {reduction!r}")
+    k = resolve_reduction(reduction, px_per_mm, max_radius_mm)
     f = np.asarray(frame)
     if k == 1 or f.ndim != 2 or min(f.shape) < 2 * k:
         return _segment(f, px_per_mm, min_radius_mm, max_radius_mm, invert, method)

@@ -215,12 +215,7 @@ def run_grains(
     rmax = dmax if max_radius_mm is None else float(max_radius_mm)
     if not 0 < rmin < rmax:
         raise RobotrackError(f"need 0 < min radius < max radius, got {rmin:g} and {rmax:g} mm")
-    if reduction == "auto":
-        k_used = G.reduction_factor(ppm, rmax)
-    elif isinstance(reduction, int) and not isinstance(reduction, bool) and reduction >= 1:
-        k_used = int(reduction)
-    else:
-        raise RobotrackError(f"--reduction must be 'auto' or an integer >= 1, got {reduction!r}")
+    k_used = G.resolve_reduction(reduction, ppm, rmax)
     seg_kw = {
         "min_radius_mm": rmin,
         "max_radius_mm": rmax,
@@ -724,12 +719,11 @@ def _reduction(text: str) -> int | str:
     if text.strip().lower() == "auto":
         return "auto"
     try:
-        k = int(text)
+        return int(text)
     except ValueError:
-        k = 0
-    if k < 1:
-        raise RobotrackError(f"--reduction must be 'auto' or an integer >= 1, got {text!r}")
-    return k
+        raise RobotrackError(
+            f"--reduction must be 'auto' or an integer >= 1, got {text!r}"
+        ) from None
 
 
 def _floats(n: int):
