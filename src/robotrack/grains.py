@@ -275,64 +275,15 @@ def _nb_cell_grid(xs, ys, cell, x0, y0):
 
 
 @numba.njit(**_JIT)
-def _nb_merged_children(xs, ys, vals, dist, reach):
-    """Which distance peaks merge into a larger one (see :func:`_merge_peaks`): pairs closer
-    than ``reach`` (a grid of cells ``reach`` wide), merged when closer than 0.9 of the
-    larger value, or when within the sum of their values plus 2 px and the distance
-    transform along the segment between them stays at 0.8 of the smaller value or more."""
-    n = xs.size
-    child = np.zeros(n, np.bool_)
-    if n < 2:
-        return child
-    cx, cy, ncx, ncy, order, start = _nb_cell_grid(xs, ys, max(reach, 1.0), 0.0, 0.0)
-    r2 = reach * reach
-    for i in range(n):
-        for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ncy)):
-            for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, ncx)):
-                c = gy * ncx + gx
-                for t in range(start[c], start[c + 1]):
-                    j = order[t]
-                    if j <= i:
-                        continue
-                    dx = xs[i] - xs[j]
-                    dy = ys[i] - ys[j]
-                    s2 = dx * dx + dy * dy
-                    if s2 > r2:
-                        continue
-                    sep = math.sqrt(s2)
-                    vi = vals[i]
-                    vj = vals[j]
-                    dmax = max(vi, vj)
-                    dmin = min(vi, vj)
-                    merge = sep < 0.9 * dmax
-                    if not merge and sep < vi + vj + 2.0:
-                        saddle = np.inf
-                        for q in range(1, 8):
-                            f = q / 8.0
-                            v = _nb_bilinear(dist, xs[i] - dx * f, ys[i] - dy * f)
-                            saddle = min(saddle, v)
-                        merge = saddle >= 0.8 * dmin
-                    if merge:
-                        # the smaller peak (the later one of equal peaks) is the child
-                        if vi < vj or (vi == vj and i > j):
-                            child[i] = True
-                        else:
-                            child[j] = True
-    return child
-
-
-@numba.njit(**_JIT)
-def _nb_piece_pairs(xs, ys, area, cell, a_min, j_max):
-    """Pairs ``(i, j)``, ``i < j``, of regions (centroids ``xs, ys``, pixel counts
-    ``area``) that could be pieces of one disc: together at least ``a_min`` pixels, and the
-    least normalised polar moment their union can have (each a disc, their centroids as they
-    are: ``(Ai**2 + Aj**2 + 2 pi Ai Aj d**2 / A) / A**2``, exact for two discs) at most
-    ``j_max``. A grid of cells ``cell`` wide (the largest grain's radius: farther pairs
-    cannot be)."""
+def _nb_near_pairs(xs, ys, cell, reach):
+    """Pairs ``(i, j)``, ``i < j``, of points (``xs, ys``) in the same or adjacent cells of
+    a grid of cells ``cell`` wide and at most ``reach`` apart, ordered by ``i`` (and for
+    one ``i`` by cell, row by row)."""
     n = xs.size
     buf_i = [0][:0]
     buf_j = [0][:0]
     if n >= 2:
+        r2 = reach * reach
         cx, cy, ncx, ncy, order, start = _nb_cell_grid(xs, ys, max(cell, 1.0), 0.0, 0.0)
         for i in range(n):
             for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ncy)):
@@ -342,15 +293,9 @@ def _nb_piece_pairs(xs, ys, area, cell, a_min, j_max):
                         j = order[t]
                         if j <= i:
                             continue
-                        ai = area[i]
-                        aj = area[j]
-                        au = ai + aj
-                        if au < a_min:
-                            continue
                         dx = xs[i] - xs[j]
                         dy = ys[i] - ys[j]
-                        jl = ai * ai + aj * aj + 2.0 * math.pi * ai * aj * (dx * dx + dy * dy) / au
-                        if jl <= j_max * au * au:
+                        if dx * dx + dy * dy <= r2:
                             buf_i.append(i)
                             buf_j.append(j)
     out_i = np.empty(len(buf_i), np.int64)
@@ -359,6 +304,65 @@ def _nb_piece_pairs(xs, ys, area, cell, a_min, j_max):
         out_i[k] = buf_i[k]
         out_j[k] = buf_j[k]
     return out_i, out_j
+
+
+@numba.njit(**_JIT)
+def _nb_merged_children(xs, ys, vals, dist, reach):
+    """Which distance peaks merge into a larger one (see :func:`_merge_peaks`): pairs closer
+    than ``reach`` (:func:`_nb_near_pairs`), merged when closer than 0.9 of the larger
+    value, or when within the sum of their values plus 2 px and the distance transform
+    along the segment between them stays at 0.8 of the smaller value or more."""
+    n = xs.size
+    child = np.zeros(n, np.bool_)
+    pi, pj = _nb_near_pairs(xs, ys, reach, reach)
+    for p in range(pi.size):
+        i = pi[p]
+        j = pj[p]
+        dx = xs[i] - xs[j]
+        dy = ys[i] - ys[j]
+        sep = math.sqrt(dx * dx + dy * dy)
+        vi = vals[i]
+        vj = vals[j]
+        dmax = max(vi, vj)
+        dmin = min(vi, vj)
+        merge = sep < 0.9 * dmax
+        if not merge and sep < vi + vj + 2.0:
+            saddle = np.inf
+            for q in range(1, 8):
+                f = q / 8.0
+                v = _nb_bilinear(dist, xs[i] - dx * f, ys[i] - dy * f)
+                saddle = min(saddle, v)
+            merge = saddle >= 0.8 * dmin
+        if merge:
+            # the smaller peak (the later one of equal peaks) is the child
+            if vi < vj or (vi == vj and i > j):
+                child[i] = True
+            else:
+                child[j] = True
+    return child
+
+
+@numba.njit(**_JIT)
+def _nb_piece_pairs(xs, ys, area, cell, a_min, j_max):
+    """Pairs ``(i, j)``, ``i < j``, of regions (centroids ``xs, ys``, pixel counts
+    ``area``) that could be pieces of one disc: together at least ``a_min`` pixels, and the
+    least normalised polar moment their union can have (each a disc, their centroids as they
+    are: ``(Ai**2 + Aj**2 + 2 pi Ai Aj d**2 / A) / A**2``, exact for two discs) at most
+    ``j_max``. Among the pairs in adjacent cells of a grid ``cell`` wide (the largest
+    grain's radius: farther pairs cannot be)."""
+    pi, pj = _nb_near_pairs(xs, ys, cell, np.inf)
+    keep = np.zeros(pi.size, np.bool_)
+    for p in range(pi.size):
+        ai = area[pi[p]]
+        aj = area[pj[p]]
+        au = ai + aj
+        if au < a_min:
+            continue
+        dx = xs[pi[p]] - xs[pj[p]]
+        dy = ys[pi[p]] - ys[pj[p]]
+        jl = ai * ai + aj * aj + 2.0 * math.pi * ai * aj * (dx * dx + dy * dy) / au
+        keep[p] = jl <= j_max * au * au
+    return pi[keep], pj[keep]
 
 
 @numba.njit(**_JIT)
