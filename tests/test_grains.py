@@ -160,22 +160,26 @@ def _track_from_truth(truth):
     return pd.DataFrame(rows)
 
 
-def test_robot_found_in_laser_frame():
-    res = render_grains(n_frames=6, phi=0.6, px_per_mm=PPM, width=480, height=220, seed=5)
+@pytest.mark.parametrize("ppm", [PPM, 2 * PPM])  # (at 24 px/mm the frames are reduced 2x)
+def test_robot_found_in_laser_frame(ppm):
+    scale = ppm / PPM
+    res = render_grains(n_frames=6, phi=0.6, px_per_mm=ppm, width=int(480 * scale),
+                        height=int(220 * scale), seed=5)  # fmt: skip
     frames = res.array()
     model = {"length_mm": 32.0, "head_length_mm": 2.0, "neck_length_mm": 4.0,
              "head_half_width_mm": 1.5, "neck_half_width_mm": 1.63}  # fmt: skip
     prev = None
     for frame, truth in zip(frames, res.truth["frames"]):
-        seg = G.segment_grains(frame, px_per_mm=PPM, min_radius_mm=RMIN, max_radius_mm=RMAX)
-        rob = G.find_robot(seg, px_per_mm=PPM, body_half_width_mm=0.815, min_area_mm2=13.0,
+        seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        assert seg.extra["reduction"] == (1 if ppm == PPM else 2)
+        rob = G.find_robot(seg, px_per_mm=ppm, body_half_width_mm=0.815, min_area_mm2=13.0,
                            model=model, previous=prev)  # fmt: skip
         assert rob is not None
         prev = rob
         hx, hy = truth["robot"]["head_mm"]
         assert math.hypot(rob.head_mm[0] - hx, rob.head_mm[1] - hy) <= HEAD_TOL_MM
         assert abs(math.degrees(rob.heading_rad)) <= HEADING_TOL_DEG
-        true_mask = robot_mask(truth["robot"], frame.shape, PPM)
+        true_mask = robot_mask(truth["robot"], frame.shape, ppm)
         overlap = (rob.mask & true_mask).sum() / true_mask.sum()
         assert overlap > 0.85
         assert (rob.mask & ~true_mask).sum() < 0.45 * true_mask.sum()
