@@ -737,3 +737,44 @@ def test_pieces_of_a_disc_are_joined_touching_discs_are_not():
     assert len(set(root[3:8])) == 1
     assert list(root[[0, 8, 9]]) == [0, 8, 9]
     assert root[1] != root[3]
+
+
+#: Least fraction of the 3-D scan's bead centres (red markers on the upstream slice
+#: renders) that lie inside exactly one detected grain.
+SCAN_CENTRES_ONCE_MIN = 0.9
+
+
+def test_real_scan_slices_hold_each_bead_centre_once(realdata):
+    # five slices of one 3-D scan of the beads (upstream matplotlib renders, beads ~45 px
+    # across), with a red marker at each bead centre the upstream 3-D detector placed near
+    # the slice: each marker should lie inside exactly one grain, and no grain hold two
+    import cv2
+
+    folder = realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures"
+    n_marks = n_once = n_double = 0
+    for name in ("010", "250", "500", "750", "1000"):
+        im = cv2.imread(str(folder / f"slice_{name}.png"), cv2.IMREAD_COLOR)
+        b, g, r = (im[..., i].astype(int) for i in range(3))
+        red = ((r > 150) & (g < 100) & (b < 100)).astype(np.uint8)
+        _, _, _, cen = cv2.connectedComponentsWithStats(red)
+        grey = cv2.cvtColor(im, cv2.COLOR_BGR2GRAY)
+        grey = cv2.inpaint(grey, cv2.dilate(red, np.ones((3, 3), np.uint8)), 3, cv2.INPAINT_TELEA)
+        # (the image inside the figure's white margins)
+        rows = np.flatnonzero((grey < 240).mean(axis=1) > 0.5)
+        cols = np.flatnonzero((grey < 240).mean(axis=0) > 0.5)
+        y0, x0 = rows[0] + 1, cols[0] + 1
+        img = np.ascontiguousarray(grey[y0 : rows[-1], x0 : cols[-1]])
+        h, w = img.shape
+        marks = cen[1:] - [x0, y0]
+        marks = marks[(marks[:, 0] > 8) & (marks[:, 1] > 8) & (marks[:, 0] < w - 8)
+                      & (marks[:, 1] < h - 8)]  # fmt: skip
+        # beads ~45 px across taken as the config's largest (2 mm): 24 px/mm (reduced 2x)
+        seg = G.segment_grains(img, px_per_mm=24.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        gx, gy, gr = (seg.grains[c].to_numpy() for c in ("x_px", "y_px", "r_px"))
+        inside = np.hypot(marks[:, None, 0] - gx[None], marks[:, None, 1] - gy[None]) <= gr[None]
+        n_marks += len(marks)
+        n_once += int((inside.sum(axis=1) == 1).sum())
+        n_double += int((inside.sum(axis=0) >= 2).sum())
+    assert n_marks >= 300
+    assert n_once / n_marks >= SCAN_CENTRES_ONCE_MIN
+    assert n_double == 0
