@@ -778,3 +778,19 @@ def test_real_scan_slices_hold_each_bead_centre_once(realdata):
     assert n_marks >= 300
     assert n_once / n_marks >= SCAN_CENTRES_ONCE_MIN
     assert n_double == 0
+
+
+#: Relative error of the pixel noise estimate.
+NOISE_TOL = 0.15
+
+
+def test_noise_estimate_ignores_striations_either_way():
+    # Gaussian noise (sigma 3 grey levels) under streaks 2 px wide every 6 px: the estimate
+    # is the noise whether the streaks run along the rows or along the columns
+    rng = np.random.default_rng(12)
+    h, w = 180, 260  # non-square
+    streaks = np.where(np.arange(w) % 6 < 2, -40.0, 0.0)
+    img = 120.0 + streaks[None, :] + rng.normal(0.0, 3.0, (h, w))
+    img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    for frame in (img, np.ascontiguousarray(img.T)):
+        assert abs(G._noise_sigma(frame) / 3.0 - 1) <= NOISE_TOL

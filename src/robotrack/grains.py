@@ -950,20 +950,32 @@ _MIN_CONTRAST = 4.0
 
 
 def _noise_sigma(frame: np.ndarray) -> float:
-    """Pixel noise sigma (grey levels) from the median absolute neighbour difference."""
+    """Pixel noise sigma (grey levels) from the median absolute neighbour difference, along
+    the rows and along the columns, the smaller of the two: laser striations (and a bead's
+    streaks) run along the sheet, so differences across them measure the streaks, not the
+    noise, whichever way the camera is turned."""
     f = np.asarray(frame)
-    rows = f[:: max(1, f.shape[0] // 64), :]
-    if f.dtype.kind in "ui" and f.dtype.itemsize <= 2:
+    step_r = max(1, f.shape[0] // 64)
+    step_c = max(1, f.shape[1] // 64)
+    return min(_mad_diff(f[::step_r, :], 1), _mad_diff(f[:, ::step_c], 0))
+
+
+def _mad_diff(sample: np.ndarray, axis: int) -> float:
+    """Noise sigma (grey levels) from the median absolute difference of neighbours along
+    ``axis`` of ``sample``."""
+    if sample.shape[axis] < 2:
+        return float("inf") if sample.size else 1e-6
+    if sample.dtype.kind in "ui" and sample.dtype.itemsize <= 2:
         # integer grey levels: the median of the integer differences from their histogram
         # (the same value as numpy.median, without the sort)
-        d = np.abs(np.diff(rows.astype(np.int32), axis=1)).ravel()
+        d = np.abs(np.diff(sample.astype(np.int32), axis=axis)).ravel()
         c = np.cumsum(np.bincount(d))
         m = d.size
         lo = int(np.searchsorted(c, (m - 1) // 2, side="right"))
         hi = int(np.searchsorted(c, m // 2, side="right"))
         med = 0.5 * (lo + hi)
     else:
-        med = float(np.median(np.abs(np.diff(rows.astype(np.float32), axis=1))))
+        med = float(np.median(np.abs(np.diff(sample.astype(np.float32), axis=axis))))
     return max(med * 1.4826 / math.sqrt(2.0), 1e-6)
 
 
