@@ -1375,8 +1375,8 @@ def reduction_factor(px_per_mm: float, max_radius_mm: float) -> int:
     crack healing, the seed offset, the size under which touching grains are fused by the
     blur) are those of grains 2-20 px in radius, where it is validated (8-20 px/mm). On
     beads drawn larger their striations, cracks and glints are resolved into features as
-    large as small grains and split them (a real slice with beads ~70 px across: 48 % of
-    the beads found once unreduced, 94 % reduced 4 times). Reduced by area averaging to a
+    large as small grains and split them (a real slice with beads ~70 px across: 57 % of
+    the beads found once unreduced, 93 % reduced 4 times). Reduced by area averaging to a
     largest radius of 11-22 px the texture averages out while the grains keep their
     shapes; sections under 1.8 px of radius at the reduced size are not detected.
 
