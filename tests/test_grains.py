@@ -636,7 +636,7 @@ def test_reduced_frames_keep_positions_counts_and_areas():
     # beads drawn large (36 px/mm: the largest radius 47 px) are detected on the frame
     # reduced 4 times; positions, radii, areas and masks come back in the frame's pixels
     ppm = 36.0
-    w, h = 540, 380  # non-square
+    w, h = 541, 383  # non-square, not a multiple of the reduction (the masks are padded)
     res = render_grains(n_frames=1, phi=0.5, px_per_mm=ppm, width=w, height=h, seed=3,
                         robot=False, burrow=False)  # fmt: skip
     frame = next(iter(res.frames()))
