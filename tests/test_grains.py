@@ -627,6 +627,9 @@ def test_texture_holes_filled_by_the_rule():
     assert filled_any >= 3  # (the renders do have texture holes to fill)
 
 
+#: Relative difference of the grains' total area between a frame reduced 4x and as it is.
+REDUCED_AREA_TOL = 0.02
+
 #: Least fraction of the beads MATLAB marked (white dots burned into the upstream figure)
 #: that lie inside exactly one detected grain (none missed, none split).
 MARKED_ONCE_MIN = 0.85
@@ -659,7 +662,7 @@ def test_reduced_frames_keep_positions_counts_and_areas():
     )
     assert full.extra["reduction"] == 1
     ratio = seg.grains["area_px"].sum() / full.grains["area_px"].sum()
-    assert abs(ratio - 1) < AF_TOL
+    assert abs(ratio - 1) < REDUCED_AREA_TOL
     with pytest.raises(RobotrackError, match="reduction"):
         G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX,
                          reduction=0)  # fmt: skip
