@@ -13,6 +13,8 @@ Prints three tables:
    bright rims and dim edges, angled striations; imported, not edited);
 4. the real laser-sheet slice (``../shared/realdata/hydrogel_lasersheet_orbeez``, beads about
    25 px across, taken as 12 px/mm): detections against the ~110-120 beads visible by eye;
+   and the upstream figures of the same beads drawn larger (a full slice with MATLAB's
+   detections, five slices of a 3-D scan with its bead centres), as they are and reduced;
 5. speed of ``segment_grains`` on 1024 x 512 frames with about 2000 grains: one thread, a
    pool of two threads (what ``robotrack grains -j 2`` runs), two processes, against
    ``trackpy.locate`` (numba and python engines) on the same frames; first in a fresh
@@ -251,6 +253,52 @@ def real_slice() -> None:
     print(f"\n## Real slice (orbeez_slice.tif, {img.shape[1]}x{img.shape[0]} px at 12 px/mm): "
           f"{len(seg.grains)} detections (about 110-120 beads visible by eye), median r "
           f"{seg.grains['r_px'].median():.1f} px, grain area fraction {seg.grain_mask.mean():.3f}")  # fmt: skip
+    upstream_figures(path.parents[1] / "annotated_figures")
+
+
+def upstream_figures(folder) -> None:
+    """The upstream figures of the same beads drawn larger (see ``upstream_figures.py``):
+    MATLAB's marked beads found once, and the 3-D scan's bead centres inside exactly one
+    grain, on the frames as they are and reduced (``reduction``)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import upstream_figures as up
+
+    if not (folder / "matlab_detect_500.png").exists():
+        print(f"\n(upstream figures not found in {folder})")
+        return
+    img, dots = up.matlab_slice(folder)
+    print(f"\n## Real slice drawn large (matlab_detect_500.png, {img.shape[1]}x{img.shape[0]} "
+          f"px, beads ~70 px across, taken as 35 px/mm; auto reduction "
+          f"{G.reduction_factor(35.0, RMAX)}x): MATLAB's {len(dots)} marked beads")  # fmt: skip
+    print("| reduction | detections | marked beads in 0 / 1 / 2 / 3+ grains | found once |")
+    print("|---|---|---|---|")
+    for red in (1, 2, 3, 4):
+        seg = G.segment_grains(img, px_per_mm=35.0, min_radius_mm=RMIN, max_radius_mm=RMAX,
+                               reduction=red)  # fmt: skip
+        k = up.points_in_grains(dots, seg.grains).sum(axis=1)
+        print(f"| {red} | {len(seg.grains)} | {(k == 0).sum()} / {(k == 1).sum()} / "
+              f"{(k == 2).sum()} / {(k >= 3).sum()} | {100 * (k == 1).mean():.0f} % |")  # fmt: skip
+    print(f"\n## 3-D scan slices ({', '.join(up.SCAN_SLICES)}; beads ~45 px across, taken as "
+          f"24 px/mm; auto reduction {G.reduction_factor(24.0, RMAX)}x): the scan's bead centres")  # fmt: skip
+    print("| reduction | detections per slice | centres | inside exactly one grain | grains "
+          "holding two or more |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    for red in (1, "auto"):
+        counts, n, once, double = [], 0, 0, 0
+        for name in up.SCAN_SLICES:
+            sl, marks = up.scan_slice(folder, name)
+            seg = G.segment_grains(sl, px_per_mm=24.0, min_radius_mm=RMIN, max_radius_mm=RMAX,
+                                   reduction=red)  # fmt: skip
+            inside = up.points_in_grains(marks, seg.grains)
+            counts.append(len(seg.grains))
+            n += len(marks)
+            once += int((inside.sum(axis=1) == 1).sum())
+            double += int((inside.sum(axis=0) >= 2).sum())
+        print(f"| {red} | {' / '.join(map(str, counts))} | {n} | {once} ({100 * once / n:.0f} %) "
+              f"| {double} |")  # fmt: skip
 
 
 _SPEED_FRAMES = None

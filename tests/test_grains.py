@@ -78,6 +78,19 @@ def test_count_and_area_fraction_bounds(phi):
     assert abs(n_det - n_true) / n_true <= COUNT_TOL
 
 
+def _upstream():
+    """``benchmarks/upstream_figures.py``: readers of the upstream annotated figures (shared
+    with ``bench_grains.py real``)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "upstream_figures.py"
+    spec = importlib.util.spec_from_file_location("upstream_figures", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def _centroid_and_radius_errors(res, seg, ppm, margin_px):
     """Median distance (px) from each true disc at least ``margin_px`` inside the frame to
     the nearest detection, and the median relative error of that detection's radius."""
@@ -672,21 +685,13 @@ def test_real_slice_drawn_large_beads_found_once(realdata):
     # a full slice of the same kind of beads (upstream MATLAB figure, the image drawn about
     # 3x larger than the raw slice: beads ~70 px across, striated, some dim), with a white
     # dot burned in at each bead MATLAB detected: each dot should lie in exactly one grain
-    import cv2
-
-    path = realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures" / "matlab_detect_500.png"
-    fig = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    img = fig[67:744, 124:935]  # the image inside the figure's axes
-    # (the dots: saturated specks of 5-9 px; the bright wall at the left edge excluded)
-    n, _, st, cen = cv2.connectedComponentsWithStats((img >= 250).astype(np.uint8))
-    a, bw, bh = st[1:, cv2.CC_STAT_AREA], st[1:, cv2.CC_STAT_WIDTH], st[1:, cv2.CC_STAT_HEIGHT]
-    dots = cen[1:][(a >= 5) & (a <= 9) & (bw <= 3) & (bh <= 3) & (cen[1:, 0] > 40)]
+    img, dots = _upstream().matlab_slice(
+        realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures"
+    )
     assert len(dots) >= 50
     # beads ~70 px across taken as the config's largest (2 mm): 35 px/mm
     seg = G.segment_grains(img, px_per_mm=35.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
-    g = seg.grains[["x_px", "y_px", "r_px"]].to_numpy()
-    inside = (np.hypot(dots[:, None, 0] - g[None, :, 0], dots[:, None, 1] - g[None, :, 1])
-              <= g[None, :, 2]).sum(axis=1)  # fmt: skip
+    inside = _upstream().points_in_grains(dots, seg.grains).sum(axis=1)
     assert (inside == 1).mean() >= MARKED_ONCE_MIN
     assert G.polarity_score(seg) >= 0.88
 
@@ -751,30 +756,14 @@ def test_real_scan_slices_hold_each_bead_centre_once(realdata):
     # five slices of one 3-D scan of the beads (upstream matplotlib renders, beads ~45 px
     # across), with a red marker at each bead centre the upstream 3-D detector placed near
     # the slice: each marker should lie inside exactly one grain, and no grain hold two
-    import cv2
-
+    up = _upstream()
     folder = realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures"
     n_marks = n_once = n_double = 0
-    for name in ("010", "250", "500", "750", "1000"):
-        im = cv2.imread(str(folder / f"slice_{name}.png"), cv2.IMREAD_COLOR)
-        b, g, r = (im[..., i].astype(int) for i in range(3))
-        red = ((r > 150) & (g < 100) & (b < 100)).astype(np.uint8)
-        _, _, _, cen = cv2.connectedComponentsWithStats(red)
-        grey = cv2.cvtColor(im, cv2.COLOR_BGR2GRAY)
-        grey = cv2.inpaint(grey, cv2.dilate(red, np.ones((3, 3), np.uint8)), 3, cv2.INPAINT_TELEA)
-        # (the image inside the figure's white margins)
-        rows = np.flatnonzero((grey < 240).mean(axis=1) > 0.5)
-        cols = np.flatnonzero((grey < 240).mean(axis=0) > 0.5)
-        y0, x0 = rows[0] + 1, cols[0] + 1
-        img = np.ascontiguousarray(grey[y0 : rows[-1], x0 : cols[-1]])
-        h, w = img.shape
-        marks = cen[1:] - [x0, y0]
-        marks = marks[(marks[:, 0] > 8) & (marks[:, 1] > 8) & (marks[:, 0] < w - 8)
-                      & (marks[:, 1] < h - 8)]  # fmt: skip
+    for name in up.SCAN_SLICES:
+        img, marks = up.scan_slice(folder, name)
         # beads ~45 px across taken as the config's largest (2 mm): 24 px/mm (reduced 2x)
         seg = G.segment_grains(img, px_per_mm=24.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
-        gx, gy, gr = (seg.grains[c].to_numpy() for c in ("x_px", "y_px", "r_px"))
-        inside = np.hypot(marks[:, None, 0] - gx[None], marks[:, None, 1] - gy[None]) <= gr[None]
+        inside = up.points_in_grains(marks, seg.grains)
         n_marks += len(marks)
         n_once += int((inside.sum(axis=1) == 1).sum())
         n_double += int((inside.sum(axis=0) >= 2).sum())
