@@ -271,34 +271,27 @@ def upstream_figures(folder) -> None:
         return
     img, dots = up.matlab_slice(folder)
     print(f"\n## Real slice drawn large (matlab_detect_500.png, {img.shape[1]}x{img.shape[0]} "
-          f"px, beads ~70 px across, taken as 35 px/mm; auto reduction "
-          f"{G.reduction_factor(35.0, RMAX)}x): MATLAB's {len(dots)} marked beads")  # fmt: skip
+          f"px, beads ~70 px across, taken as {up.MATLAB_PX_PER_MM:g} px/mm; auto reduction "
+          f"{G.reduction_factor(up.MATLAB_PX_PER_MM, RMAX)}x): MATLAB's {len(dots)} marked beads")  # fmt: skip
     print("| reduction | detections | marked beads in 0 / 1 / 2 / 3+ grains | found once |")
     print("|---|---|---|---|")
     for red in (1, 2, 3, 4):
-        seg = G.segment_grains(img, px_per_mm=35.0, min_radius_mm=RMIN, max_radius_mm=RMAX,
-                               reduction=red)  # fmt: skip
+        seg = G.segment_grains(img, px_per_mm=up.MATLAB_PX_PER_MM, min_radius_mm=RMIN,
+                               max_radius_mm=RMAX, reduction=red)  # fmt: skip
         k = up.points_in_grains(dots, seg.grains).sum(axis=1)
         print(f"| {red} | {len(seg.grains)} | {(k == 0).sum()} / {(k == 1).sum()} / "
               f"{(k == 2).sum()} / {(k >= 3).sum()} | {100 * (k == 1).mean():.0f} % |")  # fmt: skip
     print(f"\n## 3-D scan slices ({', '.join(up.SCAN_SLICES)}; beads ~45 px across, taken as "
-          f"24 px/mm; auto reduction {G.reduction_factor(24.0, RMAX)}x): the scan's bead centres")  # fmt: skip
+          f"{up.SCAN_PX_PER_MM:g} px/mm; auto reduction "
+          f"{G.reduction_factor(up.SCAN_PX_PER_MM, RMAX)}x): the scan's bead centres")  # fmt: skip
     print("| reduction | detections per slice | centres | inside exactly one grain | grains "
           "holding two or more |")  # fmt: skip
     print("|---|---|---|---|---|")
     for red in (1, "auto"):
-        counts, n, once, double = [], 0, 0, 0
-        for name in up.SCAN_SLICES:
-            sl, marks = up.scan_slice(folder, name)
-            seg = G.segment_grains(sl, px_per_mm=24.0, min_radius_mm=RMIN, max_radius_mm=RMAX,
-                                   reduction=red)  # fmt: skip
-            inside = up.points_in_grains(marks, seg.grains)
-            counts.append(len(seg.grains))
-            n += len(marks)
-            once += int((inside.sum(axis=1) == 1).sum())
-            double += int((inside.sum(axis=0) >= 2).sum())
-        print(f"| {red} | {' / '.join(map(str, counts))} | {n} | {once} ({100 * once / n:.0f} %) "
-              f"| {double} |")  # fmt: skip
+        c = up.scan_centres(folder, min_radius_mm=RMIN, max_radius_mm=RMAX, reduction=red)
+        n, once = c["centres"], c["once"]
+        print(f"| {red} | {' / '.join(map(str, c['counts']))} | {n} | {once} "
+              f"({100 * once / n:.0f} %) | {c['double']} |")  # fmt: skip
 
 
 _SPEED_FRAMES = None

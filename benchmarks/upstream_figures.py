@@ -12,10 +12,23 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["SCAN_SLICES", "matlab_slice", "points_in_grains", "scan_slice"]
+__all__ = [
+    "MATLAB_PX_PER_MM",
+    "SCAN_PX_PER_MM",
+    "SCAN_SLICES",
+    "matlab_slice",
+    "points_in_grains",
+    "scan_centres",
+    "scan_slice",
+]
 
 #: The five slices of the upstream 3-D scan rendered with markers.
 SCAN_SLICES = ("010", "250", "500", "750", "1000")
+#: The scale the MATLAB slice is taken at: beads ~70 px across as the config's largest
+#: (2 mm), px/mm.
+MATLAB_PX_PER_MM = 35.0
+#: The scale the scan slices are taken at: beads ~45 px across as 2 mm, px/mm.
+SCAN_PX_PER_MM = 24.0
 
 
 def matlab_slice(folder: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -56,3 +69,29 @@ def points_in_grains(pts: np.ndarray, grains) -> np.ndarray:
     ``y_px``, ``r_px`` of a :class:`robotrack.grains.Segmentation`'s table)."""
     gx, gy, gr = (grains[c].to_numpy() for c in ("x_px", "y_px", "r_px"))
     return np.hypot(pts[:, None, 0] - gx[None], pts[:, None, 1] - gy[None]) <= gr[None]
+
+
+def scan_centres(
+    folder: Path, *, min_radius_mm: float, max_radius_mm: float, reduction: int | str = "auto"
+) -> dict:
+    """Grains detected on each scan slice (at :data:`SCAN_PX_PER_MM`) against the scan's
+    bead centres: ``counts`` (detections per slice), ``centres`` (markers), ``once``
+    (markers inside exactly one grain) and ``double`` (grains holding two or more)."""
+    from robotrack.grains import segment_grains
+
+    out = {"counts": [], "centres": 0, "once": 0, "double": 0}
+    for name in SCAN_SLICES:
+        img, marks = scan_slice(folder, name)
+        seg = segment_grains(
+            img,
+            px_per_mm=SCAN_PX_PER_MM,
+            min_radius_mm=min_radius_mm,
+            max_radius_mm=max_radius_mm,
+            reduction=reduction,
+        )
+        inside = points_in_grains(marks, seg.grains)
+        out["counts"].append(len(seg.grains))
+        out["centres"] += len(marks)
+        out["once"] += int((inside.sum(axis=1) == 1).sum())
+        out["double"] += int((inside.sum(axis=0) >= 2).sum())
+    return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -78,9 +79,10 @@ def test_count_and_area_fraction_bounds(phi):
     assert abs(n_det - n_true) / n_true <= COUNT_TOL
 
 
+@functools.cache
 def _upstream():
     """``benchmarks/upstream_figures.py``: readers of the upstream annotated figures (shared
-    with ``bench_grains.py real``)."""
+    with ``bench_grains.py real``), loaded once."""
     import importlib.util
     from pathlib import Path
 
@@ -685,13 +687,13 @@ def test_real_slice_drawn_large_beads_found_once(realdata):
     # a full slice of the same kind of beads (upstream MATLAB figure, the image drawn about
     # 3x larger than the raw slice: beads ~70 px across, striated, some dim), with a white
     # dot burned in at each bead MATLAB detected: each dot should lie in exactly one grain
-    img, dots = _upstream().matlab_slice(
-        realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures"
-    )
+    up = _upstream()
+    img, dots = up.matlab_slice(realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures")
     assert len(dots) >= 50
-    # beads ~70 px across taken as the config's largest (2 mm): 35 px/mm
-    seg = G.segment_grains(img, px_per_mm=35.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
-    inside = _upstream().points_in_grains(dots, seg.grains).sum(axis=1)
+    seg = G.segment_grains(
+        img, px_per_mm=up.MATLAB_PX_PER_MM, min_radius_mm=RMIN, max_radius_mm=RMAX
+    )
+    inside = up.points_in_grains(dots, seg.grains).sum(axis=1)
     assert (inside == 1).mean() >= MARKED_ONCE_MIN
     assert G.polarity_score(seg) >= 0.88
 
@@ -754,22 +756,14 @@ SCAN_CENTRES_ONCE_MIN = 0.9
 
 def test_real_scan_slices_hold_each_bead_centre_once(realdata):
     # five slices of one 3-D scan of the beads (upstream matplotlib renders, beads ~45 px
-    # across), with a red marker at each bead centre the upstream 3-D detector placed near
-    # the slice: each marker should lie inside exactly one grain, and no grain hold two
-    up = _upstream()
+    # across, reduced 2x), with a red marker at each bead centre the upstream 3-D detector
+    # placed near the slice: each marker should lie inside exactly one grain, and no grain
+    # hold two
     folder = realdata / "hydrogel_lasersheet_orbeez" / "annotated_figures"
-    n_marks = n_once = n_double = 0
-    for name in up.SCAN_SLICES:
-        img, marks = up.scan_slice(folder, name)
-        # beads ~45 px across taken as the config's largest (2 mm): 24 px/mm (reduced 2x)
-        seg = G.segment_grains(img, px_per_mm=24.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
-        inside = up.points_in_grains(marks, seg.grains)
-        n_marks += len(marks)
-        n_once += int((inside.sum(axis=1) == 1).sum())
-        n_double += int((inside.sum(axis=0) >= 2).sum())
-    assert n_marks >= 300
-    assert n_once / n_marks >= SCAN_CENTRES_ONCE_MIN
-    assert n_double == 0
+    c = _upstream().scan_centres(folder, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    assert c["centres"] >= 300
+    assert c["once"] / c["centres"] >= SCAN_CENTRES_ONCE_MIN
+    assert c["double"] == 0
 
 
 #: Relative error of the pixel noise estimate.
