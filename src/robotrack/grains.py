@@ -957,14 +957,18 @@ def _noise_sigma(frame: np.ndarray) -> float:
     f = np.asarray(frame)
     step_r = max(1, f.shape[0] // 64)
     step_c = max(1, f.shape[1] // 64)
-    return min(_mad_diff(f[::step_r, :], 1), _mad_diff(f[:, ::step_c], 0))
+    # (a frame one pixel wide or high has neighbours along one axis only)
+    sigmas = [
+        s for s in (_mad_diff(f[::step_r, :], 1), _mad_diff(f[:, ::step_c], 0)) if s is not None
+    ]
+    return min(sigmas) if sigmas else 1e-6
 
 
-def _mad_diff(sample: np.ndarray, axis: int) -> float:
+def _mad_diff(sample: np.ndarray, axis: int) -> float | None:
     """Noise sigma (grey levels) from the median absolute difference of neighbours along
-    ``axis`` of ``sample``."""
-    if sample.shape[axis] < 2:
-        return float("inf") if sample.size else 1e-6
+    ``axis`` of ``sample`` (None: no neighbours along it)."""
+    if sample.shape[axis] < 2 or sample.size == 0:
+        return None
     if sample.dtype.kind in "ui" and sample.dtype.itemsize <= 2:
         # integer grey levels: the median of the integer differences from their histogram
         # (the same value as numpy.median, without the sort)
