@@ -907,14 +907,21 @@ class _Envelope:
         return ndimage.map_coordinates(self.small, [yy, xx], order=1, mode="nearest")
 
 
+def _cv_frame(f: np.ndarray) -> np.ndarray:
+    """``f`` as OpenCV's filters take it: its own type when uint8, uint16, int16 or float32,
+    else converted to float32."""
+    if f.dtype in (np.uint8, np.uint16, np.int16, np.float32):
+        return f
+    return f.astype(np.float32)
+
+
 def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> tuple[np.ndarray, _Envelope]:
     """Illumination-corrected float32 image (dark floor 0, local grain plateau ~1) and the
     envelope it was divided by (grey levels above the floor)."""
     f = np.asarray(frame)
     if f.ndim != 2:
         raise RobotrackError(f"expected a 2-D grey frame, got shape {f.shape}")
-    if f.dtype not in (np.uint8, np.uint16, np.int16, np.float32):
-        f = f.astype(np.float32)
+    f = _cv_frame(f)
     # the light smoothing straight from the frame's own type into float32 (the Gaussian
     # kernel cv2.GaussianBlur takes for sigma 0.8 in float32: the same output, one pass
     # fewer); inverting after it is the same as before it (the kernel sums to 1)
@@ -1573,8 +1580,7 @@ def segment_grains(
     if k == 1 or f.ndim != 2 or min(f.shape) < 2 * k:
         return _segment(f, px_per_mm, min_radius_mm, max_radius_mm, invert, method)
     h, w = f.shape
-    if f.dtype not in (np.uint8, np.uint16, np.int16, np.float32):
-        f = f.astype(np.float32)
+    f = _cv_frame(f)
     small = cv2.resize(
         np.ascontiguousarray(f[: h // k * k, : w // k * k]),
         (w // k, h // k),
