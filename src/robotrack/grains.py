@@ -83,7 +83,6 @@ __all__ = [
     "polarity_score",
     "reduction_factor",
     "reference_density",
-    "resolve_reduction",
     "robot_from_track",
     "segment_grains",
     "summarize",
@@ -1377,10 +1376,11 @@ def _heal_cracks(core: np.ndarray, n: np.ndarray, ndil: np.ndarray, thr: float) 
 _WORK_MAX_RADIUS_PX = 11.0
 
 
-def reduction_factor(px_per_mm: float, max_radius_mm: float) -> int:
-    """The integer factor :func:`segment_grains` reduces frames by (``reduction="auto"``):
+def reduction_factor(px_per_mm: float, max_radius_mm: float, reduction: int | str = "auto") -> int:
+    """The integer factor :func:`segment_grains` reduces frames by: for ``reduction="auto"``
     the largest radius in pixels over 11, rounded down, at least 1 (so none under 22 px of
-    largest radius: 1.3 mm up to 16.9 px/mm; 2 at 20 px/mm, 4 at 35 px/mm).
+    largest radius: 1.3 mm up to 16.9 px/mm; 2 at 20 px/mm, 4 at 35 px/mm; 1 when
+    ``px_per_mm`` is not positive), else ``reduction`` itself.
 
     The detector's fixed pixel scales (the light blur, the valley test's neighbourhood,
     crack healing, the seed offset, the size under which touching grains are fused by the
@@ -1397,26 +1397,8 @@ def reduction_factor(px_per_mm: float, max_radius_mm: float) -> int:
         Image scale, pixels per mm.
     max_radius_mm : float
         Largest equivalent section radius kept, mm.
-
-    Returns
-    -------
-    int
-    """
-    return max(1, int(max_radius_mm * px_per_mm // _WORK_MAX_RADIUS_PX))
-
-
-def resolve_reduction(reduction: int | str, px_per_mm: float, max_radius_mm: float) -> int:
-    """The factor a ``reduction`` option stands for: :func:`reduction_factor` for "auto"
-    (1 when ``px_per_mm`` is not positive), else the integer itself (>= 1).
-
-    Parameters
-    ----------
     reduction : int or "auto"
-        The option's value.
-    px_per_mm : float
-        Image scale, pixels per mm.
-    max_radius_mm : float
-        Largest equivalent section radius kept, mm.
+        The ``reduction`` option: "auto", or an integer >= 1 returned as it is.
 
     Returns
     -------
@@ -1425,10 +1407,12 @@ def resolve_reduction(reduction: int | str, px_per_mm: float, max_radius_mm: flo
     Raises
     ------
     RobotrackError
-        For anything else than "auto" or an integer >= 1.
+        For a ``reduction`` that is neither "auto" nor an integer >= 1.
     """
     if isinstance(reduction, str) and reduction == "auto":
-        return reduction_factor(px_per_mm, max_radius_mm) if px_per_mm > 0 else 1
+        if not px_per_mm > 0:
+            return 1
+        return max(1, int(max_radius_mm * px_per_mm // _WORK_MAX_RADIUS_PX))
     if isinstance(reduction, int | np.integer) and not isinstance(reduction, bool):
         if reduction >= 1:
             return int(reduction)
@@ -1575,7 +1559,7 @@ def segment_grains(
     -------
     Segmentation
     """
-    k = resolve_reduction(reduction, px_per_mm, max_radius_mm)
+    k = reduction_factor(px_per_mm, max_radius_mm, reduction)
     f = np.asarray(frame)
     if k == 1 or f.ndim != 2 or min(f.shape) < 2 * k:
         return _segment(f, px_per_mm, min_radius_mm, max_radius_mm, invert, method)

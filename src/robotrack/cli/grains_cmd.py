@@ -215,7 +215,7 @@ def run_grains(
     rmax = dmax if max_radius_mm is None else float(max_radius_mm)
     if not 0 < rmin < rmax:
         raise RobotrackError(f"need 0 < min radius < max radius, got {rmin:g} and {rmax:g} mm")
-    k_used = G.resolve_reduction(reduction, ppm, rmax)
+    k_used = G.reduction_factor(ppm, rmax, reduction)
     seg_kw = {
         "min_radius_mm": rmin,
         "max_radius_mm": rmax,
