@@ -40,6 +40,9 @@ TREFOIL_COUNT_TOL = 0.1
 #: Relative count error on pairs of touching grains of 8.5 and 4.6 px at 10 px/mm (one grain
 #: in the 180 of the test frames, half a percent).
 BUMP_COUNT_TOL = 0.005
+#: Relative count error on pairs of touching grains of 7 and 2.2 px at 10 px/mm (the small
+#: one at the smallest scale searched).
+TINY_COUNT_TOL = 0.03
 #: Relative count error of grains half of them dim (0.38-0.46 of the bright ones' level, near
 #: the core threshold) crossed by dark striations (30 % deep, 2 px wide, every 13 px).
 STRIATED_COUNT_TOL = 0.05
@@ -331,8 +334,10 @@ def test_real_orbeez_slice(realdata, tmp_path):
     # beads about 25 px across: take them as the config's largest (2 mm): 12 px/mm
     seg = G.segment_grains(img, px_per_mm=12.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
     n = len(seg.grains)
-    # about 110-120 discs are visible by eye (some cut by the edges, some dim)
-    assert 95 <= n <= 140
+    # about 110-120 discs are visible by eye (some cut by the edges, some dim), plus glints
+    # (140 found: two glints of 9-10 px between beads are kept since measured radii down to
+    # 1.4 px are, and pieces of beads cut by the frame's edge are no longer split off)
+    assert 95 <= n <= 145
     assert G.polarity_score(seg) >= 0.88
     r_mm = seg.grains["r_px"] / 12.0
     assert 0.6 < r_mm.median() < 1.0
@@ -427,7 +432,7 @@ def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
     """A frame of isolated clusters of touching grains drawn by the renderer
     (``robotrack.synth.grains``' frame drawing, blur 0.9 px, noise 3): ``"pair"``, a grain of
     0.5 mm radius with one of 0.28 mm touching it at a random angle; ``"bump"``, the same
-    with radii 0.85 and 0.46 mm; ``"trefoil"``, three mutually tangent grains of 0.6 mm
+    with radii 0.85 and 0.46 mm; ``"tiny"``, with radii 0.7 and 0.22 mm; ``"trefoil"``, three mutually tangent grains of 0.6 mm
     (radii +-10 %). Returns the frame and the discs (mm)."""
     from robotrack.synth.grains import _draw_frame
 
@@ -436,8 +441,8 @@ def _clusters(seed, kind, ppm, w=380, h=220, spacing_mm=4.0):
     for cy in np.arange(spacing_mm / 2, h / ppm - spacing_mm / 2, spacing_mm):
         for cx in np.arange(spacing_mm / 2, w / ppm - spacing_mm / 2, spacing_mm):
             a = rng.uniform(0, 2 * np.pi)
-            if kind in ("pair", "bump"):
-                big, sml = (0.5, 0.28) if kind == "pair" else (0.85, 0.46)
+            if kind in ("pair", "bump", "tiny"):
+                big, sml = {"pair": (0.5, 0.28), "bump": (0.85, 0.46), "tiny": (0.7, 0.22)}[kind]
                 rb, rs = big * rng.uniform(0.9, 1.1), sml * rng.uniform(0.9, 1.1)
                 d = rb + rs
                 discs += [(cx, cy, rb), (cx + d * np.cos(a), cy + d * np.sin(a), rs)]
@@ -516,6 +521,31 @@ def test_medium_grain_touching_a_larger_one_is_found():
     # outside the larger one's disc, a grain though larger than texture could be (before:
     # 1.7 % of the grains missed)
     assert _cluster_count_error("bump") <= BUMP_COUNT_TOL
+
+
+def test_tiny_grain_touching_a_larger_one_is_found():
+    # a 2.2 px grain touching a 7 px one at 10 px/mm adds under 8 % to the core's area, too
+    # little for the region to be searched by area; it reaches 3-4 px beyond the larger
+    # one's disc (before: 18 % of the grains missed)
+    assert _cluster_count_error("tiny") <= TINY_COUNT_TOL
+
+
+def test_soft_small_spots_are_kept():
+    # small beads drawn as soft spots (Gaussian, 2 px radius of gyration: 1.7 px at half
+    # their level, under the 1.8 px floor of the scales searched), on a non-square frame
+    # with noise (before: 18 % of them dropped as too small)
+    rng = np.random.default_rng(11)
+    h, w, ppm = 150, 230, 10.0
+    gy, gx = np.meshgrid(np.arange(8.0, h - 8, 9.0), np.arange(8.0, w - 8, 9.0), indexing="ij")
+    cy = gy.ravel() + rng.uniform(-1.5, 1.5, gy.size)
+    cx = gx.ravel() + rng.uniform(-1.5, 1.5, gx.size)
+    yy, xx = np.mgrid[0:h, 0:w]
+    img = np.zeros((h, w))
+    for y0, x0, a in zip(cy, cx, rng.uniform(120, 220, cy.size)):
+        img += a * np.exp(-((xx - x0) ** 2 + (yy - y0) ** 2) / 2.0**2)
+    frame = np.clip(img + 20 + rng.normal(0, 4, img.shape), 0, 255).astype(np.uint8)
+    seg = G.segment_grains(frame, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+    assert abs(len(seg.grains) - cy.size) / cy.size <= COUNT_TOL
 
 
 def test_three_touching_small_grains_are_split():

@@ -148,9 +148,17 @@ SUMMARY_COLUMNS = [
 #: to -1.0 %), 1.4-5 % low at 4.4-4.7 px (textured beads at 8 px/mm); 6 px leaves a margin.
 MIN_RESOLVED_RADIUS_PX = 6.0
 
-#: Smallest equivalent radius that can be measured at all, pixels (a disc of 1.8 px radius
-#: covers about 10 pixels; anything smaller is noise, dust or a glint).
+#: Smallest grain radius searched for, pixels: the floor of the markers' and the scale-space
+#: blobs' scales (a disc of 1.8 px radius covers about 10 pixels; anything smaller is noise,
+#: dust or a glint).
 _MIN_RADIUS_PX = 1.8
+#: Smallest *measured* equivalent radius (half-level area) of a grain kept, pixels. Lower than
+#: _MIN_RADIUS_PX: a small section beside a larger grain loses its contact side to the
+#: neighbour's region (2-3 px sections touching 5-8 px ones measured 1.6-1.8 px), and a
+#: small bead drawn as a soft spot measures less than its light's extent (a Gaussian spot of
+#: 2 px radius of gyration, 1.7 px). A 1.4 px disc still covers 6 pixels, and the contrast
+#: test rejects noise.
+_MIN_MEASURED_RADIUS_PX = 1.4
 
 
 def default_radii_mm(config: dict[str, Any]) -> tuple[float, float]:
@@ -482,14 +490,23 @@ def _nb_seed_labels(ext, xs, ys, rad, reach):
 
 
 @numba.njit(**_JIT)
-def _nb_label_counts(lab, mask, nl1):
-    """Pixels of each label (0..nl1-1) where ``mask`` (uint8, 0 or 1) is set."""
-    a = lab.ravel()
-    m = mask.ravel()
-    cnt = np.zeros(nl1, np.int64)
-    for i in range(a.size):
-        cnt[a[i]] += m[i]
-    return cnt
+def _nb_label_extent(lab, mask, kx, ky):
+    """Per label (0..len(kx); 0: unlabelled), the pixels where ``mask`` (uint8, 0 or 1) is
+    set, and the largest distance (pixels) from the label's marker (``kx``, ``ky``; labels
+    1..len(kx)) to one of them (0 without any)."""
+    cnt = np.zeros(len(kx) + 1, np.int64)
+    d2 = np.zeros(len(kx) + 1)
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            k = lab[y, x]
+            if mask[y, x]:
+                cnt[k] += 1
+                if k > 0:
+                    dx = x - kx[k - 1]
+                    dy = y - ky[k - 1]
+                    d2[k] = max(d2[k], dx * dx + dy * dy)
+    return cnt, np.sqrt(d2)
 
 
 @numba.njit(**_JIT)
@@ -1052,6 +1069,12 @@ _MULTI_RATIO = 1.8
 #: A region whose core is this many times its inscribed disc may have small grains fused to
 #: its side.
 _BUMP_RATIO = 1.08
+#: A region whose core reaches this far (pixels) beyond its inscribed disc, measured from its
+#: marker, may have a small grain fused to its side too: a grain of 2 px radius touching a
+#: 7 px one adds under 8 % to the core's area (under _BUMP_RATIO) but reaches 3-4 px beyond
+#: the larger one's disc; a disc's own outline (noise, texture, a little flattening) stays
+#: within 1-2 px of it.
+_PROTRUSION_PX = 2.5
 #: Least distance to the core's edge of a blob in core pixels no marker reaches, as a
 #: fraction of its scale radius, for it to be a grain.
 _FREE_MIN_THICK = 0.75
@@ -1389,7 +1412,7 @@ def reduction_factor(px_per_mm: float, max_radius_mm: float, reduction: int | st
     large as small grains and split them (a real slice with beads ~70 px across: 57 % of
     the beads found once unreduced, 93 % reduced 4 times). Reduced by area averaging to a
     largest radius of 11-22 px the texture averages out while the grains keep their
-    shapes; sections under 1.8 px of radius at the reduced size are not detected.
+    shapes; sections measuring under 1.4 px of radius at the reduced size are not kept.
 
     Parameters
     ----------
@@ -1651,7 +1674,8 @@ def _segment(
     lab = label(kx, ky, kd)
     # regions far larger than their inscribed disc are touching grains fused by the blur
     # (small grains in a dense bed): find their grains as scale-space (LoG) blobs instead
-    core_area = _nb_label_counts(lab, core, len(kx) + 1)[1:]
+    core_area, far = _nb_label_extent(lab, core, np.ascontiguousarray(kx), np.ascontiguousarray(ky))
+    core_area, far = core_area[1:], far[1:]
     # (the inscribed radius here is that of the core with thin dark streaks closed, so
     # that striations across a grain do not make it look fused)
     closed = cv2.morphologyEx(core, cv2.MORPH_CLOSE, _ellipse(1))
@@ -1661,9 +1685,9 @@ def _segment(
     dk = np.maximum(kd, _dilate_at(dclosed, myi, mxi, 1))
     disc_area = np.pi * np.maximum(dk, 1.0) ** 2
     fused = core_area > _FUSED_RATIO * disc_area
-    # a region a little larger than its inscribed disc may be a grain with a small one
-    # fused to its side
-    bumpy = core_area > _BUMP_RATIO * disc_area
+    # a region a little larger than its inscribed disc, or reaching well beyond it, may be a
+    # grain with a small one fused to its side
+    bumpy = (core_area > _BUMP_RATIO * disc_area) | (far - dk > _PROTRUSION_PX)
     # core pixels that no marker reaches: a grain whose distance peak was merged into a
     # neighbour's (small touching grains, fused by the blur into one thick core) lies there;
     # it is found as a blob too
@@ -1700,9 +1724,14 @@ def _segment(
         # textured grain makes its inscribed disc smaller than the grain)
         r_eq0 = np.concatenate([[0.0], np.sqrt(core_area / np.pi)])
         reach = np.maximum(dk0[owner], r_eq0[owner])
-        # (a weaker response is enough beside a grain small enough to be blurred into it)
-        side = strong | (dk0[owner] <= _FUSED_MAX_PX)
-        outside = small & side & (sep >= reach + 0.5 * br_)
+        # (a nested blob counts: the larger grain's response covers the small one's; a weaker
+        # response is enough beside a grain small enough to be blurred into it)
+        side = (_strength >= _LOG_MIN) | (dk0[owner] <= _FUSED_MAX_PX)
+        # (and whole in the frame: the response of a disc cut by the frame's edge is not a
+        # disc's)
+        hh, ww = n.shape
+        inframe = (bx >= br_) & (by >= br_) & (bx <= ww - 1 - br_) & (by <= hh - 1 - br_)
+        outside = small & side & inframe & (sep >= reach + 0.5 * br_)
         n_comp = np.bincount(owner[comparable], minlength=len(kx) + 1)
         n_out = np.bincount(owner[outside], minlength=len(kx) + 1)
         replace = np.zeros(len(kx) + 1, bool)
@@ -1732,10 +1761,7 @@ def _segment(
                 lab = label(kx, ky, kd)
         # a blob in the unreached core, as thick as its scale (not a thin tail of a grain
         # beyond its marker's reach), small enough to have been fused by the blur, is a grain
-        # (and whole in the frame: the response of a disc cut by the frame's edge is not a
-        # disc's)
-        hh, ww = n.shape
-        inframe = (bx >= br_) & (by >= br_) & (bx <= ww - 1 - br_) & (by <= hh - 1 - br_)
+        # (and whole in the frame)
         new = (owner == 0) & small & strong & inframe & (dist[byi, bxi] >= _FREE_MIN_THICK * br_)
         if new.any():
             nx, ny, nd = bx[new], by[new], bd[new]
@@ -1794,7 +1820,8 @@ def _segment(
     cyx[:, 0] = np.minimum(cyx[:, 0], n.shape[0] - 1)
     cyx[:, 1] = np.minimum(cyx[:, 1], n.shape[1] - 1)
     contrast = level * env.at(cyx[:, 0], cyx[:, 1])
-    ok = (area > 0) & (r >= r_min_px) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
+    r_keep = max(_MIN_MEASURED_RADIUS_PX, min_radius_mm * px_per_mm)
+    ok = (area > 0) & (r >= r_keep) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
     ok[0] = False
     good_ids = np.flatnonzero(ok)
     grain_mask = _nb_lut_mask(hl, ok)
