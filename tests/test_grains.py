@@ -548,6 +548,35 @@ def test_soft_small_spots_are_kept():
     assert abs(len(seg.grains) - cy.size) / cy.size <= COUNT_TOL
 
 
+def test_noisy_frames_keep_dim_grains():
+    # noise 20 grey levels (grains 220 x 0.65-1.0 above the fluid, sheet fall-off): the
+    # dim grains are 3-4 noise sigmas above the floor, pure noise makes blobs of under 2
+    # (before: 3.2 % of the grains dropped at phi 0.62, area fraction 0.021 low)
+    box = _inset_box()
+    for phi in (0.4, 0.62):
+        n_true = n_det = 0
+        for seed in (1, 2):
+            res = _render(phi, seed, noise=20.0)
+            frame = next(iter(res.frames()))
+            truth = truth_in_box(res.truth["frames"][0], box, px_per_mm=PPM, shape=(H, W))
+            _, m = _measure(frame, box)
+            n_true += truth["n_grains"]
+            n_det += m["n_grains"]
+            assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
+        assert abs(n_det - n_true) / n_true <= COUNT_TOL
+
+
+def test_pure_noise_has_no_grains():
+    # white noise of 5-30 grey levels, flat or on a gradient: no grain anywhere
+    rng = np.random.default_rng(9)
+    ramp = np.linspace(0.0, 60.0, W)[None, :]
+    for sigma in (5.0, 15.0, 30.0):
+        for base in (40.0, 40.0 + ramp):
+            frame = np.clip(base + rng.normal(0, sigma, (H, W)), 0, 255).astype(np.uint8)
+            seg = G.segment_grains(frame, px_per_mm=PPM, min_radius_mm=RMIN, max_radius_mm=RMAX)
+            assert len(seg.grains) == 0
+
+
 def test_three_touching_small_grains_are_split():
     # three mutually tangent 6 px grains at 10 px/mm, fused by the blur into one trefoil
     # (before: 39 % of the grains missed)

@@ -968,8 +968,11 @@ def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> tuple[np.nda
     return out, _Envelope(env, (h, w))
 
 
-#: Least contrast of a grain above the dark floor, in noise sigmas.
-_MIN_CONTRAST = 4.0
+#: Least contrast of a grain above the dark floor, in noise sigmas. Frames of pure noise
+#: (white, 5-30 grey levels, flat or with a gradient) give thousands of blobs a frame of at
+#: most 1.9 sigmas; 3 leaves a margin of 1.5 over them. (4, before, dropped dim grains in
+#: noisy frames: on our renders with noise 20 grey levels 3 % of the grains, with 30 half.)
+_MIN_CONTRAST = 3.0
 
 
 def _noise_sigma(frame: np.ndarray) -> float:
