@@ -43,6 +43,9 @@ BUMP_COUNT_TOL = 0.005
 #: Relative count error on pairs of touching grains of 7 and 2.2 px at 10 px/mm (the small
 #: one at the smallest scale searched).
 TINY_COUNT_TOL = 0.03
+#: Relative count error on frames blurred to a Gaussian sigma of 2 px (twice the sharp
+#: renders').
+BLUR_COUNT_TOL = 0.05
 #: Relative count error of grains half of them dim (0.38-0.46 of the bright ones' level, near
 #: the core threshold) crossed by dark striations (30 % deep, 2 px wide, every 13 px).
 STRIATED_COUNT_TOL = 0.05
@@ -564,6 +567,29 @@ def test_noisy_frames_keep_dim_grains():
             n_det += m["n_grains"]
             assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
         assert abs(n_det - n_true) / n_true <= COUNT_TOL
+
+
+def test_blurred_frames_are_detected_at_their_blur():
+    # rendered with a blur of 2 px instead of 0.9: the gaps between touching grains fill
+    # in over wider necks than the valley test's 2 px and larger grains fuse; the grains'
+    # edge widths show the blur and the frame is detected again with those scales widened
+    # (before: 12-13 % of the grains missed, the area fraction 0.06-0.09 low)
+    box = _inset_box()
+    for phi in (0.4, 0.62):
+        n_true = n_det = 0
+        for seed in (1, 2):
+            res = _render(phi, seed, blur=2.0)
+            frame = next(iter(res.frames()))
+            truth = truth_in_box(res.truth["frames"][0], box, px_per_mm=PPM, shape=(H, W))
+            seg, m = _measure(frame, box)
+            n_true += truth["n_grains"]
+            n_det += m["n_grains"]
+            assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
+            assert seg.extra.get("blur_scale", 1.0) > 1.0
+        assert abs(n_det - n_true) / n_true <= BLUR_COUNT_TOL
+    # the sharp renders are detected with the scales as they are
+    seg, _ = _measure(next(iter(_render(0.62, 1).frames())), box)
+    assert seg.extra["blur_scale"] == 1.0
 
 
 def test_pure_noise_has_no_grains():

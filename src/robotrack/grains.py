@@ -607,6 +607,25 @@ def _nb_half_sums(lab, n, half_level, nl1):
 
 
 @numba.njit(**_JIT)
+def _nb_quartile_areas(lab, n, half_level, nl1, step):
+    """Per label, its pixels at or above half and at or above 1.5 times its half level (a
+    quarter and three quarters of its level), counted on every ``step``-th row and scaled
+    by ``step`` (an estimate: the edge widths they give are pooled over the grains)."""
+    h, w = lab.shape
+    a25 = np.zeros(nl1)
+    a75 = np.zeros(nl1)
+    for y in range(0, h, step):
+        for x in range(w):
+            lv = lab[y, x]
+            v = n[y, x]
+            hv = half_level[lv]
+            a25[lv] += v >= 0.5 * hv
+            a75[lv] += v >= 1.5 * hv
+    a25[0] = a75[0] = 0.0
+    return a25 * step, a75 * step
+
+
+@numba.njit(**_JIT)
 def _nb_lut_mask(lab, lut):
     """``lut[lab]`` for a boolean look-up table (a boolean image)."""
     out = np.empty(lab.shape, np.bool_)
@@ -1078,6 +1097,20 @@ _BUMP_RATIO = 1.08
 #: the larger one's disc; a disc's own outline (noise, texture, a little flattening) stays
 #: within 1-2 px of it.
 _PROTRUSION_PX = 2.5
+#: Grains (inscribed radius, pixels) whose edges measure the image's blur, and how many are
+#: needed for it.
+_EDGE_MIN_RADIUS_PX = 4.0
+_EDGE_MIN_GRAINS = 20
+#: Rows sampled for the edge widths: every second one.
+_EDGE_ROW_STEP = 2
+#: Edge width (Gaussian sigma, pixels: a quarter to three quarters of a grain's level over
+#: 1.349) of the images the detector's pixel scales are made for: about 1 px (our renders
+#: and the cross-check renderer's, blur 0.9 px plus the light smoothing: 0.84-1.01); the
+#: real slices measure 1.1-1.44 at the size detection works at.
+_SHARP_EDGE_SIGMA_PX = 1.0
+#: From this edge width on (pixels) a frame is detected again with the blur-bound pixel
+#: scales widened by its ratio to _SHARP_EDGE_SIGMA_PX.
+_BLUR_ADAPT_SIGMA_PX = 1.5
 #: Least distance to the core's edge of a blob in core pixels no marker reaches, as a
 #: fraction of its scale radius, for it to be a grain.
 _FREE_MIN_THICK = 0.75
@@ -1584,6 +1617,13 @@ def segment_grains(
     Returns
     -------
     Segmentation
+        ``extra["edge_sigma_px"]`` is the image's blur measured on the grains' edges (the
+        median width from a quarter to three quarters of a grain's level, in Gaussian
+        sigmas, pixels of the size detection works at; NaN with fewer than 20 grains of
+        4 px or more); from 1.5 px on the frame is detected again with the pixel scales
+        bound to the blur (the valley test's neighbourhood, the size of grains fused by the
+        blur) widened by its ratio to 1 px, the sharp images' width: ``extra["blur_scale"]``
+        (1 for a sharp frame).
     """
     k = reduction_factor(px_per_mm, max_radius_mm, reduction)
     f = np.asarray(frame)
@@ -1616,7 +1656,29 @@ def _segment(
     invert: bool,
     method: str,
 ) -> Segmentation:
-    """:func:`segment_grains` on a frame as it is (no reduction)."""
+    """:func:`segment_grains` on a frame as it is (no reduction): detected with the pixel
+    scales of a sharp image, and again with them widened when its grains' edges show it
+    blurred (:data:`_BLUR_ADAPT_SIGMA_PX`)."""
+    seg = _segment_at(frame, px_per_mm, min_radius_mm, max_radius_mm, invert, method, 1.0)
+    sigma = seg.extra.get("edge_sigma_px", float("nan"))
+    if np.isfinite(sigma) and sigma >= _BLUR_ADAPT_SIGMA_PX:
+        blur = sigma / _SHARP_EDGE_SIGMA_PX
+        seg = _segment_at(frame, px_per_mm, min_radius_mm, max_radius_mm, invert, method, blur)
+        seg.extra["edge_sigma_px"] = sigma
+    return seg
+
+
+def _segment_at(
+    frame: np.ndarray,
+    px_per_mm: float,
+    min_radius_mm: float,
+    max_radius_mm: float,
+    invert: bool,
+    method: str,
+    blur: float,
+) -> Segmentation:
+    """:func:`_segment` with the blur-bound pixel scales (the valley test's neighbourhood,
+    the size of grains fused by the blur) widened ``blur`` times."""
     if method not in _METHODS:
         known = ", ".join(sorted(_METHODS))
         raise RobotrackError(f"unknown detection method {method!r} (known: {known})")
@@ -1636,7 +1698,8 @@ def _segment(
     # the core: above the threshold and not in a valley (darker than _VALLEY_FRACTION of the
     # brightest pixel within _VALLEY_RADIUS_PX): the blur fills the gaps between touching
     # small grains (the interstice of three, the neck of two) above a global threshold
-    ndil = cv2.dilate(n, _ellipse(_VALLEY_RADIUS_PX))
+    ndil = cv2.dilate(n, _ellipse(max(_VALLEY_RADIUS_PX, round(_VALLEY_RADIUS_PX * blur))))
+    fused_max = _FUSED_MAX_PX * blur
     core = _heal_cracks(_nb_core(n, ndil, thr, _VALLEY_FRACTION), n, ndil, thr)
     extent = n > low
     core = _fill_texture_holes(core, n, ndil, thr)
@@ -1654,6 +1717,7 @@ def _segment(
             dark_mask=~extent,
             normalised=n,
             threshold=thr,
+            extra={"reduction": 1, "edge_sigma_px": float("nan"), "blur_scale": blur},
         )
     cents = np.column_stack([px_, py_]).astype(float)
     vals = dist[py_, px_].astype(float)
@@ -1713,7 +1777,7 @@ def _segment(
             bx - np.concatenate([[0.0], kx])[owner], by - np.concatenate([[0.0], ky])[owner]
         )
         strong = (_strength >= _LOG_MIN) & ~nested
-        small = br_ <= _FUSED_MAX_PX
+        small = br_ <= fused_max
         # (a nested blob too, in a region that holds several grains' area: the response of
         # the cluster of three touching small grains covers theirs)
         multi = np.concatenate([[False], core_area > _MULTI_RATIO * disc_area])
@@ -1729,7 +1793,7 @@ def _segment(
         reach = np.maximum(dk0[owner], r_eq0[owner])
         # (a nested blob counts: the larger grain's response covers the small one's; a weaker
         # response is enough beside a grain small enough to be blurred into it)
-        side = (_strength >= _LOG_MIN) | (dk0[owner] <= _FUSED_MAX_PX)
+        side = (_strength >= _LOG_MIN) | (dk0[owner] <= fused_max)
         # (and whole in the frame: the response of a disc cut by the frame's edge is not a
         # disc's)
         hh, ww = n.shape
@@ -1802,6 +1866,15 @@ def _segment(
     half_level = 0.5 * level
     half_level[0] = np.inf
     area, sx, sy, hl = _nb_half_sums(lab, n, half_level, nl + 1)
+    a25, a75 = _nb_quartile_areas(lab, n, half_level, nl + 1, _EDGE_ROW_STEP)
+    # the image's blur: the median width of the grains' edges from a quarter to three
+    # quarters of their level, in Gaussian sigmas (1.349 sigma for a blurred step edge)
+    wide = (dmax_l >= _EDGE_MIN_RADIUS_PX) & (a75 > 0)
+    edge_sigma = (
+        float(np.median(np.sqrt(a25[wide] / np.pi) - np.sqrt(a75[wide] / np.pi))) / 1.349
+        if wide.sum() >= _EDGE_MIN_GRAINS
+        else float("nan")
+    )
     # pieces of one textured grain (several markers in it) are joined
     root = _merge_pieces(area, sx, sy, hl, r_max_px)
     if root is not None:
@@ -1844,7 +1917,14 @@ def _segment(
         dark_mask=~extent,
         normalised=n,
         threshold=thr,
-        extra={"half_labels": hl, "dmax": dmax_l, "accepted": ok, "reduction": 1},
+        extra={
+            "half_labels": hl,
+            "dmax": dmax_l,
+            "accepted": ok,
+            "reduction": 1,
+            "edge_sigma_px": edge_sigma,
+            "blur_scale": blur,
+        },
     )
 
 
