@@ -1,6 +1,6 @@
 """Benchmark of grain detection: accuracy, peer (trackpy.locate) and speed, in one run.
 
-Prints three tables:
+Prints these tables:
 
 1. accuracy on renders with touching polydisperse grains, striations and noise at phi from
    0.2 to 0.62 (count error, area-fraction error, phi/phi_o error against a settled
@@ -15,15 +15,18 @@ Prints three tables:
    25 px across, taken as 12 px/mm): detections against the ~110-120 beads visible by eye;
    and the upstream figures of the same beads drawn larger (a full slice with MATLAB's
    detections, five slices of a 3-D scan with its bead centres), as they are and reduced;
-5. speed of ``segment_grains`` on 1024 x 512 frames with about 2000 grains: one thread, a
+5. robustness: count and area-fraction errors on the cross-check renderer's beds under
+   changes the renders do not have (noise, defocus blur, contrast, offset, illumination,
+   bit depth, polarity, JPEG compression), and on trackpy's own feature drawing;
+6. speed of ``segment_grains`` on 1024 x 512 frames with about 2000 grains: one thread, a
    pool of two threads (what ``robotrack grains -j 2`` runs), two processes, against
    ``trackpy.locate`` (numba and python engines) on the same frames; first in a fresh
    process with glibc's default allocator, then with freed buffers kept for reuse as the
    CLI sets it;
-6. the whole stage (``run_grains``) with one thread and with two worker threads.
+7. the whole stage (``run_grains``) with one thread and with two worker threads.
 
 Run: ``.venv/bin/python benchmarks/bench_grains.py [SECTION ...]`` (needs the ``bench`` extra
-for trackpy; sections: accuracy, ours, xcheck, real, speed, stage; default all).
+for trackpy; sections: accuracy, ours, xcheck, real, robust, speed, stage; default all).
 """
 
 from __future__ import annotations
@@ -463,6 +466,124 @@ def stage_speed() -> None:
               f"{os.getloadavg()[0]:.1f} |")  # fmt: skip
 
 
+def _perturbations():
+    """Image changes a recording may have that the renders do not (name, function of the
+    frame and a generator, and whether the detector is told ``invert``)."""
+    import cv2
+
+    def noise(sigma):
+        return lambda f, rng: np.clip(f + rng.normal(0, sigma, f.shape), 0, 255).astype(np.uint8)
+
+    def blur(sigma):
+        return lambda f, rng: cv2.GaussianBlur(f, (0, 0), sigma)
+
+    def ramp(f, rng):
+        return np.clip(f * np.linspace(0.35, 1.0, f.shape[1])[None, :], 0, 255).astype(np.uint8)
+
+    return [
+        ("as rendered", lambda f, rng: f, False),
+        ("noise +10 grey levels", noise(10.0), False),
+        ("noise +15", noise(15.0), False),
+        ("noise +25", noise(25.0), False),
+        ("blur +1 px (Gaussian sigma)", blur(1.0), False),
+        ("blur +1.5 px", blur(1.5), False),
+        ("blur +2 px", blur(2.0), False),
+        (
+            "contrast x0.25",
+            lambda f, rng: np.clip(20 + (f - 35.0) * 0.25, 0, 255).astype(np.uint8),
+            False,
+        ),
+        (
+            "brightness +80",
+            lambda f, rng: np.clip(f.astype(int) + 80, 0, 255).astype(np.uint8),
+            False,
+        ),
+        ("illumination 0.35-1 across", ramp, False),
+        ("16 bit (x257)", lambda f, rng: f.astype(np.uint16) * 257, False),
+        ("float32 0-1", lambda f, rng: f.astype(np.float32) / 255.0, False),
+        ("inverted (--invert)", lambda f, rng: 255 - f, True),
+        (
+            "JPEG quality 70",
+            lambda f, rng: cv2.imdecode(
+                cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 70])[1], 0
+            ),
+            False,
+        ),
+    ]
+
+
+def robustness() -> None:
+    """Count and area-fraction errors on the cross-check renderer's beds (12 px/mm) under
+    changes of the image the renders do not have: noise, defocus blur, contrast, offsets,
+    illumination, bit depth, polarity, compression; and on trackpy's own feature drawing
+    (``trackpy.artificial``: Gaussian spots and hat-edged discs), when trackpy is installed."""
+    xr = _xcheck()
+    ppm = 12.0
+    print("\n## Robustness: the cross-check renderer's beds at 12 px/mm (2 frames each, box = "
+          "frame inset by 1 mm), changed as listed")  # fmt: skip
+    print("| change | count err % (phi 0.4 / 0.6) | area-fraction err (phi 0.4 / 0.6) | "
+          "edge sigma px | frames re-detected for blur |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    beds = []
+    for phi, seed in ((0.4, 31), (0.6, 32)):
+        case = xr.GrainCase(f"r{phi}", phi=phi, px_per_mm=ppm, seed=seed, width=614, height=460,
+                            n_frames=2)  # fmt: skip
+        frames, discs = xr.render_grains(case)
+        box = (1.0, 1.0, case.width / ppm - 1.0, case.height / ppm - 1.0)
+        truth = [xr.grain_truth(d, case.width / ppm, case.height / ppm, roi=box) for d in discs]
+        beds.append((frames, truth, box))
+    for name, change, invert in _perturbations():
+        cells, afs, sig, adapted, total = [], [], [], 0, 0
+        for k, (frames, truth, box) in enumerate(beds):
+            rng = np.random.default_rng(100 + k)
+            b = G.Box.from_corners(*box)
+            nd = nt = 0
+            af = []
+            for f, t in zip(frames, truth):
+                seg = G.segment_grains(change(f, rng), px_per_mm=ppm, min_radius_mm=RMIN,
+                                       max_radius_mm=RMAX, invert=invert)  # fmt: skip
+                m = G.box_measure(seg, b.pixel_mask(f.shape, ppm), b, px_per_mm=ppm)
+                nd += m["n_grains"]
+                nt += t["n_grains"]
+                af.append(m["area_fraction"] - t["area_fraction"])
+                sig.append(seg.extra.get("edge_sigma_px", np.nan))
+                adapted += seg.extra.get("blur_scale", 1.0) > 1.0
+                total += 1
+            cells.append(f"{100 * (nd - nt) / nt:+.1f}")
+            afs.append(f"{np.mean(af):+.3f}")
+        print(f"| {name} | {' / '.join(cells)} | {' / '.join(afs)} | "
+              f"{np.nanmedian(sig):.2f} | {adapted} of {total} |", flush=True)  # fmt: skip
+    try:
+        from trackpy import artificial
+    except ImportError:
+        print("\n(trackpy not installed: its feature drawing is not run)")
+        return
+    print("\n## Robustness: trackpy.artificial features (420 x 300 px, 10 px/mm, noise 0-20 "
+          "grey levels, peaks 120-220; positions at least `sep` px apart)")  # fmt: skip
+    print("| feature | size px | sep px | true | found | err % |")
+    print("|---|---|---|---|---|---|")
+    rng = np.random.default_rng(3)
+    shape = (300, 420)
+    rows = [("gauss", 2, 6, {}), ("gauss", 3, 8, {}), ("gauss", 4, 10, {}),
+            ("disc", 4, 8, {"disc_size": 0.7}), ("disc", 5, 10, {"disc_size": 0.6}),
+            ("disc", 8, 16, {"disc_size": 0.7})]  # fmt: skip
+    for feat, size, sep, kw in rows:
+        pos = artificial.gen_nonoverlapping_locations(shape, 600, sep, margin=2 * size)
+        img = rng.integers(0, 21, shape).astype(np.uint16)
+        for p in pos:
+            artificial.draw_feature(img, p, size, max_value=int(rng.uniform(120, 220)),
+                                    feat_func=feat, **kw)  # fmt: skip
+        img = img.clip(0, 255).astype(np.uint8)
+        seg = G.segment_grains(img, px_per_mm=10.0, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        m = 8
+        inn = ((pos[:, 1] > m) & (pos[:, 1] < shape[1] - m) & (pos[:, 0] > m)
+               & (pos[:, 0] < shape[0] - m)).sum()  # fmt: skip
+        g = seg.grains
+        found = ((g.x_px > m) & (g.x_px < shape[1] - m) & (g.y_px > m)
+                 & (g.y_px < shape[0] - m)).sum()  # fmt: skip
+        print(f"| {feat} | {size} | {sep} | {inn} | {found} | {100 * (found - inn) / inn:+.1f} |")
+
+
 SECTIONS = {
     "accuracy": accuracy_and_peer,
     "ours": lambda: renderer_sweep("robotrack (synth.grains)", _ours_case, (8, 10, 12, 20)),
@@ -470,6 +591,7 @@ SECTIONS = {
         "cross-check (benchmarks/xcheck)", _xcheck_case, (8, 10, 12, 20)
     ),
     "real": real_slice,
+    "robust": robustness,
     "speed": speed,
     "stage": stage_speed,
 }
