@@ -71,18 +71,29 @@ def _measure(frame, box_mm, **kw):
     return seg, G.box_measure(seg, box.pixel_mask(frame.shape, PPM), box, px_per_mm=PPM)
 
 
-@pytest.mark.parametrize("phi", [0.2, 0.4, 0.62])
-def test_count_and_area_fraction_bounds(phi):
+def _bed_errors(phi, seeds=(1, 2), **render_kw):
+    """Renders of a bed at ``phi`` (one frame per seed, ``render_kw`` for the renderer),
+    measured in the inset box: the relative count error over them, each frame's absolute
+    area-fraction error, and the segmentations."""
     n_true = n_det = 0
-    for seed in (1, 2):
-        res = _render(phi, seed)
+    af_err, segs = [], []
+    for seed in seeds:
+        res = _render(phi, seed, **render_kw)
         frame = next(iter(res.frames()))
         truth = truth_in_box(res.truth["frames"][0], _inset_box(), px_per_mm=PPM, shape=(H, W))
-        _, m = _measure(frame, _inset_box())
+        seg, m = _measure(frame, _inset_box())
         n_true += truth["n_grains"]
         n_det += m["n_grains"]
-        assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
-    assert abs(n_det - n_true) / n_true <= COUNT_TOL
+        af_err.append(abs(m["area_fraction"] - truth["area_fraction"]))
+        segs.append(seg)
+    return abs(n_det - n_true) / n_true, af_err, segs
+
+
+@pytest.mark.parametrize("phi", [0.2, 0.4, 0.62])
+def test_count_and_area_fraction_bounds(phi):
+    count_err, af_err, _ = _bed_errors(phi)
+    assert max(af_err) <= AF_TOL
+    assert count_err <= COUNT_TOL
 
 
 @functools.cache
@@ -555,18 +566,10 @@ def test_noisy_frames_keep_dim_grains():
     # noise 20 grey levels (grains 220 x 0.65-1.0 above the fluid, sheet fall-off): the
     # dim grains are 3-4 noise sigmas above the floor, pure noise makes blobs of under 2
     # (before: 3.2 % of the grains dropped at phi 0.62, area fraction 0.021 low)
-    box = _inset_box()
     for phi in (0.4, 0.62):
-        n_true = n_det = 0
-        for seed in (1, 2):
-            res = _render(phi, seed, noise=20.0)
-            frame = next(iter(res.frames()))
-            truth = truth_in_box(res.truth["frames"][0], box, px_per_mm=PPM, shape=(H, W))
-            _, m = _measure(frame, box)
-            n_true += truth["n_grains"]
-            n_det += m["n_grains"]
-            assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
-        assert abs(n_det - n_true) / n_true <= COUNT_TOL
+        count_err, af_err, _ = _bed_errors(phi, noise=20.0)
+        assert max(af_err) <= AF_TOL
+        assert count_err <= COUNT_TOL
 
 
 def test_blurred_frames_are_detected_at_their_blur():
@@ -574,21 +577,13 @@ def test_blurred_frames_are_detected_at_their_blur():
     # in over wider necks than the valley test's 2 px and larger grains fuse; the grains'
     # edge widths show the blur and the frame is detected again with those scales widened
     # (before: 12-13 % of the grains missed, the area fraction 0.06-0.09 low)
-    box = _inset_box()
     for phi in (0.4, 0.62):
-        n_true = n_det = 0
-        for seed in (1, 2):
-            res = _render(phi, seed, blur=2.0)
-            frame = next(iter(res.frames()))
-            truth = truth_in_box(res.truth["frames"][0], box, px_per_mm=PPM, shape=(H, W))
-            seg, m = _measure(frame, box)
-            n_true += truth["n_grains"]
-            n_det += m["n_grains"]
-            assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
-            assert seg.extra.get("blur_scale", 1.0) > 1.0
-        assert abs(n_det - n_true) / n_true <= BLUR_COUNT_TOL
+        count_err, af_err, segs = _bed_errors(phi, blur=2.0)
+        assert max(af_err) <= AF_TOL
+        assert count_err <= BLUR_COUNT_TOL
+        assert all(s.extra.get("blur_scale", 1.0) > 1.0 for s in segs)
     # the sharp renders are detected with the scales as they are
-    seg, _ = _measure(next(iter(_render(0.62, 1).frames())), box)
+    seg, _ = _measure(next(iter(_render(0.62, 1).frames())), _inset_box())
     assert seg.extra["blur_scale"] == 1.0
 
 
