@@ -1105,11 +1105,13 @@ _EDGE_MIN_GRAINS = 20
 _EDGE_ROW_STEP = 2
 #: Edge width (Gaussian sigma, pixels: a quarter to three quarters of a grain's level over
 #: 1.349) of the images the detector's pixel scales are made for: about 1 px (our renders
-#: and the cross-check renderer's, blur 0.9 px plus the light smoothing: 0.84-1.01); the
-#: real slices measure 1.1-1.44 at the size detection works at.
+#: and the cross-check renderer's, blur 0.9 px plus the light smoothing: 0.65-1.17, lower
+#: in dense beds where touching grains cut each other's edges short).
 _SHARP_EDGE_SIGMA_PX = 1.0
 #: From this edge width on (pixels) a frame is detected again with the blur-bound pixel
-#: scales widened by its ratio to _SHARP_EDGE_SIGMA_PX.
+#: scales widened by its ratio to _SHARP_EDGE_SIGMA_PX. The real slices measure 1.07-1.45
+#: at the size detection works at (one 3-D scan slice 1.8); from 1.3 on, two of them were
+#: re-detected and their textured beads split at glints.
 _BLUR_ADAPT_SIGMA_PX = 1.5
 #: Least distance to the core's edge of a blob in core pixels no marker reaches, as a
 #: fraction of its scale radius, for it to be a grain.
