@@ -1650,6 +1650,22 @@ def segment_grains(
     return seg
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    """What :func:`_segment_at` needs that does not depend on the blur: the normalised
+    image and its envelope (:func:`_normalise`), the noise sigma (grey levels), the core
+    threshold, and the radii (pixels) searched for (``r_min_px`` .. ``r_max_px``) and kept
+    from (``r_keep_px``)."""
+
+    n: np.ndarray
+    env: _Envelope
+    noise: float
+    thr: float
+    r_min_px: float
+    r_max_px: float
+    r_keep_px: float
+
+
 def _segment(
     frame: np.ndarray,
     px_per_mm: float,
@@ -1660,27 +1676,8 @@ def _segment(
 ) -> Segmentation:
     """:func:`segment_grains` on a frame as it is (no reduction): detected with the pixel
     scales of a sharp image, and again with them widened when its grains' edges show it
-    blurred (:data:`_BLUR_ADAPT_SIGMA_PX`)."""
-    seg = _segment_at(frame, px_per_mm, min_radius_mm, max_radius_mm, invert, method, 1.0)
-    sigma = seg.extra.get("edge_sigma_px", float("nan"))
-    if np.isfinite(sigma) and sigma >= _BLUR_ADAPT_SIGMA_PX:
-        blur = sigma / _SHARP_EDGE_SIGMA_PX
-        seg = _segment_at(frame, px_per_mm, min_radius_mm, max_radius_mm, invert, method, blur)
-        seg.extra["edge_sigma_px"] = sigma
-    return seg
-
-
-def _segment_at(
-    frame: np.ndarray,
-    px_per_mm: float,
-    min_radius_mm: float,
-    max_radius_mm: float,
-    invert: bool,
-    method: str,
-    blur: float,
-) -> Segmentation:
-    """:func:`_segment` with the blur-bound pixel scales (the valley test's neighbourhood,
-    the size of grains fused by the blur) widened ``blur`` times."""
+    blurred (:data:`_BLUR_ADAPT_SIGMA_PX`; the illumination correction, the noise and the
+    threshold do not depend on the blur and are computed once)."""
     if method not in _METHODS:
         known = ", ".join(sorted(_METHODS))
         raise RobotrackError(f"unknown detection method {method!r} (known: {known})")
@@ -1693,9 +1690,31 @@ def _segment_at(
     r_min_px = max(_MIN_RADIUS_PX, min_radius_mm * px_per_mm)
     r_max_px = max(r_min_px + 1.0, max_radius_mm * px_per_mm)
     n, env = _normalise(frame, r_max_px, invert)
-    noise = _noise_sigma(frame)
     sample = n[:: max(1, n.shape[0] // 256), :: max(1, n.shape[1] // 256)]
-    thr = float(np.clip(_otsu(sample), 0.2, 0.6))
+    prep = _Prepared(
+        n=n,
+        env=env,
+        noise=_noise_sigma(frame),
+        thr=float(np.clip(_otsu(sample), 0.2, 0.6)),
+        r_min_px=r_min_px,
+        r_max_px=r_max_px,
+        r_keep_px=max(_MIN_MEASURED_RADIUS_PX, min_radius_mm * px_per_mm),
+    )
+    seg = _segment_at(frame, prep, invert, method, 1.0)
+    sigma = seg.extra.get("edge_sigma_px", float("nan"))
+    if np.isfinite(sigma) and sigma >= _BLUR_ADAPT_SIGMA_PX:
+        seg = _segment_at(frame, prep, invert, method, sigma / _SHARP_EDGE_SIGMA_PX)
+        seg.extra["edge_sigma_px"] = sigma
+    return seg
+
+
+def _segment_at(
+    frame: np.ndarray, prep: _Prepared, invert: bool, method: str, blur: float
+) -> Segmentation:
+    """:func:`_segment` with the blur-bound pixel scales (the valley test's neighbourhood,
+    the size of grains fused by the blur) widened ``blur`` times."""
+    n, env, noise, thr = prep.n, prep.env, prep.noise, prep.thr
+    r_min_px, r_max_px = prep.r_min_px, prep.r_max_px
     low = 0.5 * thr
     # the core: above the threshold and not in a valley (darker than _VALLEY_FRACTION of the
     # brightest pixel within _VALLEY_RADIUS_PX): the blur fills the gaps between touching
@@ -1898,8 +1917,7 @@ def _segment_at(
     cyx[:, 0] = np.minimum(cyx[:, 0], n.shape[0] - 1)
     cyx[:, 1] = np.minimum(cyx[:, 1], n.shape[1] - 1)
     contrast = level * env.at(cyx[:, 0], cyx[:, 1])
-    r_keep = max(_MIN_MEASURED_RADIUS_PX, min_radius_mm * px_per_mm)
-    ok = (area > 0) & (r >= r_keep) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
+    ok = (area > 0) & (r >= prep.r_keep_px) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
     ok[0] = False
     good_ids = np.flatnonzero(ok)
     grain_mask = _nb_lut_mask(hl, ok)
