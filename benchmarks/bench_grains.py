@@ -517,21 +517,13 @@ def robustness() -> None:
     changes of the image the renders do not have: noise, defocus blur, contrast, offsets,
     illumination, bit depth, polarity, compression; and on trackpy's own feature drawing
     (``trackpy.artificial``: Gaussian spots and hat-edged discs), when trackpy is installed."""
-    xr = _xcheck()
     ppm = 12.0
     print("\n## Robustness: the cross-check renderer's beds at 12 px/mm (2 frames each, box = "
           "frame inset by 1 mm), changed as listed")  # fmt: skip
     print("| change | count err % (phi 0.4 / 0.6) | area-fraction err (phi 0.4 / 0.6) | "
           "edge sigma px | frames re-detected for blur |")  # fmt: skip
     print("|---|---|---|---|---|")
-    beds = []
-    for phi, seed in ((0.4, 31), (0.6, 32)):
-        case = xr.GrainCase(f"r{phi}", phi=phi, px_per_mm=ppm, seed=seed, width=614, height=460,
-                            n_frames=2)  # fmt: skip
-        frames, discs = xr.render_grains(case)
-        box = (1.0, 1.0, case.width / ppm - 1.0, case.height / ppm - 1.0)
-        truth = [xr.grain_truth(d, case.width / ppm, case.height / ppm, roi=box) for d in discs]
-        beds.append((frames, truth, box))
+    beds = [_xcheck_case(phi, ppm, seed, n_frames=2) for phi, seed in ((0.4, 31), (0.6, 32))]
     for name, change, invert in _perturbations():
         cells, afs, sig, adapted, total = [], [], [], 0, 0
         for k, (frames, truth, box) in enumerate(beds):
@@ -544,8 +536,8 @@ def robustness() -> None:
                                        max_radius_mm=RMAX, invert=invert)  # fmt: skip
                 m = G.box_measure(seg, b.pixel_mask(f.shape, ppm), b, px_per_mm=ppm)
                 nd += m["n_grains"]
-                nt += t["n_grains"]
-                af.append(m["area_fraction"] - t["area_fraction"])
+                nt += t[0]
+                af.append(m["area_fraction"] - t[2])
                 sig.append(seg.extra.get("edge_sigma_px", np.nan))
                 adapted += seg.extra.get("blur_scale", 1.0) > 1.0
                 total += 1
