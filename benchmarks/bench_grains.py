@@ -197,11 +197,12 @@ def _xcheck_case(phi, ppm, seed, n_frames=3):
     return frames, [(t["n_grains"], area, t["area_fraction"]) for t in tr], box
 
 
-def _measure_frames(frames, ppm, box):
+def _measure_frames(frames, ppm, box, invert=False):
     b = G.Box.from_corners(*box)
     out = []
     for f in frames:
-        seg = G.segment_grains(f, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        seg = G.segment_grains(f, px_per_mm=ppm, min_radius_mm=RMIN, max_radius_mm=RMAX,
+                               invert=invert)  # fmt: skip
         out.append((G.box_measure(seg, b.pixel_mask(f.shape, ppm), b, px_per_mm=ppm), seg))
     return out
 
@@ -528,21 +529,16 @@ def robustness() -> None:
         cells, afs, sig, adapted, total = [], [], [], 0, 0
         for k, (frames, truth, box) in enumerate(beds):
             rng = np.random.default_rng(100 + k)
-            b = G.Box.from_corners(*box)
-            nd = nt = 0
-            af = []
-            for f, t in zip(frames, truth):
-                seg = G.segment_grains(change(f, rng), px_per_mm=ppm, min_radius_mm=RMIN,
-                                       max_radius_mm=RMAX, invert=invert)  # fmt: skip
-                m = G.box_measure(seg, b.pixel_mask(f.shape, ppm), b, px_per_mm=ppm)
-                nd += m["n_grains"]
-                nt += t[0]
-                af.append(m["area_fraction"] - t[2])
-                sig.append(seg.extra.get("edge_sigma_px", np.nan))
-                adapted += seg.extra.get("blur_scale", 1.0) > 1.0
-                total += 1
+            ms = _measure_frames([change(f, rng) for f in frames], ppm, box, invert=invert)
+            nd = sum(m["n_grains"] for m, _ in ms)
+            nt = sum(t[0] for t in truth)
             cells.append(f"{100 * (nd - nt) / nt:+.1f}")
-            afs.append(f"{np.mean(af):+.3f}")
+            afs.append(
+                f"{np.mean([m['area_fraction'] - t[2] for (m, _), t in zip(ms, truth)]):+.3f}"
+            )
+            sig += [seg.extra.get("edge_sigma_px", np.nan) for _, seg in ms]
+            adapted += sum(seg.extra.get("blur_scale", 1.0) > 1.0 for _, seg in ms)
+            total += len(ms)
         print(f"| {name} | {' / '.join(cells)} | {' / '.join(afs)} | "
               f"{np.nanmedian(sig):.2f} | {adapted} of {total} |", flush=True)  # fmt: skip
     try:
