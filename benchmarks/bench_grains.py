@@ -486,6 +486,7 @@ def _perturbations():
         ("noise +10 grey levels", noise(10.0), False),
         ("noise +15", noise(15.0), False),
         ("noise +25", noise(25.0), False),
+        ("noise +35", noise(35.0), False),
         ("blur +1 px (Gaussian sigma)", blur(1.0), False),
         ("blur +1.5 px", blur(1.5), False),
         ("blur +2 px", blur(2.0), False),
@@ -522,11 +523,11 @@ def robustness() -> None:
     print("\n## Robustness: the cross-check renderer's beds at 12 px/mm (2 frames each, box = "
           "frame inset by 1 mm), changed as listed")  # fmt: skip
     print("| change | count err % (phi 0.4 / 0.6) | area-fraction err (phi 0.4 / 0.6) | "
-          "edge sigma px | frames re-detected for blur |")  # fmt: skip
-    print("|---|---|---|---|---|")
+          "edge sigma px | smoothing px | frames re-detected for blur |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     beds = [_xcheck_case(phi, ppm, seed, n_frames=2) for phi, seed in ((0.4, 31), (0.6, 32))]
     for name, change, invert in _perturbations():
-        cells, afs, sig, adapted, total = [], [], [], 0, 0
+        cells, afs, sig, smooth, adapted, total = [], [], [], [], 0, 0
         for k, (frames, truth, box) in enumerate(beds):
             rng = np.random.default_rng(100 + k)
             ms = _measure_frames([change(f, rng) for f in frames], ppm, box, invert=invert)
@@ -537,10 +538,12 @@ def robustness() -> None:
                 f"{np.mean([m['area_fraction'] - t[2] for (m, _), t in zip(ms, truth)]):+.3f}"
             )
             sig += [seg.extra.get("edge_sigma_px", np.nan) for _, seg in ms]
+            smooth += [seg.extra.get("smooth_px", np.nan) for _, seg in ms]
             adapted += sum(seg.extra.get("blur_scale", 1.0) > 1.0 for _, seg in ms)
             total += len(ms)
         print(f"| {name} | {' / '.join(cells)} | {' / '.join(afs)} | "
-              f"{np.nanmedian(sig):.2f} | {adapted} of {total} |", flush=True)  # fmt: skip
+              f"{np.nanmedian(sig):.2f} | {np.nanmedian(smooth):.2f} | {adapted} of {total} |",
+              flush=True)  # fmt: skip
     try:
         from trackpy import artificial
     except ImportError:

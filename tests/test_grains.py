@@ -572,6 +572,20 @@ def test_noisy_frames_keep_dim_grains():
         assert count_err <= COUNT_TOL
 
 
+def test_very_noisy_frames_are_smoothed_for_their_noise():
+    # noise 40 grey levels (a fifth of the grains' median level): unsmoothed, noise split
+    # grains at their dim edges and texture and broke the cores of dim ones (before: 26-28 %
+    # count error, the area fraction 0.07-0.28 off); smoothed for their noise the frames are
+    # within the bounds, and frames of ordinary noise are not smoothed more
+    for phi in (0.4, 0.62):
+        count_err, af_err, segs = _bed_errors(phi, noise=40.0)
+        assert max(af_err) <= AF_TOL
+        assert count_err <= COUNT_TOL
+        assert all(s.extra["smooth_px"] > 1.0 for s in segs)
+    seg, _ = _measure(next(iter(_render(0.62, 1).frames())), _inset_box())
+    assert seg.extra["smooth_px"] == pytest.approx(0.8)
+
+
 def test_blurred_frames_are_detected_at_their_blur():
     # rendered with a blur of 2 px instead of 0.9: the gaps between touching grains fill
     # in over wider necks than the valley test's 2 px and larger grains fuse; the grains'

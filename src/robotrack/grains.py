@@ -942,6 +942,10 @@ class _Envelope:
         return ndimage.map_coordinates(self.small, [yy, xx], order=1, mode="nearest")
 
 
+#: Sigma of the light smoothing of every frame, px.
+_SMOOTH_SIGMA_PX = 0.8
+
+
 def _cv_frame(f: np.ndarray) -> np.ndarray:
     """``f`` as OpenCV's filters take it: its own type when uint8, uint16, int16 or float32,
     else converted to float32."""
@@ -950,17 +954,20 @@ def _cv_frame(f: np.ndarray) -> np.ndarray:
     return f.astype(np.float32)
 
 
-def _normalise(frame: np.ndarray, r_max_px: float, invert: bool) -> tuple[np.ndarray, _Envelope]:
+def _normalise(
+    frame: np.ndarray, r_max_px: float, invert: bool, smooth: float = _SMOOTH_SIGMA_PX
+) -> tuple[np.ndarray, _Envelope]:
     """Illumination-corrected float32 image (dark floor 0, local grain plateau ~1) and the
-    envelope it was divided by (grey levels above the floor)."""
+    envelope it was divided by (grey levels above the floor); the frame is first smoothed
+    by a Gaussian of ``smooth`` px (sigma)."""
     f = np.asarray(frame)
     if f.ndim != 2:
         raise RobotrackError(f"expected a 2-D grey frame, got shape {f.shape}")
     f = _cv_frame(f)
     # the light smoothing straight from the frame's own type into float32 (the Gaussian
-    # kernel cv2.GaussianBlur takes for sigma 0.8 in float32: the same output, one pass
+    # kernel cv2.GaussianBlur takes for this sigma in float32: the same output, one pass
     # fewer); inverting after it is the same as before it (the kernel sums to 1)
-    ker = cv2.getGaussianKernel(7, 0.8, cv2.CV_32F)
+    ker = cv2.getGaussianKernel(2 * math.ceil(3.0 * smooth) + 1, smooth, cv2.CV_32F)
     s = cv2.sepFilter2D(np.ascontiguousarray(f), cv2.CV_32F, ker, ker)
     if invert:
         s = cv2.subtract(float(f.max()), s, dst=s)
@@ -1007,6 +1014,36 @@ def _noise_sigma(frame: np.ndarray) -> float:
         s for s in (_mad_diff(f[::step_r, :], 1), _mad_diff(f[:, ::step_c], 0)) if s is not None
     ]
     return min(sigmas) if sigmas else 1e-6
+
+
+#: Pixel noise, relative to the grains' median level, left by the smoothing: frames with
+#: more than 0.04 x 2 sqrt(pi) x 0.8 = 11 % before it are smoothed more than 0.8 px
+#: (:func:`_smoothing_for_noise`). Noise splits grains at their dim edges and texture and
+#: drops dim ones: on the cross-check beds at 12 px/mm, phi 0.6, noise +25 grey levels
+#: (21 %) lost 27 % of the grains, +15 (14 %) split 25 and missed 39 of 894; smoothed for
+#: their noise they lose 7 %, and miss 9 and split 7. (0.03: small grains fused at +25;
+#: 0.05: +15 left as it was.) The real slices have 4-10 %.
+_SMOOTH_NOISE_TARGET = 0.04
+
+#: Most smoothing a noisy frame gets, px (sigma).
+_SMOOTH_MAX_PX = 2.0
+
+
+def _smoothing_for_noise(noise: float, env: _Envelope) -> float:
+    """Smoothing sigma (px) that brings white pixel noise of ``noise`` grey levels down to
+    :data:`_SMOOTH_NOISE_TARGET` of the grains' median level (``env``, grey levels above the
+    floor): a Gaussian of sigma s leaves 1 / (2 sqrt(pi) s) of it. At least
+    :data:`_SMOOTH_SIGMA_PX`, at most :data:`_SMOOTH_MAX_PX`. (The level is the median
+    where there are grains: the envelope above the floor it is clipped to, so that empty
+    parts of a sparse bed or the robot's silhouette do not lower it.)"""
+    v = env.small
+    lo = float(v.min()) if v.size else 0.0
+    v = v[v > lo]
+    level = float(np.median(v)) if v.size else lo
+    if not level > 0:
+        return _SMOOTH_SIGMA_PX
+    s = noise / level / (2.0 * math.sqrt(math.pi) * _SMOOTH_NOISE_TARGET)
+    return float(min(max(s, _SMOOTH_SIGMA_PX), _SMOOTH_MAX_PX))
 
 
 def _mad_diff(sample: np.ndarray, axis: int) -> float | None:
@@ -1113,6 +1150,11 @@ _SHARP_EDGE_SIGMA_PX = 1.0
 #: at the size detection works at (one 3-D scan slice 1.8); from 1.3 on, two of them were
 #: re-detected and their textured beads split at glints.
 _BLUR_ADAPT_SIGMA_PX = 1.5
+#: The same for a frame smoothed for its noise (:func:`_smoothing_for_noise`): its grains'
+#: edges are as wide as the smoothing makes them, and it has no sharp glints to split at.
+#: (Cross-check beds at 12 px/mm, phi 0.6, noise +25 grey levels: 75 of 894 grains missed
+#: with 1.5, 40 with 1.1-1.3.)
+_BLUR_ADAPT_SMOOTHED_SIGMA_PX = 1.2
 #: Least distance to the core's edge of a blob in core pixels no marker reaches, as a
 #: fraction of its scale radius, for it to be a grain.
 _FREE_MIN_THICK = 0.75
@@ -1625,7 +1667,10 @@ def segment_grains(
         4 px or more); from 1.5 px on the frame is detected again with the pixel scales
         bound to the blur (the valley test's neighbourhood, the size of grains fused by the
         blur) widened by its ratio to 1 px, the sharp images' width: ``extra["blur_scale"]``
-        (1 for a sharp frame).
+        (1 for a sharp frame). ``extra["smooth_px"]`` is the sigma (px) of the Gaussian
+        smoothing the frame was detected after: 0.8, more for a frame whose pixel noise is
+        over 11 % of the grains' median level (:func:`_smoothing_for_noise`; the contrast a
+        grain needs is then measured against the noise left by it).
     """
     k = reduction_factor(px_per_mm, max_radius_mm, reduction)
     f = np.asarray(frame)
@@ -1674,10 +1719,11 @@ def _segment(
     invert: bool,
     method: str,
 ) -> Segmentation:
-    """:func:`segment_grains` on a frame as it is (no reduction): detected with the pixel
-    scales of a sharp image, and again with them widened when its grains' edges show it
-    blurred (:data:`_BLUR_ADAPT_SIGMA_PX`; the illumination correction, the noise and the
-    threshold do not depend on the blur and are computed once)."""
+    """:func:`segment_grains` on a frame as it is (no reduction): smoothed for its noise,
+    detected with the pixel scales of a sharp image, and again with them widened when its
+    grains' edges show it blurred (:data:`_BLUR_ADAPT_SIGMA_PX`; the illumination
+    correction, the noise and the threshold do not depend on the blur and are computed
+    once)."""
     if method not in _METHODS:
         known = ", ".join(sorted(_METHODS))
         raise RobotrackError(f"unknown detection method {method!r} (known: {known})")
@@ -1689,12 +1735,18 @@ def _segment(
         )
     r_min_px = max(_MIN_RADIUS_PX, min_radius_mm * px_per_mm)
     r_max_px = max(r_min_px + 1.0, max_radius_mm * px_per_mm)
+    noise = _noise_sigma(frame)
     n, env = _normalise(frame, r_max_px, invert)
+    smooth = _smoothing_for_noise(noise, env)
+    if smooth > _SMOOTH_SIGMA_PX:
+        n, env = _normalise(frame, r_max_px, invert, smooth)
     sample = n[:: max(1, n.shape[0] // 256), :: max(1, n.shape[1] // 256)]
     prep = _Prepared(
         n=n,
         env=env,
-        noise=_noise_sigma(frame),
+        # (the noise a grain's level is tested against is that left by the smoothing, in
+        # units of the light smoothing's: a Gaussian of sigma s leaves noise ~ 1 / s)
+        noise=noise * _SMOOTH_SIGMA_PX / smooth,
         thr=float(np.clip(_otsu(sample), 0.2, 0.6)),
         r_min_px=r_min_px,
         r_max_px=r_max_px,
@@ -1702,9 +1754,11 @@ def _segment(
     )
     seg = _segment_at(frame, prep, invert, method, 1.0)
     sigma = seg.extra.get("edge_sigma_px", float("nan"))
-    if np.isfinite(sigma) and sigma >= _BLUR_ADAPT_SIGMA_PX:
+    adapt = _BLUR_ADAPT_SIGMA_PX if smooth <= _SMOOTH_SIGMA_PX else _BLUR_ADAPT_SMOOTHED_SIGMA_PX
+    if np.isfinite(sigma) and sigma >= adapt:
         seg = _segment_at(frame, prep, invert, method, sigma / _SHARP_EDGE_SIGMA_PX)
         seg.extra["edge_sigma_px"] = sigma
+    seg.extra["smooth_px"] = smooth
     return seg
 
 
