@@ -2080,7 +2080,8 @@ def find_robot(
     Robot or None
         ``None`` when no region is large enough.
     """
-    dark = seg.dark_mask.astype(np.uint8)
+    dark_mask = seg.dark_mask
+    dark = dark_mask.astype(np.uint8)
     rad = max(1, int(0.9 * body_half_width_mm * px_per_mm))
     k = max(1, rad // 4)
     h, w = dark.shape
@@ -2091,7 +2092,11 @@ def find_robot(
         return None
     areas = stats[1:, cv2.CC_STAT_AREA] * (k * k) / px_per_mm**2
     length = float(model["length_mm"]) if model is not None else None
-    mask = None
+    # (each region is worked on in its bounding box at full resolution, with a margin of
+    # background: the up-sampling's dilation, and the distance transform's nearest
+    # background pixel, stay inside it)
+    grow = max(1, k // 2) + 2
+    mask = win = None
     for best in np.argsort(-areas)[:5] + 1:
         area = areas[best - 1]
         if area < min_area_mm2:
@@ -2099,12 +2104,17 @@ def find_robot(
         comp = (lab == best).astype(np.uint8)
         if k > 1:
             comp = cv2.resize(comp, (w, h), interpolation=cv2.INTER_NEAREST)
+        bx, by, bw, bh = cv2.boundingRect(comp)
+        x0, y0 = max(0, bx - grow), max(0, by - grow)
+        x1, y1 = min(w, bx + bw + grow), min(h, by + bh + grow)
+        comp = comp[y0:y1, x0:x1]
+        if k > 1:
             comp = cv2.dilate(comp, _ellipse(max(1, k // 2)))
-        cand = comp.astype(bool) & seg.dark_mask
+        cand = comp.astype(bool) & dark_mask[y0:y1, x0:x1]
         ys, xs = np.nonzero(cand)
         if len(xs) < 10:
             continue
-        pts = np.column_stack([xs, ys]).astype(float)
+        pts = np.column_stack([xs + x0, ys + y0]).astype(float)
         c = pts.mean(axis=0)
         evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
         axis = evecs[:, int(np.argmax(evals))]
@@ -2112,10 +2122,11 @@ def find_robot(
         # a long body (the model's coverage test below rejects chains of voids)
         if length is not None and extent < 0.35 * length:
             continue
-        mask = cand
+        mask, win = cand, (y0, x0)
         break
     if mask is None:
         return None
+    y0, x0 = win
     # the thick part (magnet and neck): inscribed radius near the head's half width
     padded = np.pad(mask.astype(np.uint8), 1)  # the frame's edge is not inside the robot
     inside = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
@@ -2126,7 +2137,7 @@ def find_robot(
             return None  # no magnet-sized part: not the robot
         thick = inside >= 0.8 * float(inside.max())
     ty, tx = np.nonzero(thick)
-    tpts = np.column_stack([tx, ty]).astype(float)
+    tpts = np.column_stack([tx + x0, ty + y0]).astype(float)
     if previous is not None:
         sense = 1.0 if float(axis @ previous.axis) >= 0 else -1.0
     else:
@@ -2137,21 +2148,32 @@ def find_robot(
     front = tpts[proj >= proj.max() - 1.0].mean(axis=0)
     head_px = front + axis * (0.2 * thick_thr)
     if model is not None:
-        mask = _model_mask(
-            mask, inside, head_px, axis, px_per_mm, body_half_width_mm, model, seg.dark_mask
+        full = _model_mask(
+            mask, inside, (y0, x0), head_px, axis, px_per_mm, body_half_width_mm, model, dark_mask
         )
-        if mask is None:
+        if full is None:
             return None
+    else:
+        full = _in_frame(mask, win, (h, w))
     return Robot(
         head_mm=(float(head_px[0] / px_per_mm), float(head_px[1] / px_per_mm)),
         heading_rad=float(math.atan2(axis[1], axis[0])),
-        mask=mask,
+        mask=full,
     )
+
+
+def _in_frame(window: np.ndarray, origin: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
+    """A frame-sized bool mask (``shape``) holding ``window`` at ``origin`` (row, column)."""
+    y0, x0 = origin
+    full = np.zeros(shape, bool)
+    full[y0 : y0 + window.shape[0], x0 : x0 + window.shape[1]] = window
+    return full
 
 
 def _model_mask(
     mask: np.ndarray,
     inside: np.ndarray,
+    origin: tuple[int, int],
     head_px: np.ndarray,
     axis: np.ndarray,
     ppm: float,
@@ -2159,33 +2181,43 @@ def _model_mask(
     model: dict[str, float],
     dark_mask: np.ndarray,
 ) -> np.ndarray | None:
-    """The robot's silhouette rebuilt from its centre line and known half widths.
+    """The robot's silhouette (frame-sized) rebuilt from its centre line and known half
+    widths.
 
     Voids of the bed next to the body merge into the dark region; the centre line (the
     lateral median of the silhouette's core in 1-mm steps behind the head) with the robot's
     half widths (magnet, neck, body) keeps only the robot, so a burrow stays medium.
+    ``mask`` and ``inside`` (its distance transform) are the dark region's window of the
+    frame at ``origin`` (row, column); ``dark_mask`` is the frame's.
     """
+    y0, x0 = origin
+    hh, ww = dark_mask.shape
     core = inside >= 0.8 * body_half_mm * ppm
     cy, cx = np.nonzero(core & mask)
     if len(cx) < 5:
-        return mask
+        return _in_frame(mask, origin, (hh, ww))
     lat = np.array([-axis[1], axis[0]])
-    rel = np.column_stack([cx, cy]) - head_px
+    rel = np.column_stack([cx + x0, cy + y0]) - head_px
     u = -(rel @ axis) / ppm  # distance behind the head, mm
     v = (rel @ lat) / ppm
     length = float(model["length_mm"])
     edges = np.arange(0.0, length + 1.0, 1.0)
     idx = np.digitize(u, edges) - 1
     ok = (idx >= 0) & (idx < len(edges) - 1)
-    centres, lats = [], []
-    for k in np.unique(idx[ok]):
-        centres.append(0.5 * (edges[k] + edges[k + 1]))
-        lats.append(float(np.median(v[ok & (idx == k)])))
-    if not centres:
-        return mask
-    centres = np.asarray(centres)
+    # (the median of each 1-mm bin: its values sorted, the middle one or the mean of the
+    # middle two, as numpy.median)
+    bins, vals = idx[ok], v[ok]
+    order = np.lexsort((vals, bins))
+    bins, vals = bins[order], vals[order]
+    ks, first, counts = np.unique(bins, return_index=True, return_counts=True)
+    if not len(ks):
+        return _in_frame(mask, origin, (hh, ww))
+    lo = vals[first + (counts - 1) // 2]
+    hi = vals[first + counts // 2]
+    lats = np.where(counts % 2 == 1, lo, (lo + hi) / 2.0)
+    centres = 0.5 * (edges[ks] + edges[ks + 1])
     s = np.arange(0.0, min(length, centres.max() + 0.5) + 1e-9, 0.25)
-    vs = np.interp(s, centres, np.asarray(lats))
+    vs = np.interp(s, centres, lats)
     vs[s < 1.0] = 0.0
     head_len = float(model["head_length_mm"])
     neck_len = float(model["neck_length_mm"])
@@ -2195,11 +2227,18 @@ def _model_mask(
         np.where(s <= head_len + neck_len, model["neck_half_width_mm"], body_half_mm),
     )
     pts = head_px[None, :] - np.outer(s * ppm, axis) + np.outer(vs * ppm, lat)
-    out = np.zeros(mask.shape, np.uint8)
-    body = np.zeros(mask.shape, np.uint8)
+    # drawn in the window of the frame that holds the model and the dark region (the
+    # circles' centres and radii in 1/16 px, as drawn in the whole frame)
+    reach = float(half.max()) * ppm + 3.0
+    wx0 = max(0, min(x0, math.floor(pts[:, 0].min() - reach)))
+    wy0 = max(0, min(y0, math.floor(pts[:, 1].min() - reach)))
+    wx1 = min(ww, max(x0 + mask.shape[1], math.ceil(pts[:, 0].max() + reach) + 1))
+    wy1 = min(hh, max(y0 + mask.shape[0], math.ceil(pts[:, 1].max() + reach) + 1))
+    out = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
+    body = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
     front_len = float(model["head_length_mm"]) + float(model["neck_length_mm"])
     for (x, y), h, sk in zip(pts, half, s):
-        c = (round(x * 16), round(y * 16))
+        c = (round(x * 16) - 16 * wx0, round(y * 16) - 16 * wy0)
         cv2.circle(out, c, round((h * ppm + 1.0) * 16), 1, -1, shift=4)
         inner_r = round(max(h * ppm - 1.5, 1.0) * 16)
         cv2.circle(body, c, inner_r, 2 if sk <= front_len else 1, -1, shift=4)
@@ -2209,9 +2248,16 @@ def _model_mask(
     front = body == 2
     if not inner.any() or not front.any():
         return None
-    if dark_mask[inner].mean() < 0.92 or dark_mask[front].mean() < 0.92:
+    dark = dark_mask[wy0:wy1, wx0:wx1]
+    if dark[inner].mean() < 0.92 or dark[front].mean() < 0.92:
         return None
-    return out.astype(bool) & mask
+    # (the model's pixels in the dark region: its window lies inside the drawing's)
+    mh, mw = mask.shape
+    full = np.zeros((hh, ww), bool)
+    full[y0 : y0 + mh, x0 : x0 + mw] = (
+        out[y0 - wy0 : y0 - wy0 + mh, x0 - wx0 : x0 - wx0 + mw] & mask
+    )
+    return full
 
 
 def robot_from_track(track: pd.DataFrame, frame: int) -> Robot | None:
