@@ -435,7 +435,9 @@ def speed() -> None:
 
 def stage_speed() -> None:
     """The whole stage (run_grains) over a recording, one thread and two worker threads
-    (after a warm-up run: imports and compiled kernels loaded)."""
+    (after a warm-up run: imports and compiled kernels loaded): a bed without the robot (the
+    goal's frames) and one with the robot and its burrow in the sheet (the robot's own
+    plane: its silhouette is searched for in every frame)."""
     import resource
     import tempfile
 
@@ -446,25 +448,26 @@ def stage_speed() -> None:
         b = resource.getrusage(resource.RUSAGE_CHILDREN)
         return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
-    res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512, seed=9,
-                        robot=False, burrow=False)  # fmt: skip
-    frames = np.concatenate([res.array()] * 20)
-    with tempfile.TemporaryDirectory() as d:
-        run_grains(frames[:4], d, px_per_mm=10.0, fps=50.0, figures=False, robot=False)
-    print(f"\n## Whole stage (run_grains, {len(frames)} frames of 1024x512, no figures; -j 1 "
-          "and -j 2)")  # fmt: skip
-    print("| worker threads | wall frames/s | CPU ms/frame | frames/s on idle cores | "
+    print("\n## Whole stage (run_grains, 80 frames of 1024x512, no figures; -j 1 and -j 2)")
+    print("| frames | worker threads | wall frames/s | CPU ms/frame | frames/s on idle cores | "
           "load average |")  # fmt: skip
-    print("|---|---|---|---|---|")
-    for w in (1, 2):
+    print("|---|---|---|---|---|---|")
+    for robot in (False, True):
+        res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512,
+                            seed=9, robot=robot, burrow=robot)  # fmt: skip
+        frames = np.concatenate([res.array()] * 20)
         with tempfile.TemporaryDirectory() as d:
-            t, c = time.perf_counter(), cpu()
-            run_grains(frames, d, px_per_mm=10.0, fps=50.0, figures=False, workers=w,
-                       robot=False)  # fmt: skip
-            dt, dc = time.perf_counter() - t, cpu() - c
-        n = len(frames)
-        print(f"| {w} | {n / dt:.1f} | {1000 * dc / n:.0f} | {w * n / dc:.1f} | "
-              f"{os.getloadavg()[0]:.1f} |")  # fmt: skip
+            run_grains(frames[:4], d, px_per_mm=10.0, fps=50.0, figures=False, robot=robot)
+        what = "robot and burrow, searched" if robot else "bed only, no robot search"
+        for w in (1, 2):
+            with tempfile.TemporaryDirectory() as d:
+                t, c = time.perf_counter(), cpu()
+                run_grains(frames, d, px_per_mm=10.0, fps=50.0, figures=False, workers=w,
+                           robot=robot)  # fmt: skip
+                dt, dc = time.perf_counter() - t, cpu() - c
+            n = len(frames)
+            print(f"| {what} | {w} | {n / dt:.1f} | {1000 * dc / n:.0f} | {w * n / dc:.1f} | "
+                  f"{os.getloadavg()[0]:.1f} |", flush=True)  # fmt: skip
 
 
 def _perturbations():
