@@ -390,6 +390,29 @@ def test_warns_when_grains_are_too_small_to_split(tmp_path):
     assert sidecar["results"]["warning"] == s_coarse["warning"]
 
 
+def test_warns_when_frames_are_blurred_or_noisy(tmp_path):
+    # each frame's edge width and smoothing are in grains.csv and their medians in the
+    # summary; blurred frames warn of fused grains, noisy ones of missed dim grains (their
+    # extra smoothing is not taken for the camera's blur), sharp quiet frames do not warn
+    runs = {}
+    for name, kw in (("sharp", {}), ("blurred", {"blur": 2.5}), ("noisy", {"noise": 50.0})):
+        res = _render(0.5, 3, n_frames=2, **kw)
+        summary = run_grains(res.array(), tmp_path / name, px_per_mm=PPM, fps=10.0,
+                             figures=False)  # fmt: skip
+        series = pd.read_csv(tmp_path / name / "grains.csv")
+        runs[name] = (summary, series)
+    summary, series = runs["sharp"]
+    assert summary["warning"] is None
+    assert series["smooth_px"].tolist() == pytest.approx([0.8, 0.8])
+    assert series["edge_sigma_px"].between(0.6, 1.3).all()
+    summary, series = runs["blurred"]
+    assert summary["edge_sigma_px"] >= 1.5
+    assert "blurred" in summary["warning"] and "noisy" not in summary["warning"]
+    summary, series = runs["noisy"]
+    assert (series["smooth_px"] > 1.6).all()
+    assert "noisy" in summary["warning"] and "blurred" not in summary["warning"]
+
+
 def _greedy_suppress(px, py, rr):
     """The sequential greedy non-maximum suppression (blobs sorted strongest first)."""
     keep = np.ones(len(px), bool)

@@ -326,6 +326,10 @@ def run_grains(
             else:
                 row.update(n_grains=np.nan, medium_area_mm2=0.0)
             row["robot_found"] = rob is not None
+            # (the frame's image quality as the detection saw it: its grains' edge width and
+            # the smoothing its noise called for, px at the size detection works at)
+            row["edge_sigma_px"] = float(seg.extra.get("edge_sigma_px", np.nan))
+            row["smooth_px"] = float(seg.extra.get("smooth_px", np.nan))
             row["head_x_mm"] = head.head_mm[0] if head is not None else np.nan
             row["head_y_mm"] = head.head_mm[1] if head is not None else np.nan
             rows.append(row)
@@ -420,16 +424,20 @@ def run_grains(
         med_r_px = det_out.median_radius_px()
         summary["median_radius_px"] = med_r_px
         summary["reduction"] = k_used
-        summary["warning"] = None
+        summary["edge_sigma_px"] = _nanmedian(series["edge_sigma_px"])
+        summary["smooth_px"] = _nanmedian(series["smooth_px"])
+        warnings = []
         # (the resolution the detection worked at: the frames reduced k_used times)
         if med_r_px / k_used < G.MIN_RESOLVED_RADIUS_PX:
             at = f" at the {k_used}x reduced size (--reduction)" if k_used > 1 else ""
-            summary["warning"] = (
+            warnings.append(
                 f"median grain radius {med_r_px / k_used:.1f} px{at} is under "
                 f"{G.MIN_RESOLVED_RADIUS_PX:g} px: touching grains are fused by the blur and "
                 "counts are low; record at a higher px/mm"
                 + (" or give a smaller --reduction" if k_used > 1 else "")
             )
+        warnings += _quality_warnings(summary["edge_sigma_px"], summary["smooth_px"])
+        summary["warning"] = "; ".join(warnings) if warnings else None
 
         write_csv(series, out / "grains.csv", columns=G.GRAINS_COLUMNS)
         det_out.commit()
@@ -644,6 +652,48 @@ def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
         raise RobotrackError(
             f"{hint} (roundness {score:.2f} as given, {other_score:.2f} inverted)", path=path
         )
+
+
+#: Median grain-edge width (Gaussian sigma, px) from which the stage warns that the frames
+#: are blurred: sharp frames measure 0.65-1.45 px (renders, real slices); the cross-check
+#: beds blurred to 1.3 px lose 1.5-2.3 % of their grains, to 1.6-1.9 px 3-10 %
+#: (``benchmarks/bench_grains.py robust``).
+_BLURRED_EDGE_SIGMA_PX = 1.5
+
+#: Median smoothing (px) from which the stage warns that the frames are noisy: smoothed
+#: 1.4 px (noise ~20 % of the grains' level) the cross-check beds lose 0.3-3 % of their
+#: grains, 1.8 px (~27 %) 3-14 %.
+_NOISY_SMOOTH_PX = 1.6
+
+
+def _nanmedian(values) -> float:
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else float("nan")
+
+
+def _quality_warnings(edge_sigma_px: float, smooth_px: float) -> list[str]:
+    """Warnings for frames too blurred or too noisy for the stated accuracy. The blur is
+    the frames' own: the edge width without the part the noise's extra smoothing added
+    (sigmas add in quadrature; sharp frames' edges include the light smoothing's 0.8 px)."""
+    from ..grains import _SMOOTH_SIGMA_PX
+
+    out = []
+    own = edge_sigma_px
+    if np.isfinite(smooth_px) and smooth_px > _SMOOTH_SIGMA_PX:
+        own = math.sqrt(max(edge_sigma_px**2 - smooth_px**2 + _SMOOTH_SIGMA_PX**2, 0.0))
+    if np.isfinite(own) and own >= _BLURRED_EDGE_SIGMA_PX:
+        out.append(
+            f"the frames are blurred (grain edges {own:.2f} px wide, Gaussian sigma; sharp "
+            "frames 0.7-1.45): small touching grains are fused, counts may be several % "
+            "low; focus the camera or thin the sheet"
+        )
+    if np.isfinite(smooth_px) and smooth_px >= _NOISY_SMOOTH_PX:
+        out.append(
+            f"the frames are noisy (smoothed {smooth_px:.2f} px for their noise): dim grains "
+            "may be missed, counts may be several % low; more light or a longer exposure"
+        )
+    return out
 
 
 def _robot_speed(heads: list[tuple[float, float, float, float]], onset: float) -> float:
