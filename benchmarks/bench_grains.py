@@ -478,6 +478,13 @@ def _perturbations():
     def noise(sigma):
         return lambda f, rng: np.clip(f + rng.normal(0, sigma, f.shape), 0, 255).astype(np.uint8)
 
+    def shot(photons):
+        def f(img, rng):
+            counts = rng.poisson(img.astype(float) / 255.0 * photons)
+            return np.clip(counts * (255.0 / photons), 0, 255).astype(np.uint8)
+
+        return f
+
     def blur(sigma):
         return lambda f, rng: cv2.GaussianBlur(f, (0, 0), sigma)
 
@@ -490,6 +497,8 @@ def _perturbations():
         ("noise +15", noise(15.0), False),
         ("noise +25", noise(25.0), False),
         ("noise +35", noise(35.0), False),
+        ("photon noise, 50 photons at full scale", shot(50.0), False),
+        ("photon noise, 30 photons", shot(30.0), False),
         ("blur +1 px (Gaussian sigma)", blur(1.0), False),
         ("blur +1.5 px", blur(1.5), False),
         ("blur +2 px", blur(2.0), False),

@@ -609,6 +609,27 @@ def test_very_noisy_frames_are_smoothed_for_their_noise():
     assert seg.extra["smooth_px"] == pytest.approx(0.8)
 
 
+def test_shot_noise_of_a_loose_bed_is_measured_on_its_grains():
+    # photon (Poisson) noise, 30 photons at full scale: the grains are far noisier than the
+    # dark floor that most of a loose bed's pixels show, so the noise is measured on the
+    # grains for the smoothing (before: the frame's noise, 7.5 % too many grains at phi 0.2)
+    rng = np.random.default_rng(4)
+    for phi in (0.2, 0.62):
+        n_true = n_det = 0
+        for seed in (1, 2):
+            res = _render(phi, seed)
+            frame = next(iter(res.frames()))
+            shot = rng.poisson(frame.astype(float) / 255.0 * 30.0) * (255.0 / 30.0)
+            shot = np.clip(shot, 0, 255).astype(np.uint8)
+            truth = truth_in_box(res.truth["frames"][0], _inset_box(), px_per_mm=PPM, shape=(H, W))
+            seg, m = _measure(shot, _inset_box())
+            n_true += truth["n_grains"]
+            n_det += m["n_grains"]
+            assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
+            assert seg.extra["smooth_px"] > 1.0
+        assert abs(n_det - n_true) / n_true <= COUNT_TOL
+
+
 def test_blurred_frames_are_detected_at_their_blur():
     # rendered with a blur of 2 px instead of 0.9: the gaps between touching grains fill
     # in over wider necks than the valley test's 2 px and larger grains fuse; the grains'

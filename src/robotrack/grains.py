@@ -1001,18 +1001,25 @@ def _normalise(
 _MIN_CONTRAST = 3.0
 
 
-def _noise_sigma(frame: np.ndarray) -> float:
+def _noise_sigma(frame: np.ndarray, inside: np.ndarray | None = None) -> float:
     """Pixel noise sigma (grey levels) from the median absolute neighbour difference, along
     the rows and along the columns, the smaller of the two: laser striations (and a bead's
     streaks) run along the sheet, so differences across them measure the streaks, not the
-    noise, whichever way the camera is turned."""
+    noise, whichever way the camera is turned. With ``inside`` (a bool mask of the frame's
+    shape), only of neighbours both inside it (too few pairs: 1e-6)."""
     f = np.asarray(frame)
     step_r = max(1, f.shape[0] // 64)
     step_c = max(1, f.shape[1] // 64)
-    # (a frame one pixel wide or high has neighbours along one axis only)
-    sigmas = [
-        s for s in (_mad_diff(f[::step_r, :], 1), _mad_diff(f[:, ::step_c], 0)) if s is not None
-    ]
+    rows, cols = f[::step_r, :], f[:, ::step_c]
+    if inside is None:
+        # (a frame one pixel wide or high has neighbours along one axis only)
+        found = (_mad_diff(rows, 1), _mad_diff(cols, 0))
+    else:
+        found = (
+            _mad_diff(rows, 1, inside[::step_r, :]),
+            _mad_diff(cols, 0, inside[:, ::step_c]),
+        )
+    sigmas = [s for s in found if s is not None]
     return min(sigmas) if sigmas else 1e-6
 
 
@@ -1022,11 +1029,15 @@ def _noise_sigma(frame: np.ndarray) -> float:
 #: drops dim ones: on the cross-check beds at 12 px/mm, phi 0.6, noise +25 grey levels
 #: (21 %) lost 27 % of the grains, +15 (14 %) split 25 and missed 39 of 894; smoothed for
 #: their noise they lose 7 %, and miss 9 and split 7. (0.03: small grains fused at +25;
-#: 0.05: +15 left as it was.) The real slices have 4-10 %.
+#: 0.05: +15 left as it was.) The real slices have 2-12 %. The noise is the larger of the
+#: frame's and the grains' own (photon noise is larger on the grains than on the floor).
 _SMOOTH_NOISE_TARGET = 0.04
 
-#: Most smoothing a noisy frame gets, px (sigma).
-_SMOOTH_MAX_PX = 2.0
+#: Most smoothing a noisy frame gets, px (sigma): more fuses small touching grains. (The
+#: cross-check beds at phi 0.6 with photon noise of 30 photons at full scale: -1.7 % with
+#: 1.5 px, -3.0 % with 1.7, -8.1 % with 2; our renders with noise 50 grey levels at
+#: phi 0.62: +4.9 %, +0.7 %, +2.5 %.)
+_SMOOTH_MAX_PX = 1.7
 
 
 def _smoothing_for_noise(noise: float, env: _Envelope) -> float:
@@ -1046,22 +1057,32 @@ def _smoothing_for_noise(noise: float, env: _Envelope) -> float:
     return float(min(max(s, _SMOOTH_SIGMA_PX), _SMOOTH_MAX_PX))
 
 
-def _mad_diff(sample: np.ndarray, axis: int) -> float | None:
+def _mad_diff(sample: np.ndarray, axis: int, inside: np.ndarray | None = None) -> float | None:
     """Noise sigma (grey levels) from the median absolute difference of neighbours along
-    ``axis`` of ``sample`` (None: no neighbours along it)."""
+    ``axis`` of ``sample`` (None: no neighbours along it; with ``inside``, a bool mask of
+    ``sample``'s shape, of the neighbours both inside it, None with under 100 pairs)."""
     if sample.shape[axis] < 2 or sample.size == 0:
         return None
+    pairs = None
+    if inside is not None:
+        both = inside[1:, :] & inside[:-1, :] if axis == 0 else inside[:, 1:] & inside[:, :-1]
+        pairs = both.ravel()
+        if int(np.count_nonzero(pairs)) < 100:
+            return None
     if sample.dtype.kind in "ui" and sample.dtype.itemsize <= 2:
         # integer grey levels: the median of the integer differences from their histogram
         # (the same value as numpy.median, without the sort)
         d = np.abs(np.diff(sample.astype(np.int32), axis=axis)).ravel()
+        if pairs is not None:
+            d = d[pairs]
         c = np.cumsum(np.bincount(d))
         m = d.size
         lo = int(np.searchsorted(c, (m - 1) // 2, side="right"))
         hi = int(np.searchsorted(c, m // 2, side="right"))
         med = 0.5 * (lo + hi)
     else:
-        med = float(np.median(np.abs(np.diff(sample.astype(np.float32), axis=axis))))
+        d = np.abs(np.diff(sample.astype(np.float32), axis=axis)).ravel()
+        med = float(np.median(d if pairs is None else d[pairs]))
     return max(med * 1.4826 / math.sqrt(2.0), 1e-6)
 
 
@@ -1737,10 +1758,18 @@ def _segment(
     r_max_px = max(r_min_px + 1.0, max_radius_mm * px_per_mm)
     noise = _noise_sigma(frame)
     n, env = _normalise(frame, r_max_px, invert)
-    smooth = _smoothing_for_noise(noise, env)
+    step = (
+        slice(None, None, max(1, n.shape[0] // 256)),
+        slice(None, None, max(1, n.shape[1] // 256)),
+    )
+    # the smoothing is for the noise on the grains, where it splits them: shot noise is
+    # larger there than on the dark floor that most of a loose bed's pixels show
+    thr0 = float(np.clip(_otsu(n[step]), 0.2, 0.6))
+    on_grains = _noise_sigma(frame, n > thr0)
+    smooth = _smoothing_for_noise(max(noise, on_grains), env)
     if smooth > _SMOOTH_SIGMA_PX:
         n, env = _normalise(frame, r_max_px, invert, smooth)
-    sample = n[:: max(1, n.shape[0] // 256), :: max(1, n.shape[1] // 256)]
+    sample = n[step]
     prep = _Prepared(
         n=n,
         env=env,

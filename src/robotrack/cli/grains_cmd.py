@@ -661,9 +661,10 @@ def _check_polarity(frame, seg, ppm, seg_kw, invert, path) -> None:
 _BLURRED_EDGE_SIGMA_PX = 1.5
 
 #: Median smoothing (px) from which the stage warns that the frames are noisy: smoothed
-#: 1.4 px (noise ~20 % of the grains' level) the cross-check beds lose 0.3-3 % of their
-#: grains, 1.8 px (~27 %) 3-14 %.
-_NOISY_SMOOTH_PX = 1.6
+#: 1.4 px (noise ~20 % of the grains' level: +25 grey levels, or photon noise of 50
+#: photons at full scale) the cross-check beds lose 0.1-3 % of their grains, 1.7 px (the
+#: most, noise of 24 % and more: +35, or 30 photons) 2.5-12 %.
+_NOISY_SMOOTH_PX = 1.5
 
 
 def _nanmedian(values) -> float:
