@@ -448,14 +448,17 @@ def stage_speed() -> None:
         b = resource.getrusage(resource.RUSAGE_CHILDREN)
         return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
-    print("\n## Whole stage (run_grains, 80 frames of 1024x512, no figures; -j 1 and -j 2)")
+    n_copies = 60  # (240 frames: a recording's steady rate; the start-up, ~0.15 s of polarity
+    # check and output writing, is 9 % of an 80-frame run)
+    print(f"\n## Whole stage (run_grains, {4 * n_copies} frames of 1024x512, no figures; -j 1 "
+          "and -j 2)")  # fmt: skip
     print("| frames | worker threads | wall frames/s | CPU ms/frame | frames/s on idle cores | "
           "load average |")  # fmt: skip
     print("|---|---|---|---|---|---|")
     for robot in (False, True):
         res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512,
                             seed=9, robot=robot, burrow=robot)  # fmt: skip
-        frames = np.concatenate([res.array()] * 20)
+        frames = np.concatenate([res.array()] * n_copies)
         with tempfile.TemporaryDirectory() as d:
             run_grains(frames[:4], d, px_per_mm=10.0, fps=50.0, figures=False, robot=robot)
         what = "robot and burrow, searched" if robot else "bed only, no robot search"
