@@ -1001,23 +1001,23 @@ def _normalise(
 _MIN_CONTRAST = 3.0
 
 
-def _noise_sigma(frame: np.ndarray, inside: np.ndarray | None = None) -> float:
+def _noise_sigma(frame: np.ndarray, level: np.ndarray | None = None, above: float = 0.0) -> float:
     """Pixel noise sigma (grey levels) from the median absolute neighbour difference, along
     the rows and along the columns, the smaller of the two: laser striations (and a bead's
     streaks) run along the sheet, so differences across them measure the streaks, not the
-    noise, whichever way the camera is turned. With ``inside`` (a bool mask of the frame's
-    shape), only of neighbours both inside it (too few pairs: 1e-6)."""
+    noise, whichever way the camera is turned. With ``level`` (an image of the frame's
+    shape), only of neighbours both where it is over ``above`` (too few pairs: 1e-6)."""
     f = np.asarray(frame)
     step_r = max(1, f.shape[0] // 64)
     step_c = max(1, f.shape[1] // 64)
     rows, cols = f[::step_r, :], f[:, ::step_c]
-    if inside is None:
+    if level is None:
         # (a frame one pixel wide or high has neighbours along one axis only)
         found = (_mad_diff(rows, 1), _mad_diff(cols, 0))
     else:
         found = (
-            _mad_diff(rows, 1, inside[::step_r, :]),
-            _mad_diff(cols, 0, inside[:, ::step_c]),
+            _mad_diff(rows, 1, level[::step_r, :] > above),
+            _mad_diff(cols, 0, level[:, ::step_c] > above),
         )
     sigmas = [s for s in found if s is not None]
     return min(sigmas) if sigmas else 1e-6
@@ -1765,7 +1765,7 @@ def _segment(
     # the smoothing is for the noise on the grains, where it splits them: shot noise is
     # larger there than on the dark floor that most of a loose bed's pixels show
     thr0 = float(np.clip(_otsu(n[step]), 0.2, 0.6))
-    on_grains = _noise_sigma(frame, n > thr0)
+    on_grains = _noise_sigma(frame, n, thr0)
     smooth = _smoothing_for_noise(max(noise, on_grains), env)
     if smooth > _SMOOTH_SIGMA_PX:
         n, env = _normalise(frame, r_max_px, invert, smooth)
