@@ -326,12 +326,12 @@ def run_grains(
             else:
                 row.update(n_grains=np.nan, medium_area_mm2=0.0)
             row["robot_found"] = rob is not None
+            row["head_x_mm"] = head.head_mm[0] if head is not None else np.nan
+            row["head_y_mm"] = head.head_mm[1] if head is not None else np.nan
             # (the frame's image quality as the detection saw it: its grains' edge width and
             # the smoothing its noise called for, px at the size detection works at)
             row["edge_sigma_px"] = float(seg.extra.get("edge_sigma_px", np.nan))
             row["smooth_px"] = float(seg.extra.get("smooth_px", np.nan))
-            row["head_x_mm"] = head.head_mm[0] if head is not None else np.nan
-            row["head_y_mm"] = head.head_mm[1] if head is not None else np.nan
             rows.append(row)
             if reference_roi is not None:
                 rbox = G.Box.from_corners(*reference_roi)
