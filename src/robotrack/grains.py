@@ -794,6 +794,23 @@ def _nb_fill_texture(core, n, ndil, t, deep_core, oy4, ox4, depth):
 
 
 @numba.njit(**_JIT)
+def _nb_pair_diff_histogram(sample, level, above, axis, nbins):
+    """Histogram (``nbins`` bins of 1) of the absolute differences of the integer grey
+    levels of neighbours along ``axis`` of ``sample`` where ``level`` (same shape) is over
+    ``above`` at both."""
+    h, w = sample.shape
+    hist = np.zeros(nbins, np.int64)
+    dy = 1 if axis == 0 else 0
+    dx = 1 - dy
+    for y in range(h - dy):
+        for x in range(w - dx):
+            if level[y, x] > above and level[y + dy, x + dx] > above:
+                d = np.int64(sample[y, x]) - np.int64(sample[y + dy, x + dx])
+                hist[abs(d)] += 1
+    return hist
+
+
+@numba.njit(**_JIT)
 def _nb_histogram(img, lo, hi, bins):
     """Histogram of the finite values of ``img`` clipped to ``[lo, hi]``, ``bins`` equal
     bins (the last one closed, as ``numpy.histogram``)."""
@@ -1016,8 +1033,8 @@ def _noise_sigma(frame: np.ndarray, level: np.ndarray | None = None, above: floa
         found = (_mad_diff(rows, 1), _mad_diff(cols, 0))
     else:
         found = (
-            _mad_diff(rows, 1, level[::step_r, :] > above),
-            _mad_diff(cols, 0, level[:, ::step_c] > above),
+            _mad_diff(rows, 1, level[::step_r, :], above),
+            _mad_diff(cols, 0, level[:, ::step_c], above),
         )
     sigmas = [s for s in found if s is not None]
     return min(sigmas) if sigmas else 1e-6
@@ -1057,32 +1074,38 @@ def _smoothing_for_noise(noise: float, env: _Envelope) -> float:
     return float(min(max(s, _SMOOTH_SIGMA_PX), _SMOOTH_MAX_PX))
 
 
-def _mad_diff(sample: np.ndarray, axis: int, inside: np.ndarray | None = None) -> float | None:
+def _mad_diff(
+    sample: np.ndarray, axis: int, level: np.ndarray | None = None, above: float = 0.0
+) -> float | None:
     """Noise sigma (grey levels) from the median absolute difference of neighbours along
-    ``axis`` of ``sample`` (None: no neighbours along it; with ``inside``, a bool mask of
-    ``sample``'s shape, of the neighbours both inside it, None with under 100 pairs)."""
+    ``axis`` of ``sample`` (None: no neighbours along it; with ``level``, an image of
+    ``sample``'s shape, of the neighbours both where it is over ``above``, None with under
+    100 pairs)."""
     if sample.shape[axis] < 2 or sample.size == 0:
         return None
-    pairs = None
-    if inside is not None:
-        both = inside[1:, :] & inside[:-1, :] if axis == 0 else inside[:, 1:] & inside[:, :-1]
-        pairs = both.ravel()
-        if int(np.count_nonzero(pairs)) < 100:
-            return None
     if sample.dtype.kind in "ui" and sample.dtype.itemsize <= 2:
         # integer grey levels: the median of the integer differences from their histogram
         # (the same value as numpy.median, without the sort)
-        d = np.abs(np.diff(sample.astype(np.int32), axis=axis)).ravel()
-        if pairs is not None:
-            d = d[pairs]
-        c = np.cumsum(np.bincount(d))
-        m = d.size
+        if level is None:
+            d = np.abs(np.diff(sample.astype(np.int32), axis=axis)).ravel()
+            c = np.cumsum(np.bincount(d))
+        else:
+            nbins = 256 if sample.dtype.itemsize == 1 else 65536
+            c = np.cumsum(_nb_pair_diff_histogram(sample, level, np.float32(above), axis, nbins))
+        m = int(c[-1]) if len(c) else 0
+        if level is not None and m < 100:
+            return None
         lo = int(np.searchsorted(c, (m - 1) // 2, side="right"))
         hi = int(np.searchsorted(c, m // 2, side="right"))
         med = 0.5 * (lo + hi)
     else:
-        d = np.abs(np.diff(sample.astype(np.float32), axis=axis)).ravel()
-        med = float(np.median(d if pairs is None else d[pairs]))
+        d = np.abs(np.diff(sample.astype(np.float32), axis=axis))
+        if level is not None:
+            ok = level > above
+            d = d[ok[1:, :] & ok[:-1, :] if axis == 0 else ok[:, 1:] & ok[:, :-1]]
+            if d.size < 100:
+                return None
+        med = float(np.median(d))
     return max(med * 1.4826 / math.sqrt(2.0), 1e-6)
 
 
@@ -1764,19 +1787,19 @@ def _segment(
     )
     # the smoothing is for the noise on the grains, where it splits them: shot noise is
     # larger there than on the dark floor that most of a loose bed's pixels show
-    thr0 = float(np.clip(_otsu(n[step]), 0.2, 0.6))
-    on_grains = _noise_sigma(frame, n, thr0)
+    thr = float(np.clip(_otsu(n[step]), 0.2, 0.6))
+    on_grains = _noise_sigma(frame, n, thr)
     smooth = _smoothing_for_noise(max(noise, on_grains), env)
     if smooth > _SMOOTH_SIGMA_PX:
         n, env = _normalise(frame, r_max_px, invert, smooth)
-    sample = n[step]
+        thr = float(np.clip(_otsu(n[step]), 0.2, 0.6))
     prep = _Prepared(
         n=n,
         env=env,
         # (the noise a grain's level is tested against is that left by the smoothing, in
         # units of the light smoothing's: a Gaussian of sigma s leaves noise ~ 1 / s)
         noise=noise * _SMOOTH_SIGMA_PX / smooth,
-        thr=float(np.clip(_otsu(sample), 0.2, 0.6)),
+        thr=thr,
         r_min_px=r_min_px,
         r_max_px=r_max_px,
         r_keep_px=max(_MIN_MEASURED_RADIUS_PX, min_radius_mm * px_per_mm),
