@@ -1045,8 +1045,9 @@ def _noise_sigma(frame: np.ndarray, level: np.ndarray | None = None, above: floa
 #: (:func:`_smoothing_for_noise`). Noise splits grains at their dim edges and texture and
 #: drops dim ones: on the cross-check beds at 12 px/mm, phi 0.6, noise +25 grey levels
 #: (21 %) lost 27 % of the grains, +15 (14 %) split 25 and missed 39 of 894; smoothed for
-#: their noise they lose 7 %, and miss 9 and split 7. (0.03: small grains fused at +25;
-#: 0.05: +15 left as it was.) The real slices have 2-12 %. The noise is the larger of the
+#: their noise (and re-detected at their blur, :data:`_BLUR_ADAPT_SMOOTHED_SIGMA_PX`) they
+#: lose 3 %, and miss 9 and split 7. (0.03: small grains fused at +25; 0.05: +15 left as
+#: it was.) The real slices have 2-12 %. The noise is the larger of the
 #: frame's and the grains' own (photon noise is larger on the grains than on the floor).
 _SMOOTH_NOISE_TARGET = 0.04
 
