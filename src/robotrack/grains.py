@@ -959,6 +959,14 @@ class _Envelope:
         return ndimage.map_coordinates(self.small, [yy, xx], order=1, mode="nearest")
 
 
+#: The core's threshold as a fraction of Otsu's split of the normalised image (clipped to
+#: 0.2-0.6): beads dimmer than their neighbours (lit less, deeper in the sheet) have
+#: plateaus of 0.2-0.4 of the envelope, at or under the split; the valley test, not the
+#: threshold, separates touching grains. 3-D scan slices: 382 -> 388 of 399 bead centres
+#: in exactly one grain (0.8: 392, with 6 more detections on the orbeez slice's glints and
+#: bright line); cross-check beds at 8 px/mm, phi 0.4: -2.2 -> -1.6 %; our renders as before.
+_CORE_OTSU_FRACTION = 0.9
+
 #: Sigma of the light smoothing of every frame, px.
 _SMOOTH_SIGMA_PX = 0.8
 
@@ -1794,6 +1802,9 @@ def _segment(
     if smooth > _SMOOTH_SIGMA_PX:
         n, env = _normalise(frame, r_max_px, invert, smooth)
         thr = float(np.clip(_otsu(n[step]), 0.2, 0.6))
+    # (the core's threshold a little under the class split: grains dimmer than their
+    # neighbours, e.g. beads lit less deep in the sheet, fall just under it)
+    thr *= _CORE_OTSU_FRACTION
     prep = _Prepared(
         n=n,
         env=env,
