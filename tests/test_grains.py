@@ -888,8 +888,9 @@ def test_pieces_of_a_disc_are_joined_touching_discs_are_not():
 
 
 #: Least fraction of the 3-D scan's bead centres (red markers on the upstream slice
-#: renders) that lie inside exactly one detected grain.
-SCAN_CENTRES_ONCE_MIN = 0.9
+#: renders) that lie inside exactly one detected grain (388 of 399 = 0.972; 382 = 0.957
+#: before the core's threshold was lowered to 0.9 of Otsu's: dim beads were missed).
+SCAN_CENTRES_ONCE_MIN = 0.96
 
 
 def test_real_scan_slices_hold_each_bead_centre_once(realdata):
