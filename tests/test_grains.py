@@ -281,8 +281,9 @@ def test_bad_input_messages(tmp_path):
     with pytest.raises(RobotrackError, match="not both"):
         run_grains(frames, tmp_path / "c", px_per_mm=PPM, fps=10.0, roi=(1, 1, 5, 5),
                    follow=(5, 5, 5), figures=False)  # fmt: skip
-    with pytest.raises(RobotrackError, match="frame rate"):
-        run_grains(frames, tmp_path / "d", px_per_mm=PPM, figures=False)
+    with pytest.raises(RobotrackError, match="frame rate"):  # (one frame needs none)
+        run_grains(np.concatenate([frames, frames]), tmp_path / "d", px_per_mm=PPM,
+                   figures=False)  # fmt: skip
     with pytest.raises(RobotrackError, match="min radius"):
         G.segment_grains(frames[0], px_per_mm=PPM, min_radius_mm=1.0, max_radius_mm=0.5)
     with pytest.raises(RobotrackError, match="method"):
@@ -388,6 +389,23 @@ def test_warns_when_grains_are_too_small_to_split(tmp_path):
 
     sidecar = json.loads((tmp_path / "c" / "run.json").read_text())
     assert sidecar["results"]["warning"] == s_coarse["warning"]
+
+
+def test_single_image_needs_no_frame_rate(tmp_path, capsys):
+    # one PNG of a slice (colour: the green of the fluorescence): grains without --fps,
+    # its time 0 and the frame rate empty in the outputs
+    from robotrack.cli import main
+
+    frame = next(iter(_render(0.5, 8, n_frames=1).frames()))
+    bgr = np.dstack([frame // 4, frame, frame // 8])
+    cv2.imwrite(str(tmp_path / "slice.png"), bgr)
+    with pytest.raises(SystemExit) as exc:
+        main(["grains", str(tmp_path / "slice.png"), "--out", str(tmp_path / "o"),
+              "--px-per-mm", str(PPM), "--no-figures"])  # fmt: skip
+    assert exc.value.code == 0, capsys.readouterr().err
+    series = pd.read_csv(tmp_path / "o" / "grains.csv")
+    assert series.t_s.tolist() == [0.0] and series.n_grains[0] > 50
+    assert np.isnan(pd.read_csv(tmp_path / "o" / "summary.csv").fps[0])
 
 
 def test_warns_when_frames_are_blurred_or_noisy(tmp_path):

@@ -301,6 +301,29 @@ def test_colour_png_folder_becomes_gray(tmp_path, rng):
         np.testing.assert_array_equal(rec[2], cv2.cvtColor(frames[2], cv2.COLOR_BGR2GRAY))
 
 
+def test_single_image_is_a_one_frame_recording(tmp_path, rng):
+    # a PNG, a BMP or a JPEG on its own (a photographed bed, one slice): one grey frame,
+    # no frame rate unless given; colour becomes grey like a folder's images
+    frames = _colour_frames(rng)  # interpreted as BGR by OpenCV
+    cv2.imwrite(str(tmp_path / "one.png"), frames[0])
+    cv2.imwrite(str(tmp_path / "grey.bmp"), frames[1][:, :, 0])
+    cv2.imwrite(str(tmp_path / "one.jpg"), frames[2])
+    with open_recording(tmp_path / "one.png") as rec:
+        assert rec.format == "image" and len(rec) == 1 and rec.fps is None
+        assert rec.frame_shape == SHAPE and rec.dtype == np.uint8
+        np.testing.assert_array_equal(rec[0], cv2.cvtColor(frames[0], cv2.COLOR_BGR2GRAY))
+    with open_recording(tmp_path / "grey.bmp", fps=2.0) as rec:
+        assert rec.fps == 2.0
+        np.testing.assert_array_equal(rec[0], frames[1][:, :, 0])
+    with open_recording(tmp_path / "one.jpg") as rec:
+        jpeg = cv2.cvtColor(cv2.imread(str(tmp_path / "one.jpg")), cv2.COLOR_BGR2GRAY)
+        np.testing.assert_array_equal(rec[0], jpeg)
+    (tmp_path / "bad.png").write_bytes(b"\x89PNG garbage")
+    with pytest.raises(RobotrackError) as exc:
+        open_recording(tmp_path / "bad.png")
+    assert "cannot decode" in _one_line(exc, tmp_path / "bad.png")
+
+
 def test_colour_tiff_becomes_gray(tmp_path, rng):
     frames = _colour_frames(rng)
     with tifffile.TiffWriter(tmp_path / "c.tif") as tw:

@@ -262,12 +262,13 @@ def run_grains(
             stack.callback(frames.close)
         if fps_used is None:
             fps_used = cfg.get("camera", {}).get("fps")
-        if fps_used is None:
-            raise RobotrackError("the frame rate is unknown: give --fps", path=rec_path)
-        fps_used = float(fps_used)
         n_total = len(frames)
         if n_total == 0:
             raise RobotrackError("the recording has no frames", path=rec_path)
+        if fps_used is None and n_total > 1:
+            raise RobotrackError("the frame rate is unknown: give --fps", path=rec_path)
+        # (a single frame, e.g. one image of a slice, needs no frame rate: its time is 0)
+        fps_used = float(fps_used) if fps_used is not None else float("nan")
 
         rows: list[dict[str, Any]] = []
         det_out = stack.enter_context(_DetectionWriter(out / "detections.csv", ppm))
@@ -302,7 +303,7 @@ def run_grains(
                 raise RobotrackError(f"frame {i} has a different size", path=rec_path)
             if mean_img is not None:
                 mean_img += frame
-            t_s = i / fps_used
+            t_s = i / fps_used if i else 0.0
             rob = (
                 G.find_robot(seg, px_per_mm=ppm, previous=previous, **robot_kw)
                 if look_for_robot

@@ -9,6 +9,7 @@ extension               format      reader
 ``.avi .mp4 .mov ...``  ``video``   OpenCV ``VideoCapture``
 ``.tif .tiff``          ``tiff``    tifffile, page by page
 ``.npy``                ``npy``     numpy memory map
+``.png .bmp .jpg ...``  ``image``   one image (OpenCV), one frame
 a folder                ``folder``  numbered images (png, tif, bmp, jpg), natural sort
 ======================  ==========  =================================================
 """
@@ -21,7 +22,7 @@ from pathlib import Path
 from ..errors import RobotrackError
 from ._base import Recording
 from .cine import CineRecording
-from .folder import FolderRecording
+from .folder import FolderRecording, ImageRecording
 from .npy import NpyRecording
 from .tiff import TiffRecording
 from .video import VideoRecording
@@ -30,6 +31,7 @@ __all__ = [
     "SUPPORTED_EXTENSIONS",
     "CineRecording",
     "FolderRecording",
+    "ImageRecording",
     "NpyRecording",
     "Recording",
     "TiffRecording",
@@ -38,11 +40,20 @@ __all__ = [
 ]
 
 VIDEO_EXTENSIONS = (".avi", ".mp4", ".mov", ".mkv", ".m4v")
-SUPPORTED_EXTENSIONS = (".cine", *VIDEO_EXTENSIONS, ".tif", ".tiff", ".npy")
+SINGLE_IMAGE_EXTENSIONS = (".png", ".bmp", ".jpg", ".jpeg")
+SUPPORTED_EXTENSIONS = (
+    ".cine",
+    *VIDEO_EXTENSIONS,
+    ".tif",
+    ".tiff",
+    ".npy",
+    *SINGLE_IMAGE_EXTENSIONS,
+)
 
 _READERS = {".cine": CineRecording, ".tif": TiffRecording, ".tiff": TiffRecording}
 _READERS.update({ext: VideoRecording for ext in VIDEO_EXTENSIONS})
 _READERS[".npy"] = NpyRecording
+_READERS.update({ext: ImageRecording for ext in SINGLE_IMAGE_EXTENSIONS})
 
 
 def open_recording(path: str | os.PathLike, *, fps: float | None = None) -> Recording:
@@ -52,7 +63,8 @@ def open_recording(path: str | os.PathLike, *, fps: float | None = None) -> Reco
     ----------
     path : str or os.PathLike
         A ``.cine``, video (``.avi``, ``.mp4``, ``.mov``), multi-page ``.tif``/``.tiff`` or
-        ``.npy`` file, or a folder of numbered images.
+        ``.npy`` file, a single image (``.png``, ``.bmp``, ``.jpg``: one frame), or a
+        folder of numbered images.
     fps : float, optional
         Frame rate in Hz; overrides the one stored in the file (needed where the file has
         none, e.g. an image folder without ``robotrack_meta.json``).

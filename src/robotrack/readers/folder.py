@@ -14,7 +14,13 @@ import numpy as np
 from ..errors import RobotrackError
 from ._base import Recording, to_gray
 
-__all__ = ["FOLDER_META_NAME", "IMAGE_EXTENSIONS", "FolderRecording", "natural_key"]
+__all__ = [
+    "FOLDER_META_NAME",
+    "IMAGE_EXTENSIONS",
+    "FolderRecording",
+    "ImageRecording",
+    "natural_key",
+]
 
 IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 FOLDER_META_NAME = "robotrack_meta.json"
@@ -163,3 +169,28 @@ class FolderRecording(Recording):
                 path=f,
             )
         return img.astype(self.dtype, copy=False)
+
+
+class ImageRecording(FolderRecording):
+    """One image file (``.png``, ``.bmp``, ``.jpg``, ``.jpeg``) as a recording of one frame:
+    a photograph of a bed or a single laser-sheet slice. Colour images are converted to
+    grey (ITU-R BT.601 luminance). There is no frame rate unless ``fps`` is given."""
+
+    format = "image"
+
+    def __init__(self, path: str | os.PathLike, *, fps: float | None = None) -> None:
+        path = Path(path)
+        first = _imread(path)
+        if first is None:
+            raise RobotrackError("cannot decode the image", path=path)
+        self._files = [path]
+        Recording.__init__(
+            self,
+            path,
+            n_frames=1,
+            frame_shape=first.shape[:2],
+            dtype=first.dtype,
+            bit_depth=8 * first.dtype.itemsize,
+            fps=fps,
+            metadata={"first_file": path.name, "last_file": path.name},
+        )
