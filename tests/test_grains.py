@@ -391,6 +391,18 @@ def test_warns_when_grains_are_too_small_to_split(tmp_path):
     assert sidecar["results"]["warning"] == s_coarse["warning"]
 
 
+def test_warns_when_grains_are_larger_than_the_radius_range(tmp_path):
+    # grains up to ~1 mm in radius with --max-radius 0.45 mm (or a scale too small): the
+    # larger ones are dropped, and the stage says how much of the bright area went
+    frames = _render(0.5, 9, n_frames=1).array()
+    fine = run_grains(frames, tmp_path / "a", px_per_mm=PPM, figures=False)
+    small = run_grains(frames, tmp_path / "b", px_per_mm=PPM, figures=False,
+                       max_radius_mm=0.45)  # fmt: skip
+    assert fine["too_large_area_fraction"] == 0.0 and fine["warning"] is None
+    assert small["too_large_area_fraction"] > 0.2
+    assert "--max-radius" in small["warning"]
+
+
 def test_single_image_needs_no_frame_rate(tmp_path, capsys):
     # one PNG of a slice (colour: the green of the fluorescence): grains without --fps,
     # its time 0 and the frame rate empty in the outputs

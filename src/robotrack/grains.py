@@ -1720,7 +1720,9 @@ def segment_grains(
         4 px or more); from 1.5 px on the frame is detected again with the pixel scales
         bound to the blur (the valley test's neighbourhood, the size of grains fused by the
         blur) widened by its ratio to 1 px, the sharp images' width: ``extra["blur_scale"]``
-        (1 for a sharp frame). ``extra["smooth_px"]`` is the sigma (px) of the Gaussian
+        (1 for a sharp frame). ``extra["too_large_area_px"]`` is the area (px, at the size
+        detection works at) of the bright regions dropped for being larger than
+        ``max_radius_mm``. ``extra["smooth_px"]`` is the sigma (px) of the Gaussian
         smoothing the frame was detected after: 0.8, more for a frame whose pixel noise is
         over 11 % of the grains' median level (:func:`_smoothing_for_noise`; the contrast a
         grain needs is then measured against the noise left by it).
@@ -1856,7 +1858,12 @@ def _segment_at(
             dark_mask=~extent,
             normalised=n,
             threshold=thr,
-            extra={"reduction": 1, "edge_sigma_px": float("nan"), "blur_scale": blur},
+            extra={
+                "reduction": 1,
+                "edge_sigma_px": float("nan"),
+                "blur_scale": blur,
+                "too_large_area_px": 0.0,
+            },
         )
     cents = np.column_stack([px_, py_]).astype(float)
     vals = dist[py_, px_].astype(float)
@@ -2035,8 +2042,13 @@ def _segment_at(
     cyx[:, 0] = np.minimum(cyx[:, 0], n.shape[0] - 1)
     cyx[:, 1] = np.minimum(cyx[:, 1], n.shape[1] - 1)
     contrast = level * env.at(cyx[:, 0], cyx[:, 1])
-    ok = (area > 0) & (r >= prep.r_keep_px) & (r <= r_max_px) & (contrast >= _MIN_CONTRAST * noise)
+    visible = contrast >= _MIN_CONTRAST * noise
+    ok = (area > 0) & (r >= prep.r_keep_px) & (r <= r_max_px) & visible
     ok[0] = False
+    # (regions dropped for being larger than the largest grain: grains larger than the
+    # radius range, or a wrong image scale, lose their area here)
+    too_large = (r > r_max_px) & visible
+    too_large[0] = False
     good_ids = np.flatnonzero(ok)
     grain_mask = _nb_lut_mask(hl, ok)
     grains = pd.DataFrame(
@@ -2062,6 +2074,7 @@ def _segment_at(
             "reduction": 1,
             "edge_sigma_px": edge_sigma,
             "blur_scale": blur,
+            "too_large_area_px": float(area[too_large].sum()),
         },
     )
 

@@ -280,6 +280,7 @@ def run_grains(
         mean_img = None
         first_frame = first_seg = first_box = None
         heads: list[tuple[float, float, float, float]] = []
+        kept_area_px = too_large_px = 0.0
         previous = None
         fixed_box = None
         shape = None
@@ -342,6 +343,11 @@ def run_grains(
                     )
                 )
             det_out.add(i, seg.grains)
+            # (the bright area kept as grains and dropped as too large, at the size detection
+            # works at: only their ratio is used)
+            k_seg = seg.extra.get("reduction", 1)
+            kept_area_px += float(seg.grains["area_px"].sum()) / (k_seg * k_seg)
+            too_large_px += float(seg.extra.get("too_large_area_px", 0.0))
             image_map.add(seg, px_per_mm=ppm, robot_mask=rmask)
             if head is not None:
                 robot_map.add(
@@ -428,6 +434,15 @@ def run_grains(
         summary["edge_sigma_px"] = _nanmedian(series["edge_sigma_px"])
         summary["smooth_px"] = _nanmedian(series["smooth_px"])
         warnings = []
+        total = kept_area_px + too_large_px
+        summary["too_large_area_fraction"] = too_large_px / total if total > 0 else np.nan
+        # (first: the cause of the warnings after it when it applies)
+        if total > 0 and too_large_px / total > _TOO_LARGE_MAX_FRACTION:
+            warnings.append(
+                f"{100 * too_large_px / total:.0f} % of the bright area is in regions larger "
+                f"than the largest grain radius ({rmax:g} mm = {rmax * ppm:.1f} px) and was "
+                "dropped: give a larger --max-radius, or check --px-per-mm"
+            )
         # (the resolution the detection worked at: the frames reduced k_used times)
         if med_r_px / k_used < G.MIN_RESOLVED_RADIUS_PX:
             at = f" at the {k_used}x reduced size (--reduction)" if k_used > 1 else ""
@@ -666,6 +681,14 @@ _BLURRED_EDGE_SIGMA_PX = 1.5
 #: photons at full scale) the cross-check beds lose 0.1-3 % of their grains, 1.7 px (the
 #: most, noise of 24 % and more: +35, or 30 photons) 2.5-12 %.
 _NOISY_SMOOTH_PX = 1.5
+
+
+#: Fraction of the bright area (grains kept plus regions dropped as larger than the largest
+#: grain radius) in dropped regions above which the stage warns: on our renders and the
+#: cross-check renderer's at 8-20 px/mm and on the real slices at their own scales it is 0,
+#: 2.5 % on one blurred 3-D scan slice; the orbeez slice taken at 8 px/mm instead of 12 (its
+#: beads 1.5 times too large in mm) drops 52 %.
+_TOO_LARGE_MAX_FRACTION = 0.05
 
 
 def _nanmedian(values) -> float:
