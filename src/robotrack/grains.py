@@ -3,13 +3,15 @@
 Pipeline of :func:`segment_grains` for one frame (bright grains on a dark field; ``invert``
 for dark grains on a bright one):
 
-1. **Illumination correction.** A light Gaussian smoothing against noise; the dark floor
+1. **Illumination correction.** A light Gaussian smoothing against noise (0.8 px; more,
+   up to 1.7 px, for a frame whose noise on the grains is over 11 % of their level); the dark floor
    (fluid glow, sheet fall-off) is a grey-level *opening* with a disc larger than the
    largest grain, computed on a down-sampled copy (OpenCV) and subtracted (a white
    top-hat); the result is divided by a smooth *envelope* of the grains' plateau level
    (a large-scale dilation), so the sheet's fall-off and slow brightness changes cancel.
-2. **Segmentation.** A global Otsu threshold of the normalised image (clipped to a sane
-   range) gives the core mask, less the pixels in a *valley* (darker than 0.6 of the
+2. **Segmentation.** 0.9 of a global Otsu threshold of the normalised image (clipped to a
+   sane range; beads dimmer than their neighbours lie just under the split) gives the core
+   mask, less the pixels in a *valley* (darker than 0.6 of the
    brightest pixel within 2 px: the blur-filled gap between touching small grains) and
    with the cracks of thick grains healed (a dim grain crossed by a dark streak); a lower
    threshold gives the grains' full extent.
@@ -34,7 +36,10 @@ for dark grains on a bright one):
    At scales where grains are large enough for their texture to break their core into
    pieces (several markers in one grain), regions whose union is a disc rounder than each
    of them are joined (a grain is a disc already: no union with its neighbours is rounder).
-   Centroid, equivalent radius ``sqrt(area / pi)`` and brightness follow.
+   Centroid, equivalent radius ``sqrt(area / pi)`` and brightness follow; a grain must
+   stand 3 noise sigmas (of the noise left by the smoothing) above the floor.
+5. **Blur.** The frame's blur is measured on its grains' edges; a blurred frame is
+   detected again with the blur-bound pixel scales widened.
 
 Whole-frame filters are OpenCV's; the steps that were chains of NumPy passes over flat pixel
 lists or per-grain loops are compiled numba kernels (``_nb_*``, ``nogil``: frames can be
