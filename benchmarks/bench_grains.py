@@ -17,7 +17,8 @@ Prints these tables:
    detections, five slices of a 3-D scan with its bead centres), as they are and reduced;
 5. robustness: count and area-fraction errors on the cross-check renderer's beds under
    changes the renders do not have (noise, defocus blur, contrast, offset, illumination,
-   bit depth, polarity, JPEG compression), and on trackpy's own feature drawing;
+   bit depth, polarity, JPEG compression, photon noise), on a third, plain renderer of discs
+   of uneven brightness, and on trackpy's own feature drawing;
 6. speed of ``segment_grains`` on 1024 x 512 frames with about 2000 grains: one thread, a
    pool of two threads (what ``robotrack grains -j 2`` runs), two processes, against
    ``trackpy.locate`` (numba and python engines) on the same frames; first in a fresh
@@ -529,6 +530,39 @@ def _perturbations():
     ]
 
 
+def _plain_discs(phi, ppm, seed, bright_min, width=600, height=400):
+    """A third renderer, as plain as can be: non-overlapping discs (radius 0.3-1 mm, placed
+    at random until the area fraction is reached), each of its own brightness (uniform from
+    ``bright_min`` to 1), drawn anti-aliased at 4x and area-averaged, a faint glow, a
+    Gaussian blur of 1 px and photon noise of 80 photons at full scale. Returns the frame
+    and the discs (x, y, r mm)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    w_mm, h_mm = width / ppm, height / ppm
+    discs: list[tuple[float, float, float]] = []
+    area = 0.0
+    for _ in range(200_000):
+        if area >= phi * w_mm * h_mm:
+            break
+        r, x, y = rng.uniform(0.3, 1.0), rng.uniform(-1, w_mm + 1), rng.uniform(-1, h_mm + 1)
+        if discs:
+            d = np.asarray(discs)
+            if np.any(np.hypot(d[:, 0] - x, d[:, 1] - y) < d[:, 2] + r + 0.02):
+                continue
+        discs.append((x, y, r))
+        area += np.pi * r * r
+    img = np.full((4 * height, 4 * width), 0.08, np.float32)
+    for x, y, r in discs:
+        c = (round(x * ppm * 64), round(y * ppm * 64))
+        cv2.circle(img, c, round(r * ppm * 64), float(rng.uniform(bright_min, 1.0)), -1,
+                   lineType=cv2.LINE_AA, shift=4)  # fmt: skip
+    img = cv2.GaussianBlur(cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA),
+                           (0, 0), 1.0)  # fmt: skip
+    img = rng.poisson(img * 80.0) / 80.0
+    return np.clip(img * 220, 0, 255).astype(np.uint8), np.asarray(discs)
+
+
 def robustness() -> None:
     """Count and area-fraction errors on the cross-check renderer's beds (12 px/mm) under
     changes of the image the renders do not have: noise, defocus blur, contrast, offsets,
@@ -559,6 +593,28 @@ def robustness() -> None:
         print(f"| {name} | {' / '.join(cells)} | {' / '.join(afs)} | "
               f"{np.nanmedian(sig):.2f} | {np.nanmedian(smooth):.2f} | {adapted} of {total} |",
               flush=True)  # fmt: skip
+    print(
+        "\n## Robustness: plain discs of uneven brightness (a third renderer: radius 0.3-1 mm, "
+        "600x400 px, blur 1 px, photon noise; 2 frames each, box = frame inset by 1 mm)"
+    )
+    print("| px/mm | bead brightness | count err % (phi 0.2 / 0.45 / 0.6) |")  # fmt: skip
+    print("|---|---|---|")
+    for ppm_d in (10.0, 16.0):
+        for bright_min in (0.6, 0.3):
+            cells = []
+            for phi in (0.2, 0.45, 0.6):
+                nd = nt = 0
+                for seed in (1, 2):
+                    img, d = _plain_discs(phi, ppm_d, seed, bright_min)
+                    h, w = img.shape
+                    box = (1.0, 1.0, w / ppm_d - 1.0, h / ppm_d - 1.0)
+                    ((m, _),) = _measure_frames([img], ppm_d, box)
+                    nd += m["n_grains"]
+                    nt += int(((d[:, 0] >= box[0]) & (d[:, 0] < box[2]) & (d[:, 1] >= box[1])
+                               & (d[:, 1] < box[3])).sum())  # fmt: skip
+                cells.append(f"{100 * (nd - nt) / nt:+.1f}")
+            print(f"| {ppm_d:g} | {bright_min:g}-1 of the brightest | {' / '.join(cells)} |",
+                  flush=True)  # fmt: skip
     try:
         from trackpy import artificial
     except ImportError:
