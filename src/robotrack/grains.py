@@ -1123,6 +1123,12 @@ def _mad_diff(
     return max(med * 1.4826 / math.sqrt(2.0), 1e-6)
 
 
+def _class_split(sample: np.ndarray) -> float:
+    """Otsu's threshold of a sample of the normalised image, clipped to 0.2-0.6 (a sane
+    split between the floor, 0, and the grains' plateau, ~1)."""
+    return float(np.clip(_otsu(sample), 0.2, 0.6))
+
+
 def _otsu(values: np.ndarray) -> float:
     """Otsu's threshold of the finite values of a 2-D array (256 bins on -0.5..1.5)."""
     hist = _nb_histogram(values, -0.5, 1.5, 256)
@@ -1803,12 +1809,12 @@ def _segment(
     )
     # the smoothing is for the noise on the grains, where it splits them: shot noise is
     # larger there than on the dark floor that most of a loose bed's pixels show
-    thr = float(np.clip(_otsu(n[step]), 0.2, 0.6))
+    thr = _class_split(n[step])
     on_grains = _noise_sigma(frame, n, thr)
     smooth = _smoothing_for_noise(max(noise, on_grains), env)
     if smooth > _SMOOTH_SIGMA_PX:
         n, env = _normalise(frame, r_max_px, invert, smooth)
-        thr = float(np.clip(_otsu(n[step]), 0.2, 0.6))
+        thr = _class_split(n[step])
     # (the core's threshold a little under the class split: grains dimmer than their
     # neighbours, e.g. beads lit less deep in the sheet, fall just under it)
     thr *= _CORE_OTSU_FRACTION
@@ -2335,11 +2341,8 @@ def _model_mask(
         return None
     # (the model's pixels in the dark region: its window lies inside the drawing's)
     mh, mw = mask.shape
-    full = np.zeros((hh, ww), bool)
-    full[y0 : y0 + mh, x0 : x0 + mw] = (
-        out[y0 - wy0 : y0 - wy0 + mh, x0 - wx0 : x0 - wx0 + mw] & mask
-    )
-    return full
+    drawn = out[y0 - wy0 : y0 - wy0 + mh, x0 - wx0 : x0 - wx0 + mw].astype(bool)
+    return _in_frame(drawn & mask, origin, (hh, ww))
 
 
 def robot_from_track(track: pd.DataFrame, frame: int) -> Robot | None:
