@@ -71,15 +71,18 @@ def _measure(frame, box_mm, **kw):
     return seg, G.box_measure(seg, box.pixel_mask(frame.shape, PPM), box, px_per_mm=PPM)
 
 
-def _bed_errors(phi, seeds=(1, 2), **render_kw):
-    """Renders of a bed at ``phi`` (one frame per seed, ``render_kw`` for the renderer),
-    measured in the inset box: the relative count error over them, each frame's absolute
-    area-fraction error, and the segmentations."""
+def _bed_errors(phi, seeds=(1, 2), change=None, **render_kw):
+    """Renders of a bed at ``phi`` (one frame per seed, ``render_kw`` for the renderer,
+    ``change``, if given, applied to each frame), measured in the inset box: the relative
+    count error over them, each frame's absolute area-fraction error, and the
+    segmentations."""
     n_true = n_det = 0
     af_err, segs = [], []
     for seed in seeds:
         res = _render(phi, seed, **render_kw)
         frame = next(iter(res.frames()))
+        if change is not None:
+            frame = change(frame)
         truth = truth_in_box(res.truth["frames"][0], _inset_box(), px_per_mm=PPM, shape=(H, W))
         seg, m = _measure(frame, _inset_box())
         n_true += truth["n_grains"]
@@ -644,20 +647,16 @@ def test_shot_noise_of_a_loose_bed_is_measured_on_its_grains():
     # dark floor that most of a loose bed's pixels show, so the noise is measured on the
     # grains for the smoothing (before: the frame's noise, 7.5 % too many grains at phi 0.2)
     rng = np.random.default_rng(4)
+
+    def shot(frame):
+        counts = rng.poisson(frame.astype(float) / 255.0 * 30.0) * (255.0 / 30.0)
+        return np.clip(counts, 0, 255).astype(np.uint8)
+
     for phi in (0.2, 0.62):
-        n_true = n_det = 0
-        for seed in (1, 2):
-            res = _render(phi, seed)
-            frame = next(iter(res.frames()))
-            shot = rng.poisson(frame.astype(float) / 255.0 * 30.0) * (255.0 / 30.0)
-            shot = np.clip(shot, 0, 255).astype(np.uint8)
-            truth = truth_in_box(res.truth["frames"][0], _inset_box(), px_per_mm=PPM, shape=(H, W))
-            seg, m = _measure(shot, _inset_box())
-            n_true += truth["n_grains"]
-            n_det += m["n_grains"]
-            assert abs(m["area_fraction"] - truth["area_fraction"]) <= AF_TOL
-            assert seg.extra["smooth_px"] > 1.0
-        assert abs(n_det - n_true) / n_true <= COUNT_TOL
+        count_err, af_err, segs = _bed_errors(phi, change=shot)
+        assert max(af_err) <= AF_TOL
+        assert all(s.extra["smooth_px"] > 1.0 for s in segs)
+        assert count_err <= COUNT_TOL
 
 
 def test_blurred_frames_are_detected_at_their_blur():
