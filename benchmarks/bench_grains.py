@@ -565,8 +565,9 @@ def _plain_discs(phi, ppm, seed, bright_min, width=600, height=400):
 
 def robustness() -> None:
     """Count and area-fraction errors on the cross-check renderer's beds (12 px/mm) under
-    changes of the image the renders do not have: noise, defocus blur, contrast, offsets,
-    illumination, bit depth, polarity, compression; and on trackpy's own feature drawing
+    changes of the image the renders do not have: noise, photon noise, defocus blur,
+    contrast, offsets, illumination, bit depth, polarity, compression; count errors on plain
+    discs of uneven brightness (:func:`_plain_discs`); and on trackpy's own feature drawing
     (``trackpy.artificial``: Gaussian spots and hat-edged discs), when trackpy is installed."""
     ppm = 12.0
     print("\n## Robustness: the cross-check renderer's beds at 12 px/mm (2 frames each, box = "
