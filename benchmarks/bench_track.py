@@ -90,9 +90,9 @@ def _geometry(p: dict) -> dict:
 
 
 def _run_case(args):
-    from robotrack import tracking
+    from robotrack.backlit import tracking
     from robotrack.config import load_config
-    from robotrack.kinematics import run_kinematics
+    from robotrack.backlit.kinematics import run_kinematics
     from robotrack.readers import open_recording
     from robotrack.synth import render_robot, write_synth
 

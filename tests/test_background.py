@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robotrack.background import darkness, estimate_background, frame_gain, sample_indices
+from robotrack.backlit.background import darkness, estimate_background, frame_gain, sample_indices
 
 BG_REL_TOL = 0.02  # relative error of the back-light estimate
 GAIN_TOL = 0.005
@@ -63,7 +63,7 @@ def test_sample_indices():
 
 
 def test_order_statistic_matches_partition():
-    from robotrack.background import _order_statistic
+    from robotrack.backlit.background import _order_statistic
 
     rng = np.random.default_rng(5)
     for dtype, top in ((np.uint8, 255), (np.uint16, 4095), (np.uint16, 65535)):

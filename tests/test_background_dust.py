@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from robotrack.background import darkness, estimate_background, mask_background
-from robotrack.tracking import _min_area_px
+from robotrack.backlit.background import darkness, estimate_background, mask_background
+from robotrack.backlit.tracking import _min_area_px
 
 BG_REL_TOL = 0.02  # relative error of the back-light estimate
 DARK_TOL = 0.03  # darkness of the bare back-light (dust included), dimensionless

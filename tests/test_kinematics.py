@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robotrack.kinematics import METRICS, dominant_frequency, frame_table, run_kinematics
+from robotrack.backlit.kinematics import METRICS, dominant_frequency, frame_table, run_kinematics
 from robotrack.synth import render_robot
 
 # One tolerance per quantity (relative unless said otherwise). On exact shapes the

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from robotrack.segment import auto_thresholds, noise_sigma, segment
+from robotrack.backlit.segment import auto_thresholds, noise_sigma, segment
 
 NOISE_REL_TOL = 0.15
 

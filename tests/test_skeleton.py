@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from robotrack.skeleton import extract_centerline, longest_path, resample_curve, tls_rms
+from robotrack.backlit.skeleton import extract_centerline, longest_path, resample_curve, tls_rms
 
 CENTERLINE_RMS_TOL_PX = 0.35
 LENGTH_REL_TOL = 0.015
@@ -150,7 +150,7 @@ def test_thinning_is_one_pixel_wide_and_connected(shape):
     """The compiled Zhang-Suen thinning with its corner clean-up: one 8-connected
     component, no 2x2 block, inside the silhouette; junctions only where the shape forks;
     a ring stays a closed loop (no end)."""
-    from robotrack.skeleton import _skeletonize_nb
+    from robotrack.backlit._kernels import _skeletonize_nb
 
     img = np.zeros((70, 150), np.uint8)
     x = np.arange(10, 140)
@@ -189,7 +189,7 @@ def test_thinning_is_one_pixel_wide_and_connected(shape):
 def test_zhang_suen_table():
     """The deletion table against the conditions of Zhang & Suen (1984), by hand: neighbour
     bits P2 (north) ... P9 (north-west) clockwise."""
-    from robotrack.skeleton import _ZS_LUT
+    from robotrack.backlit._kernels import _ZS_LUT
 
     def code(*set_):  # neighbours by name P2..P9
         return sum(1 << (p - 2) for p in set_)

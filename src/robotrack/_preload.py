@@ -8,6 +8,6 @@ importing and loading them anew.
 from __future__ import annotations
 
 from . import readers as _readers  # noqa: F401  (imported for the forked workers)
-from . import tracking as _tracking
+from .backlit import tracking as _tracking
 
 _tracking._load_kernels()

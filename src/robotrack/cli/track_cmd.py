@@ -20,9 +20,9 @@ import click
 import numpy as np
 import pandas as pd
 
+from ..backlit.kinematics import METRICS
 from ..config import resolve_config
 from ..errors import RobotrackError
-from ..kinematics import METRICS
 
 __all__ = [
     "CENTERLINE_COLUMNS",
@@ -148,7 +148,7 @@ def run_track(
         ``f_nominal`` (Hz), ``n_points``, ``head`` ("auto", "left", "right", "up",
         "down"), ``max_interpolated_frames``, ``roi_margin_mm``, ``n_background``,
         ``workers`` (parallel streams, default 1), ``executor`` ("auto", "process" or "thread",
-        see :func:`robotrack.tracking.track`), ``allow_border``.
+        see :func:`robotrack.backlit.tracking.track`), ``allow_border``.
 
     Returns
     -------
@@ -162,7 +162,7 @@ def run_track(
         still written, every frame flagged).
     """
     from .. import report
-    from .. import tracking as _tr
+    from ..backlit import tracking as _tr
 
     allowed = {"f_nominal", "n_points", "head", "max_interpolated_frames", "roi_margin_mm",
                "n_background", "workers", "allow_border", "executor"}  # fmt: skip
@@ -212,8 +212,8 @@ def run_track(
 def _run_track(path, out, digest, *, px, fps, cfg, background, figures, n_points, max_interp,
                roi_margin, head, f_nominal, options):  # fmt: skip
     from .. import report
-    from .. import tracking as _tr
-    from ..kinematics import frame_table, run_kinematics
+    from ..backlit import tracking as _tr
+    from ..backlit.kinematics import frame_table, run_kinematics
     from ..readers import open_recording
 
     robot, cam = cfg["robot"], cfg["camera"]

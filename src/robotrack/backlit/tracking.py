@@ -4,12 +4,12 @@
 (the centerline, a flag), so memory does not grow with the recording except for those rows.
 Per frame it
 
-1. computes the background-normalised darkness (:mod:`robotrack.background`) in a region of
+1. computes the background-normalised darkness (:mod:`robotrack.backlit.background`) in a region of
    interest: the previous silhouette's box grown by ``roi_margin_mm`` (the whole frame when
    the robot is not known yet or was lost);
-2. segments the robot (:mod:`robotrack.segment`), choosing it among the components by size
+2. segments the robot (:mod:`robotrack.backlit.segment`), choosing it among the components by size
    and continuity with the previous frame;
-3. extracts the sub-pixel centerline (:mod:`robotrack.skeleton`) and orders it head→tail:
+3. extracts the sub-pixel centerline (:mod:`robotrack.backlit.skeleton`) and orders it head→tail:
    by continuity with the previous centerline while the robot is followed, and by the
    head-likeness of the ends (the magnet end is wider and darker) when a chain of followed
    frames starts. After the pass, every chain is turned as a whole (so the head never flips
@@ -29,7 +29,6 @@ The background is estimated before the pass from an evenly spaced subsample of f
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 import time
@@ -38,13 +37,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
-import numba
 import numpy as np
 
+from .._cores import sharing_cores
 from . import background as _bg
 from . import segment as _seg
 from . import skeleton as _sk
-from ._cores import sharing_cores
+from ._kernels import _mean_distances
 
 __all__ = ["HEAD_HINTS", "HEAD_RULES", "TrackResult", "estimate_scale", "track"]
 
@@ -115,19 +114,6 @@ class TrackResult:
     def valid(self) -> np.ndarray:
         """Frames with a centerline (tracked or interpolated)."""
         return np.isfinite(self.points_px[:, 0, 0])
-
-
-@numba.njit(cache=True, nogil=True)
-def _mean_distances(a, b):
-    """Mean distance of the points of ``a`` to those of ``b`` (both (n, 2)), in order and
-    with ``a`` reversed."""
-    n = a.shape[0]
-    direct = 0.0
-    rev = 0.0
-    for i in range(n):
-        direct += math.hypot(a[i, 0] - b[i, 0], a[i, 1] - b[i, 1])
-        rev += math.hypot(a[n - 1 - i, 0] - b[i, 0], a[n - 1 - i, 1] - b[i, 1])
-    return direct / n, rev / n
 
 
 def _load_kernels() -> None:
@@ -707,7 +693,7 @@ class _Readers:
         """The recording ``path`` as the view of the file's frames ``indices``."""
         rec = getattr(self._local, "rec", None)
         if rec is None or str(rec.path) != path:
-            from .readers import open_recording
+            from ..readers import open_recording
 
             rec = open_recording(path, fps=fps)
             self._local.rec = rec

@@ -22,9 +22,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import cv2
-import numba
 import numpy as np
 
+from ._kernels import _darkness_nb, _gain_nb
 from .segment import noise_sigma
 
 __all__ = [
@@ -377,32 +377,3 @@ def darkness(
         d = cv2.divide(f, background, scale=1.0 / gain, dtype=cv2.CV_32F)
     np.subtract(np.float32(1.0), d, out=d)
     return d
-
-
-# compiled per-frame kernels (numba, cached on disk; they release the GIL, so the tracker's
-# threads run them in parallel)
-@numba.njit(cache=True, nogil=True)
-def _darkness_nb(frame, inv_background, scale):
-    """``1 - frame * inv_background * scale`` as float32, in one pass."""
-    h, w = frame.shape
-    out = np.empty((h, w), np.float32)
-    for r in range(h):
-        for c in range(w):
-            out[r, c] = np.float32(1.0) - np.float32(frame[r, c]) * inv_background[r, c] * scale
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _gain_nb(frame, background, step):
-    """Median (the upper one for an even count) of ``frame / background`` on a grid of
-    every ``step``-th row and column."""
-    h, w = frame.shape
-    nr, nc = (h + step - 1) // step, (w + step - 1) // step
-    r = np.empty(nr * nc, np.float32)
-    k = 0
-    for i in range(0, h, step):
-        for j in range(0, w, step):
-            r[k] = np.float32(frame[i, j]) / background[i, j]
-            k += 1
-    k = r.size // 2
-    return np.partition(r, k)[k]

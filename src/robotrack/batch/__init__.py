@@ -46,10 +46,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import __version__
-from .errors import RobotrackError
-from .kinematics import METRICS
-from .report import checksum, read_json, write_csv, write_json, write_sidecar
+from .. import __version__
+from ..backlit.kinematics import METRICS
+from ..errors import RobotrackError
+from ..report import checksum, read_json, write_csv, write_json, write_sidecar
 
 __all__ = [
     "CONDITION_COLUMNS",
@@ -1381,7 +1381,7 @@ def run_batch(
             },
         },
     )
-    from .htmlreport import write_report
+    from ..htmlreport import write_report
 
     report = write_report(
         out,
@@ -1427,8 +1427,8 @@ def _campaign_figures(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plots import campaign as cplots
-    from .report import atomic_write_bytes
+    from ..plots import campaign as cplots
+    from ..report import atomic_write_bytes
 
     figdir = out / "figures"
     if figdir.exists():
