@@ -91,8 +91,8 @@ def _geometry(p: dict) -> dict:
 
 def _run_case(args):
     from robotrack.backlit import tracking
-    from robotrack.config import load_config
     from robotrack.backlit.kinematics import run_kinematics
+    from robotrack.config import load_config
     from robotrack.readers import open_recording
     from robotrack.synth import render_robot, write_synth
 

@@ -14,10 +14,10 @@ import pytest
 
 from robotrack import RobotrackError, report
 from robotrack.backlit import tracking
+from robotrack.backlit.kinematics import run_kinematics
 from robotrack.cli import main
 from robotrack.cli.track_cmd import CENTERLINE_COLUMNS, FRAME_COLUMNS, SUMMARY_COLUMNS, run_track
 from robotrack.config import load_config
-from robotrack.backlit.kinematics import run_kinematics
 from robotrack.synth import render_robot, write_synth
 
 # The tracking issue's bounds, one tolerance per quantity.
