@@ -8,10 +8,16 @@ in mm, image coordinates (x = column / px_per_mm, y = row / px_per_mm, y down th
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+import pandas as pd
+
+from ._lines import phase_lines
+from ._style import new_axes
 
 __all__ = [
+    "CURTAIN_FRAMES",
     "plot_contact_sheet",
     "plot_curtain",
     "plot_cycle_shapes",
@@ -125,64 +131,251 @@ def plot_cycle_shapes(
     return ax
 
 
-def plot_curtain(
-    points_mm: np.ndarray,
-    t_s: np.ndarray,
-    *,
-    heading_deg: float,
-    v_phi_mm_s: float,
-    U_r_mm_s: float,
-    interval_s: float = 0.01,
-    lateral_scale: float = 1.0,
-    ax=None,
-):
-    """Curtain plot (the paper's Fig. 6a): shapes against time with v_phi and U_r drawn.
+#: Frames of reference of the curtain plot (``frame=``).
+CURTAIN_FRAMES = ("lab", "comoving")
+_NICE = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0)
 
-    Each shape is drawn at height ``t`` (lab frame, position along the swimming axis
-    horizontally), its lateral displacement scaled by ``lateral_scale`` mm per ... and
-    converted to time units so that shapes do not overlap. The line of slope ``U_r`` follows
-    the head; the line of slope ``U_r - v_phi`` follows a crest of the body wave, which
-    travels towards the tail at ``v_phi`` relative to the body.
+
+def _table(centerlines: Any, t_s: np.ndarray | None) -> pd.DataFrame:
+    """The centerline table of a DataFrame or of (T, N, 2) points and their times."""
+    if isinstance(centerlines, pd.DataFrame):
+        return centerlines
+    pts = np.asarray(centerlines, float)
+    if pts.ndim != 3 or pts.shape[-1] != 2:
+        raise ValueError("centerlines: a DataFrame or an array of shape (T, N, 2)")
+    if t_s is None:
+        raise ValueError("t_s (s) is needed with an array of centerlines")
+    t = np.asarray(t_s, float)
+    ok = np.flatnonzero(np.isfinite(pts).all(axis=(1, 2)))
+    n = pts.shape[1]
+    return pd.DataFrame(
+        {"frame": np.repeat(ok, n), "t_s": np.repeat(t[ok], n), "i": np.tile(np.arange(n), ok.size),
+         "x_mm": pts[ok, :, 0].ravel(), "y_mm": pts[ok, :, 1].ravel()}
+    )  # fmt: skip
+
+
+def _value(given: float | None, summary: Any, key: str) -> float:
+    """A keyword's value, else the summary's ``key``, else NaN."""
+    if given is not None:
+        return float(given)
+    if summary is not None and key in summary:
+        try:
+            return float(summary[key])
+        except (TypeError, ValueError):
+            return float("nan")
+    return float("nan")
+
+
+def _nice_up(x: float) -> float:
+    """The smallest of 1, 1.5, 2, 2.5, 3, 4, 5, 6, 8 times a power of ten that is >= x."""
+    if not (np.isfinite(x) and x > 0):
+        return 1.0
+    e = math.floor(math.log10(x))
+    for m in (*_NICE, 10.0):
+        if m * 10.0**e >= x * (1 - 1e-9):
+            return m * 10.0**e
+    return 10.0 ** (e + 1)  # pragma: no cover
+
+
+def _frame_step(frames: np.ndarray, t: np.ndarray, interval_s: float) -> tuple[int, float]:
+    """Frames between snapshots about ``interval_s`` apart, and the frame interval (s)."""
+    if frames.size < 2:
+        return 1, float(interval_s)
+    dt = float(np.median(np.diff(t) / np.diff(frames)))
+    return (max(1, int(round(interval_s / dt))) if dt > 0 else 1), dt
+
+
+def _antinodes(x: np.ndarray, y: np.ndarray, prominence: float):
+    """Local extrema of y along the body (interior points), refined by a parabola through the
+    extremum and its neighbours: ((x, y) of the maxima, (x, y) of the minima)."""
+    from scipy.signal import find_peaks
+
+    out = []
+    for sign in (1.0, -1.0):
+        idx, _ = find_peaks(sign * y, prominence=prominence)
+        xs, ys = [], []
+        for j in idx:
+            y0, y1, y2 = y[j - 1], y[j], y[j + 1]
+            den = y0 - 2 * y1 + y2
+            d = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+            d = float(np.clip(d, -0.5, 0.5))
+            xs.append(x[j] + d * ((x[j + 1] - x[j]) if d > 0 else (x[j] - x[j - 1])))
+            ys.append(y1 - 0.25 * (y0 - y2) * d)
+        out.append((np.asarray(xs, float), np.asarray(ys, float)))
+    return out[0], out[1]
+
+
+def _curtain_rows(bf: pd.DataFrame, *, interval_s: float, f_hz: float, cycles: float,
+                  max_rows: int) -> tuple[np.ndarray, float]:  # fmt: skip
+    """Frames of the curtain's snapshots (``interval_s`` apart, about ``cycles`` cycles in
+    the middle of the run, at most ``max_rows``) and the time between them (s)."""
+    times = bf.groupby("frame")["t_s"].first()
+    frames, t = times.index.to_numpy(int), times.to_numpy(float)
+    step, dt = _frame_step(frames, t, interval_s)
+    span = float(t[-1] - t[0])
+    dur = cycles / f_hz if (np.isfinite(f_hz) and f_hz > 0) else span
+    dur = min(dur, (max_rows - 1) * step * dt, span)
+    t_mid = 0.5 * (t[0] + t[-1])
+    lo = t_mid - 0.5 * dur
+    first = frames[np.searchsorted(t, lo - 1e-9 * max(span, 1.0))]
+    pick = (frames >= first) & ((frames - first) % step == 0) & (t <= lo + dur + 0.5 * dt)
+    return frames[pick][:max_rows], step * dt
+
+
+def plot_curtain(
+    centerlines: Any,
+    t_s: np.ndarray | None = None,
+    *,
+    summary: Any = None,
+    heading_deg: float | None = None,
+    v_phi_mm_s: float | None = None,
+    U_r_mm_s: float | None = None,
+    f_hz: float | None = None,
+    interval_s: float = 0.01,
+    frame: str = "lab",
+    cycles: float = 2.0,
+    amplitude_rows: float = 1.5,
+    max_rows: int = 48,
+    lateral_scale: float = 1.0,
+    ax: Any = None,
+) -> Any:
+    """Curtain plot (the paper's Fig. 2a): snapshots stacked by time, the antinodes marked
+    and the lines of slope U_r (through the head) and of the wave (through the antinodes).
+
+    Each snapshot is drawn at the height of its time t (s, upwards), position along the
+    swimming direction horizontally (mm, head to the right), its lateral displacement
+    (co-moving frame, :func:`robotrack.backlit.shape.body_frame`) added vertically, scaled so
+    that the largest peak-to-peak lateral displacement of the snapshots spans at least
+    ``amplitude_rows`` row spacings. The data aspect is fixed, so the scale is a true
+    exaggeration factor (lateral mm drawn ×K as long as a mm along the horizontal axis) and
+    is stated on the vertical axis's label. The antinodes (local extrema of the lateral
+    displacement along each snapshot; ▲ crests, ▼ troughs) are marked; the dashed lines
+    of the wave pass through each crest's and each trough's antinodes, the solid line
+    through the head. In the lab frame their slopes dx/dt are ``U_r`` (head) and
+    ``U_r - v_phi`` (the wave travels towards the tail at ``v_phi`` relative to the body);
+    in the co-moving frame (positions along the axis from the smooth centroid track) ``0``
+    and ``-v_phi``.
+
+    Parameters
+    ----------
+    centerlines : pandas.DataFrame or ndarray (T, N, 2)
+        ``centerlines.csv`` (``frame, t_s, i, x_mm, y_mm``; mm, s), or centerlines head→tail
+        (mm, NaN rows skipped) with their times ``t_s``.
+    t_s : ndarray (T,), optional
+        Frame times, s (with an array of centerlines only).
+    summary : mapping, optional
+        The run's summary (``summary.csv`` row, ``TrackResult.summary``): ``v_phi_mm_s``,
+        ``U_r_mm_s``, ``f_Hz`` are read from it unless given as keywords.
+    heading_deg : float, optional
+        Accepted for the older call; unused (the axis comes from the centerlines).
+    v_phi_mm_s, U_r_mm_s : float, optional
+        Phase velocity of the body wave and forward speed, mm/s (NaN: that line is omitted).
+    f_hz : float, optional
+        Stroke frequency, Hz (the window of ``cycles`` cycles; the co-moving frame).
+    interval_s : float
+        Time between snapshots, s (the paper: 10 ms), rounded to whole frame intervals.
+    frame : {"lab", "comoving"}
+        Horizontal position in the lab (along the smooth track's path) or from the smooth
+        centroid track (the frame moving with the robot).
+    cycles : float
+        Length of the window drawn, in cycles (in the middle of the run; at most the run).
+    amplitude_rows : float
+        Drawn peak-to-peak lateral displacement, in row spacings (at least; the factor is
+        rounded up to 1, 1.5, 2, 2.5, 3, 4, 5, 6, 8 × 10^n).
+    max_rows : int
+        Most snapshots drawn (the window is shortened to hold them).
+    lateral_scale : float
+        Extra factor on the lateral scale.
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+        Artists by ``gid``: ``snapshot_<frame>`` (each snapshot), ``head``, ``antinodes_max``,
+        ``antinodes_min`` (markers), ``U_r`` and ``v_phi_max_<j>``, ``v_phi_min_<j>`` (lines).
     """
-    ax = _axes(ax, figsize=(7, 6))
-    ok = _valid(points_mm)
-    if not ok.any() or not np.isfinite(heading_deg):
-        ax.text(0.5, 0.5, "nothing tracked", ha="center", transform=ax.transAxes)
+    del heading_deg  # the older call's keyword: the axis comes from the centerlines
+    if frame not in CURTAIN_FRAMES:
+        raise ValueError(f"frame must be one of {', '.join(CURTAIN_FRAMES)}, got {frame!r}")
+    if not amplitude_rows > 0 or not lateral_scale > 0 or int(max_rows) < 2:
+        raise ValueError("amplitude_rows and lateral_scale must be > 0, max_rows >= 2")
+    from ..backlit.shape import body_frame
+
+    v_phi = _value(v_phi_mm_s, summary, "v_phi_mm_s")
+    U_r = _value(U_r_mm_s, summary, "U_r_mm_s")
+    f = _value(f_hz, summary, "f_Hz")
+    with new_axes(ax, height_in=4.2) as ax:
+        bf = body_frame(_table(centerlines, t_s), f_hz=f if np.isfinite(f) else None)
+        if bf["frame"].nunique() < 2:
+            ax.text(0.5, 0.5, "nothing tracked", ha="center", transform=ax.transAxes)
+            return ax
+        rows, row_dt = _curtain_rows(bf, interval_s=interval_s, f_hz=f, cycles=cycles,
+                                     max_rows=int(max_rows))  # fmt: skip
+        sel = bf[bf["frame"].isin(rows)].sort_values(["frame", "i"])
+        n = int(sel["i"].max()) + 1
+        t_row = sel.groupby("frame")["t_s"].first().to_numpy(float)
+        xcol = "forward_mm" if frame == "lab" else "axial_mm"
+        X = sel[xcol].to_numpy(float).reshape(-1, n)
+        Y = sel["lateral_mm"].to_numpy(float).reshape(-1, n)
+        p2p = max(float(np.ptp(Y)), 1e-9)
+        # the data aspect that fills the axes box, then the (nice) exaggeration factor
+        x_ext = max(float(np.ptp(X)), 1e-9)
+        t_ext = float(np.ptp(t_row)) + row_dt * (1.0 + amplitude_rows)
+        fig = ax.figure
+        pos = ax.get_position()
+        box = (pos.height * fig.get_figheight()) / max(pos.width * fig.get_figwidth(), 1e-9)
+        aspect = box * 1.05 * x_ext / max(t_ext, 1e-12)
+        factor = _nice_up(amplitude_rows * row_dt / p2p * aspect * lateral_scale)
+        g = factor / aspect  # s of the vertical axis per mm of lateral displacement
+        D = t_row[:, None] + g * Y
+        for k, fr in enumerate(rows):
+            ax.plot(X[k], D[k], color="0.15", lw=0.6, gid=f"snapshot_{fr}")
+        ax.plot(X[:, 0], D[:, 0], "o", color="C0", ms=2.2, gid="head", zorder=3)
+        crest_x, crest_y, trough_x, trough_y = [], [], [], []
+        for k in range(len(rows)):
+            (cx, cy), (tx, ty) = _antinodes(X[k], D[k], prominence=0.04 * g * p2p)
+            crest_x += list(cx)
+            crest_y += list(cy)
+            trough_x += list(tx)
+            trough_y += list(ty)
+        ax.plot(crest_x, crest_y, "^", color="C3", ms=2.6, gid="antinodes_max", zorder=3)
+        ax.plot(trough_x, trough_y, "v", color="C2", ms=2.6, gid="antinodes_min", zorder=3)
+        lab = frame == "lab"
+        handles = []
+        if np.isfinite(U_r):
+            slope = U_r if lab else 0.0
+            y0, y1 = float(D[:, 0].min()) - 0.5 * row_dt, float(D[:, 0].max()) + 0.5 * row_dt
+            icpt = float(np.mean(X[:, 0] - slope * D[:, 0]))
+            (h,) = ax.plot([icpt + slope * y0, icpt + slope * y1], [y0, y1], "-", color="C0",
+                           lw=1.0, alpha=0.8, gid="U_r")  # fmt: skip
+            h.set_label(f"head: $U_r$ = {U_r:.3g} mm/s" + ("" if lab else " (subtracted)"))
+            handles.append(h)
+        if np.isfinite(v_phi):
+            slope = (U_r - v_phi) if lab else -v_phi
+            lam = v_phi / f if (np.isfinite(f) and f > 0) else float("nan")
+            body = float(np.median(np.ptp(X, axis=1)))
+            gap = 0.3 * lam if np.isfinite(lam) and lam > 0 else 0.2 * body
+            for fam, px, py in (("max", crest_x, crest_y), ("min", trough_x, trough_y)):
+                for j, line in enumerate(
+                    phase_lines(np.asarray(px), np.asarray(py), slope=slope, gap=gap)
+                ):
+                    y0, y1 = line.t_min - 0.5 * row_dt, line.t_max + 0.5 * row_dt
+                    (h,) = ax.plot([line.intercept + slope * y0, line.intercept + slope * y1],
+                                   [y0, y1], "--", color="C1", lw=0.9, gid=f"v_phi_{fam}_{j}")  # fmt: skip
+            if np.isfinite(slope):
+                rel = "slope $U_r - v_\\phi$" if lab else "slope $-v_\\phi$"
+                (h,) = ax.plot([], [], "--", color="C1", lw=0.9)
+                h.set_label(f"antinodes: $v_\\phi$ = {v_phi:.3g} mm/s ({rel})")
+                handles.append(h)
+        ax.set_aspect(aspect, adjustable="datalim")
+        ax.set_xlabel("position along the swimming direction (mm)" if lab
+                      else "position along the swimming axis, co-moving (mm)")  # fmt: skip
+        ax.set_ylabel(f"t (s); lateral displacement ×{factor:g}")
+        ax.set_title(f"Curtain plot, snapshots every {row_dt * 1e3:.3g} ms")
+        if handles:
+            ax.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.0, 1.06),
+                      borderaxespad=0.0, fontsize=7)  # fmt: skip
         return ax
-    h = math.radians(heading_deg)
-    ex = np.array([math.cos(h), math.sin(h)])
-    ey = np.array([-ex[1], ex[0]])
-    idx = [i for i in _every(t_s, interval_s) if ok[i]]
-    ref = points_mm[ok].reshape(-1, 2).mean(axis=0)
-    dt_plot = float(np.median(np.diff(t_s[idx]))) if len(idx) > 1 else 0.01
-    lat_all = np.concatenate([(points_mm[i] - ref) @ ey for i in idx])
-    lat_span = float(np.ptp(lat_all)) if lat_all.size else 1.0
-    to_t = 2.5 * dt_plot / max(lat_span, 1e-6) * lateral_scale
-    for i in idx:
-        rel = points_mm[i] - ref
-        x, y = rel @ ex, rel @ ey
-        y0 = y - np.median(lat_all)
-        ax.plot(x, t_s[i] + y0 * to_t, color="0.2", lw=0.8)
-        ax.plot(x[0], t_s[i] + y0[0] * to_t, "o", color="C3", ms=2)
-    if len(idx) > 1:
-        i0 = idx[0]
-        head0 = float((points_mm[i0, 0] - ref) @ ex)
-        tt = np.array([t_s[idx[0]], t_s[idx[-1]]])
-        if np.isfinite(U_r_mm_s):
-            ax.plot(
-                head0 + U_r_mm_s * (tt - tt[0]), tt, "C0-", lw=2, label=f"U_r = {U_r_mm_s:.3g} mm/s"
-            )
-        if np.isfinite(v_phi_mm_s) and np.isfinite(U_r_mm_s):
-            c = U_r_mm_s - v_phi_mm_s
-            mid = float(np.mean((points_mm[i0] - ref) @ ex))
-            tt2 = np.array([tt[0], min(tt[1], tt[0] + abs(20.0 / max(abs(c), 1e-6)))])
-            ax.plot(mid + c * (tt2 - tt2[0]), tt2, "C1--", lw=2,
-                    label=f"v_phi = {v_phi_mm_s:.3g} mm/s (wave, relative to body)")  # fmt: skip
-        ax.legend(loc="upper left", fontsize=8)
-    ax.set_xlabel("position along the swimming axis (mm)")
-    ax.set_ylabel("t (s); shapes offset by their lateral displacement")
-    ax.set_title("Curtain plot")
-    return ax
 
 
 def plot_tail_lateral(
