@@ -257,7 +257,9 @@ def curvature(
         return pd.DataFrame({c: pd.Series(dtype=float) for c in CURVATURE_COLUMNS})
     n = pts.shape[1]
     if n < int(polyorder) + 2:
-        raise RobotrackError(f"{n} points per centerline: too few for a curvature (order {polyorder})")
+        raise RobotrackError(
+            f"{n} points per centerline: too few for a curvature (order {polyorder})"
+        )
     seg = np.hypot(*np.moveaxis(np.diff(pts, axis=1), -1, 0))
     s = np.concatenate([np.zeros((frames.size, 1)), np.cumsum(seg, axis=1)], axis=1)
     length = s[:, -1]

@@ -269,6 +269,7 @@ def plot_kymographs(
         if np.isfinite(v_phi):
             pair[0].figure.suptitle(
                 "dashed: $s = s_0 + v_\\phi t$ through the zero crossings,\n"
-                f"$v_\\phi$ = {v_phi:.3g} mm/s; s = 0 at the head", fontsize=7
+                f"$v_\\phi$ = {v_phi:.3g} mm/s; s = 0 at the head",
+                fontsize=7,
             )
         return pair
