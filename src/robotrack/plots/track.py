@@ -13,25 +13,38 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ._lines import phase_lines
+from ._lines import lines_through
 from ._style import new_axes
 
 __all__ = [
     "CURTAIN_FRAMES",
+    "TRACK_FIGURES",
     "plot_contact_sheet",
     "plot_curtain",
     "plot_cycle_shapes",
     "plot_shapes",
     "plot_tail_lateral",
+    "track_figures",
 ]
 
 
-def _axes(ax, figsize=(7, 4)):
-    if ax is None:
-        import matplotlib.pyplot as plt
+def _arrays(centerlines: Any, t_s: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(T, N, 2) points (NaN rows for frames without a centerline) and their times (s), from
+    a ``centerlines.csv`` table (every frame from its first to its last) or from arrays."""
+    if isinstance(centerlines, pd.DataFrame):
+        from ..backlit.shape import centerline_points
 
-        _, ax = plt.subplots(figsize=figsize, layout="constrained")
-    return ax
+        frames, t, pts = centerline_points(centerlines)
+        if frames.size == 0:
+            return np.full((0, 2, 2), np.nan), np.zeros(0)
+        full = np.arange(frames[0], frames[-1] + 1)
+        out = np.full((full.size, pts.shape[1], 2), np.nan)
+        out[frames - frames[0]] = pts
+        times = np.interp(full, frames, t) if frames.size > 1 else t.copy()
+        return out, times
+    if t_s is None:
+        raise ValueError("t_s (s) is needed with an array of centerlines")
+    return np.asarray(centerlines, float), np.asarray(t_s, float)
 
 
 def _valid(points_mm: np.ndarray) -> np.ndarray:
@@ -47,38 +60,50 @@ def _every(t_s: np.ndarray, interval_s: float) -> np.ndarray:
     return np.arange(0, len(t_s), step)
 
 
-def plot_shapes(points_mm: np.ndarray, t_s: np.ndarray, *, interval_s: float = 0.01, ax=None):
+def plot_shapes(
+    points_mm: Any, t_s: np.ndarray | None = None, *, interval_s: float = 0.01, ax: Any = None
+) -> Any:
     """Tracked shapes over the run coloured by time (the paper's Fig. 1e).
 
     Parameters
     ----------
-    points_mm : ndarray (T, N, 2)
-        Centerlines head→tail, mm (NaN rows skipped).
-    t_s : ndarray (T,)
-        Frame times, s.
+    points_mm : ndarray (T, N, 2) or pandas.DataFrame
+        Centerlines head→tail, mm (NaN rows skipped), or the ``centerlines.csv`` table
+        (``frame, t_s, i, x_mm, y_mm``).
+    t_s : ndarray (T,), optional
+        Frame times, s (with an array only).
     interval_s : float
         Time between plotted shapes, s (the paper uses 10 ms).
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
     """
     import matplotlib as mpl
 
-    ax = _axes(ax)
-    ok = _valid(points_mm)
-    idx = [i for i in _every(t_s, interval_s) if ok[i]]
-    norm = mpl.colors.Normalize(vmin=float(t_s[0]), vmax=float(t_s[-1]) if len(t_s) else 1.0)
-    cmap = mpl.colormaps["viridis"]
-    for i in idx:
-        p = points_mm[i]
-        ax.plot(p[:, 0], p[:, 1], color=cmap(norm(t_s[i])), lw=1.0)
-        ax.plot(p[0, 0], p[0, 1], "o", color=cmap(norm(t_s[i])), ms=2.5)
-    sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
-    ax.figure.colorbar(sm, ax=ax, label="t (s)")
-    ax.set_aspect("equal", adjustable="datalim")
-    if not ax.yaxis_inverted():
-        ax.invert_yaxis()
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm, down the image)")
-    ax.set_title("Tracked shapes (dot = head)")
-    return ax
+    points_mm, t_s = _arrays(points_mm, t_s)
+    with new_axes(ax, height_in=2.3) as ax:
+        ok = _valid(points_mm)
+        if not ok.any():
+            ax.text(0.5, 0.5, "nothing tracked", ha="center", transform=ax.transAxes)
+            return ax
+        idx = [i for i in _every(t_s, interval_s) if ok[i]]
+        norm = mpl.colors.Normalize(vmin=float(t_s[0]), vmax=float(t_s[-1]))
+        cmap = mpl.colormaps["viridis"]
+        for i in idx:
+            p = points_mm[i]
+            ax.plot(p[:, 0], p[:, 1], color=cmap(norm(t_s[i])), lw=0.6)
+            ax.plot(p[0, 0], p[0, 1], "o", color=cmap(norm(t_s[i])), ms=1.8)
+        sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
+        ax.figure.colorbar(sm, ax=ax, label="t (s)", aspect=30, pad=0.02)
+        ax.set_aspect("equal", adjustable="datalim")
+        if not ax.yaxis_inverted():
+            ax.invert_yaxis()
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm, down the image)")
+        ax.set_title(f"Tracked shapes every {interval_s * 1e3:.3g} ms (dot = head)")
+        return ax
 
 
 def _body_frame(points_mm: np.ndarray, heading_deg: float) -> np.ndarray:
@@ -91,44 +116,67 @@ def _body_frame(points_mm: np.ndarray, heading_deg: float) -> np.ndarray:
 
 
 def plot_cycle_shapes(
-    points_mm: np.ndarray,
-    t_s: np.ndarray,
+    points_mm: Any,
+    t_s: np.ndarray | None = None,
     *,
-    f_hz: float,
-    heading_deg: float,
+    f_hz: float | None = None,
+    heading_deg: float | None = None,
+    summary: Any = None,
     interval_s: float = 0.01,
-    ax=None,
-):
+    ax: Any = None,
+) -> Any:
     """Shapes over one cycle in the frame co-moving with the centroid (the paper's Fig. 2).
 
     The cycle is the one in the middle of the run; shapes are rotated so that the swimming
     direction (``heading_deg``) points to the right.
+
+    Parameters
+    ----------
+    points_mm : ndarray (T, N, 2) or pandas.DataFrame
+        Centerlines head→tail (mm) or the ``centerlines.csv`` table.
+    t_s : ndarray (T,), optional
+        Frame times, s (with an array only).
+    f_hz, heading_deg : float, optional
+        Stroke frequency (Hz) and direction of travel (degrees, ``atan2(dy, dx)`` in image
+        coordinates); by default ``f_Hz`` and ``heading_deg`` of ``summary``.
+    summary : mapping, optional
+        The run's summary.
+    interval_s : float
+        Unused (kept for the older call); up to 40 shapes of the cycle are drawn.
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
     """
     import matplotlib as mpl
 
-    ax = _axes(ax)
-    ok = _valid(points_mm)
-    if not ok.any() or not np.isfinite(f_hz) or not np.isfinite(heading_deg) or f_hz <= 0:
-        ax.text(0.5, 0.5, "no cycle measured", ha="center", transform=ax.transAxes)
+    points_mm, t_s = _arrays(points_mm, t_s)
+    f_hz = _value(f_hz, summary, "f_Hz")
+    heading_deg = _value(heading_deg, summary, "heading_deg")
+    with new_axes(ax, height_in=2.0) as ax:
+        ok = _valid(points_mm)
+        if not ok.any() or not np.isfinite(f_hz) or not np.isfinite(heading_deg) or f_hz <= 0:
+            ax.text(0.5, 0.5, "no cycle measured", ha="center", transform=ax.transAxes)
+            return ax
+        period = 1.0 / f_hz
+        t_mid = float(np.median(t_s[ok]))
+        sel = ok & (t_s >= t_mid - 0.5 * period) & (t_s < t_mid + 0.5 * period)
+        idx = np.flatnonzero(sel)
+        if idx.size > 40:
+            idx = idx[np.linspace(0, idx.size - 1, 40).round().astype(int)]
+        body = _body_frame(points_mm[idx], heading_deg)
+        cmap = mpl.colormaps["plasma"]
+        for j, p in enumerate(body):
+            phase = ((t_s[idx[j]] - t_s[idx[0]]) / period) % 1.0
+            ax.plot(p[:, 0], p[:, 1], color=cmap(phase), lw=0.7)
+        sm = mpl.cm.ScalarMappable(norm=mpl.colors.Normalize(0, 1), cmap=cmap)
+        ax.figure.colorbar(sm, ax=ax, label="phase in the cycle (t f)", aspect=30, pad=0.02)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("along the swimming axis (mm, head to the right)")
+        ax.set_ylabel("lateral (mm)")
+        ax.set_title(f"One cycle, co-moving with the centroid (f = {f_hz:.3g} Hz)")
         return ax
-    period = 1.0 / f_hz
-    t_mid = float(np.median(t_s[ok]))
-    sel = ok & (t_s >= t_mid - 0.5 * period) & (t_s < t_mid + 0.5 * period)
-    idx = np.flatnonzero(sel)
-    if idx.size > 40:
-        idx = idx[np.linspace(0, idx.size - 1, 40).round().astype(int)]
-    body = _body_frame(points_mm[idx], heading_deg)
-    cmap = mpl.colormaps["plasma"]
-    for j, p in enumerate(body):
-        phase = ((t_s[idx[j]] - t_s[idx[0]]) / period) % 1.0
-        ax.plot(p[:, 0], p[:, 1], color=cmap(phase), lw=1.0)
-    sm = mpl.cm.ScalarMappable(norm=mpl.colors.Normalize(0, 1), cmap=cmap)
-    ax.figure.colorbar(sm, ax=ax, label="phase in the cycle (t f)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("along the swimming axis (mm, head to the right)")
-    ax.set_ylabel("lateral (mm)")
-    ax.set_title(f"One cycle, co-moving with the centroid (f = {f_hz:.3g} Hz)")
-    return ax
 
 
 #: Frames of reference of the curtain plot (``frame=``).
@@ -234,7 +282,7 @@ def plot_curtain(
     interval_s: float = 0.01,
     frame: str = "lab",
     cycles: float = 2.0,
-    amplitude_rows: float = 1.5,
+    amplitude_rows: float = 2.0,
     max_rows: int = 48,
     lateral_scale: float = 1.0,
     ax: Any = None,
@@ -314,88 +362,107 @@ def plot_curtain(
         sel = bf[bf["frame"].isin(rows)].sort_values(["frame", "i"])
         n = int(sel["i"].max()) + 1
         t_row = sel.groupby("frame")["t_s"].first().to_numpy(float)
-        xcol = "forward_mm" if frame == "lab" else "axial_mm"
-        X = sel[xcol].to_numpy(float).reshape(-1, n)
+        X = sel["forward_mm" if frame == "lab" else "axial_mm"].to_numpy(float).reshape(-1, n)
         Y = sel["lateral_mm"].to_numpy(float).reshape(-1, n)
         p2p = max(float(np.ptp(Y)), 1e-9)
         # the data aspect that fills the axes box, then the (nice) exaggeration factor
-        x_ext = max(float(np.ptp(X)), 1e-9)
         t_ext = float(np.ptp(t_row)) + row_dt * (1.0 + amplitude_rows)
-        fig = ax.figure
-        pos = ax.get_position()
+        pos, fig = ax.get_position(), ax.figure
         box = (pos.height * fig.get_figheight()) / max(pos.width * fig.get_figwidth(), 1e-9)
-        aspect = box * 1.05 * x_ext / max(t_ext, 1e-12)
+        aspect = box * 1.05 * max(float(np.ptp(X)), 1e-9) / max(t_ext, 1e-12)
         factor = _nice_up(amplitude_rows * row_dt / p2p * aspect * lateral_scale)
-        g = factor / aspect  # s of the vertical axis per mm of lateral displacement
-        D = t_row[:, None] + g * Y
+        D = t_row[:, None] + (factor / aspect) * Y  # drawn heights: s of the vertical axis
         for k, fr in enumerate(rows):
             ax.plot(X[k], D[k], color="0.15", lw=0.6, gid=f"snapshot_{fr}")
         ax.plot(X[:, 0], D[:, 0], "o", color="C0", ms=2.2, gid="head", zorder=3)
-        crest_x, crest_y, trough_x, trough_y = [], [], [], []
-        for k in range(len(rows)):
-            (cx, cy), (tx, ty) = _antinodes(X[k], D[k], prominence=0.04 * g * p2p)
-            crest_x += list(cx)
-            crest_y += list(cy)
-            trough_x += list(tx)
-            trough_y += list(ty)
-        ax.plot(crest_x, crest_y, "^", color="C3", ms=2.6, gid="antinodes_max", zorder=3)
-        ax.plot(trough_x, trough_y, "v", color="C2", ms=2.6, gid="antinodes_min", zorder=3)
+        peaks = [_antinodes(X[k], D[k], 0.04 * factor / aspect * p2p) for k in range(len(rows))]
+        crests = [np.concatenate([p[0][c] for p in peaks]) for c in (0, 1)]
+        troughs = [np.concatenate([p[1][c] for p in peaks]) for c in (0, 1)]
+        ax.plot(*crests, "^", color="C3", ms=2.6, gid="antinodes_max", zorder=3)
+        ax.plot(*troughs, "v", color="C2", ms=2.6, gid="antinodes_min", zorder=3)
         lab = frame == "lab"
         handles = []
         if np.isfinite(U_r):
-            slope = U_r if lab else 0.0
-            y0, y1 = float(D[:, 0].min()) - 0.5 * row_dt, float(D[:, 0].max()) + 0.5 * row_dt
-            icpt = float(np.mean(X[:, 0] - slope * D[:, 0]))
-            (h,) = ax.plot([icpt + slope * y0, icpt + slope * y1], [y0, y1], "-", color="C0",
-                           lw=1.0, alpha=0.8, gid="U_r")  # fmt: skip
-            h.set_label(f"head: $U_r$ = {U_r:.3g} mm/s" + ("" if lab else " (subtracted)"))
-            handles.append(h)
+            handles.append(_head_line(ax, X[:, 0], D[:, 0], U_r if lab else 0.0, row_dt))
+            handles[-1].set_label(
+                f"head: $U_r$ = {U_r:.3g} mm/s" + ("" if lab else " (subtracted)")
+            )
         if np.isfinite(v_phi):
             slope = (U_r - v_phi) if lab else -v_phi
             lam = v_phi / f if (np.isfinite(f) and f > 0) else float("nan")
-            body = float(np.median(np.ptp(X, axis=1)))
-            gap = 0.3 * lam if np.isfinite(lam) and lam > 0 else 0.2 * body
-            for fam, px, py in (("max", crest_x, crest_y), ("min", trough_x, trough_y)):
-                for j, line in enumerate(
-                    phase_lines(np.asarray(px), np.asarray(py), slope=slope, gap=gap)
-                ):
-                    y0, y1 = line.t_min - 0.5 * row_dt, line.t_max + 0.5 * row_dt
-                    (h,) = ax.plot([line.intercept + slope * y0, line.intercept + slope * y1],
-                                   [y0, y1], "--", color="C1", lw=0.9, gid=f"v_phi_{fam}_{j}")  # fmt: skip
+            spread = 0.2 * float(np.median(np.ptp(X, axis=1)))
+            for fam, (px, py) in (("max", crests), ("min", troughs)):
+                lines = lines_through(px, py, slope=slope, period=abs(lam), spread=spread)
+                for j, line in enumerate(lines):
+                    y01 = np.array([line.t_min - 0.5 * row_dt, line.t_max + 0.5 * row_dt])
+                    ax.plot(line.intercept + slope * y01, y01, "--", color="C1", lw=0.9,
+                            gid=f"v_phi_{fam}_{j}")  # fmt: skip
             if np.isfinite(slope):
                 rel = "slope $U_r - v_\\phi$" if lab else "slope $-v_\\phi$"
                 (h,) = ax.plot([], [], "--", color="C1", lw=0.9)
-                h.set_label(f"antinodes: $v_\\phi$ = {v_phi:.3g} mm/s ({rel})")
+                h.set_label(f"antinodes ▲▼: $v_\\phi$ = {v_phi:.3g} mm/s ({rel})")
                 handles.append(h)
         ax.set_aspect(aspect, adjustable="datalim")
         ax.set_xlabel("position along the swimming direction (mm)" if lab
                       else "position along the swimming axis, co-moving (mm)")  # fmt: skip
         ax.set_ylabel(f"t (s); lateral displacement ×{factor:g}")
-        ax.set_title(f"Curtain plot, snapshots every {row_dt * 1e3:.3g} ms")
+        title = f"Curtain plot, snapshots every {row_dt * 1e3:.3g} ms"
         if handles:
-            ax.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.0, 1.06),
-                      borderaxespad=0.0, fontsize=7)  # fmt: skip
+            ax.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.0, 1.0),
+                      borderaxespad=0.3, title=title, alignment="left")  # fmt: skip
+        else:
+            ax.set_title(title)
         return ax
 
 
+def _head_line(ax: Any, x: np.ndarray, y: np.ndarray, slope: float, row_dt: float) -> Any:
+    """The line of slope ``slope`` (dx/dy) through the drawn head positions (least squares)."""
+    y01 = np.array([float(y.min()) - 0.5 * row_dt, float(y.max()) + 0.5 * row_dt])
+    icpt = float(np.mean(x - slope * y))
+    (h,) = ax.plot(icpt + slope * y01, y01, "-", color="C0", lw=1.0, alpha=0.8, gid="U_r")
+    return h
+
+
 def plot_tail_lateral(
-    t_s: np.ndarray, tail_lateral_mm: np.ndarray, *, A_r_mm: float, f_hz: float | None = None,
-    ax=None,
-):  # fmt: skip
-    """Tail lateral displacement against time with the fitted amplitude ``±A_r``."""
-    ax = _axes(ax, figsize=(8, 3.5))
-    ok = np.isfinite(tail_lateral_mm)
-    ax.plot(t_s[ok], tail_lateral_mm[ok], ".-", color="C0", ms=3, lw=0.8, label="tail")
-    if ok.any() and np.isfinite(A_r_mm):
-        m = float(np.mean(tail_lateral_mm[ok]))
-        for s in (1, -1):
-            ax.axhline(m + s * A_r_mm, color="C3", ls="--", lw=1)
-        label = f"A_r = {A_r_mm:.3g} mm" + (f", f = {f_hz:.3g} Hz" if f_hz else "")
-        ax.plot([], [], "C3--", label=label)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("tail lateral displacement (mm)")
-    ax.legend(loc="upper right", fontsize=8)
-    return ax
+    t_s: Any, tail_lateral_mm: Any, *, A_r_mm: float, f_hz: float | None = None, ax: Any = None
+) -> Any:
+    """Tail lateral displacement against time with the fitted amplitude ``±A_r``.
+
+    Parameters
+    ----------
+    t_s, tail_lateral_mm : array-like (T,)
+        Frame times (s) and the tail's lateral displacement (mm): the ``t_s`` and
+        ``tail_lateral_mm`` columns of ``frames.csv``.
+    A_r_mm : float
+        Tail amplitude, mm (dashed at the mean ± A_r).
+    f_hz : float, optional
+        Stroke frequency, Hz (in the legend).
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    t_s = np.asarray(t_s, float)
+    tail_lateral_mm = np.asarray(tail_lateral_mm, float)
+    with new_axes(ax, height_in=1.8) as ax:
+        ok = np.isfinite(tail_lateral_mm)
+        ax.plot(t_s[ok], tail_lateral_mm[ok], ".-", color="C0", ms=2, lw=0.6, label="tail")
+        if ok.any() and np.isfinite(A_r_mm):
+            m = float(np.mean(tail_lateral_mm[ok]))
+            for s in (1, -1):
+                ax.axhline(m + s * A_r_mm, color="C3", ls="--", lw=0.8)
+            label = f"$A_r$ = {A_r_mm:.3g} mm" + (f", f = {f_hz:.3g} Hz" if f_hz else "")
+            ax.plot([], [], "C3--", lw=0.8, label=label)
+        from matplotlib.ticker import MaxNLocator
+
+        # no 2.5 steps: the tick labels' width must not change with the axes' height, or
+        # the constrained layout (computed before the final ticks) can clip the label
+        ax.yaxis.set_major_locator(MaxNLocator(5, steps=[1, 2, 5, 10]))
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("tail lateral (mm)")
+        ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=2, borderaxespad=0.2)
+        return ax
 
 
 def plot_contact_sheet(
@@ -404,8 +471,8 @@ def plot_contact_sheet(
     labels: list[str],
     *,
     ncols: int = 4,
-    ax=None,
-):
+    ax: Any = None,
+) -> Any:
     """Contact sheet: image crops with the tracked centerline drawn (head marked).
 
     Parameters
@@ -416,8 +483,24 @@ def plot_contact_sheet(
         Centerline in each crop's pixel coordinates (x = column, y = row).
     labels : list of str
         Caption of each tile (frame number, flag).
+    ncols : int
+        Tiles per row.
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
     """
-    ax = _axes(ax, figsize=(10, 6))
+    height = 4.2
+    if tiles:  # the sheet's own aspect at a page's width, plus the title
+        h, w = tiles[0].shape
+        nc = max(1, min(ncols, len(tiles)))
+        height = min(8.0, 7.0 * math.ceil(len(tiles) / nc) * h / (nc * w) + 0.35)
+    with new_axes(ax, width="double", height_in=height) as ax:
+        return _contact_sheet(ax, tiles, centerlines_px, labels, ncols)
+
+
+def _contact_sheet(ax: Any, tiles: list, centerlines_px: list, labels: list, ncols: int) -> Any:
     if not tiles:
         ax.text(0.5, 0.5, "no frames", ha="center", transform=ax.transAxes)
         return ax
@@ -434,10 +517,62 @@ def plot_contact_sheet(
     for j, (cl, lab) in enumerate(zip(centerlines_px, labels)):
         r, c = divmod(j, ncols)
         if cl is not None and np.isfinite(cl).all():
-            ax.plot(cl[:, 0] + c * w, cl[:, 1] + r * h, "-", color="C1", lw=1)
-            ax.plot(cl[0, 0] + c * w, cl[0, 1] + r * h, "o", color="C3", ms=3)
-        ax.text(c * w + 3, r * h + 3, lab, color="yellow", fontsize=7, va="top")
+            ax.plot(cl[:, 0] + c * w, cl[:, 1] + r * h, "-", color="C1", lw=0.8)
+            ax.plot(cl[0, 0] + c * w, cl[0, 1] + r * h, "o", color="C3", ms=2.5)
+        ax.text(c * w + 3, r * h + 3, lab, color="yellow", fontsize=6, va="top")
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title("Tracked centerline on the frames (red dot = head)")
     return ax
+
+
+#: Figure files of a tracked run (``figures/<stem>.<format>``), in the order drawn.
+TRACK_FIGURES = ("shapes", "cycle_shapes", "curtain", "tail_lateral", "kymograph", "contact_sheet")
+
+
+def track_figures(
+    centerlines: pd.DataFrame,
+    frames: pd.DataFrame,
+    summary: Any,
+    *,
+    contact_sheet: tuple[list, list, list] | None = None,
+) -> dict[str, Any]:
+    """Every figure of a tracked run, drawn (not saved): ``{stem: Figure}``.
+
+    Parameters
+    ----------
+    centerlines : pandas.DataFrame
+        ``centerlines.csv`` (``TrackResult.centerlines``).
+    frames : pandas.DataFrame
+        ``frames.csv`` (``TrackResult.frames``): ``t_s``, ``tail_lateral_mm``.
+    summary : mapping
+        The ``summary.csv`` row (``TrackResult.summary``): ``f_Hz``, ``heading_deg``,
+        ``A_r_mm``, ``v_phi_mm_s``, ``U_r_mm_s``.
+    contact_sheet : (tiles, centerlines_px, labels), optional
+        The arguments of :func:`plot_contact_sheet` (crops of the recording, which only the
+        stage reads); without them there is no ``contact_sheet`` figure.
+
+    Returns
+    -------
+    dict of str to matplotlib Figure
+        Keys from :data:`TRACK_FIGURES`; save each with
+        ``robotrack.plots._save.save_figure(fig, folder, stem, formats=..., dpi=PNG_DPI)``
+        and close it (``matplotlib.pyplot.close(fig)``).
+    """
+    from .kymograph import plot_kymographs
+
+    out = {
+        "shapes": plot_shapes(centerlines).figure,
+        "cycle_shapes": plot_cycle_shapes(centerlines, summary=summary).figure,
+        "curtain": plot_curtain(centerlines, summary=summary).figure,
+        "tail_lateral": plot_tail_lateral(
+            frames["t_s"],
+            frames["tail_lateral_mm"],
+            A_r_mm=_value(None, summary, "A_r_mm"),
+            f_hz=_value(None, summary, "f_Hz"),
+        ).figure,  # fmt: skip
+        "kymograph": plot_kymographs(centerlines, summary)[0].figure,
+    }
+    if contact_sheet is not None:
+        out["contact_sheet"] = plot_contact_sheet(*contact_sheet).figure
+    return out
