@@ -11,7 +11,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["plot_condition_metric", "plot_phi_planes", "plot_shape_overlay"]
+__all__ = [
+    "kymograph_name",
+    "plot_condition_kymograph",
+    "plot_condition_metric",
+    "plot_phi_planes",
+    "plot_shape_overlay",
+]
 
 _LABELS = {
     "A_r_mm": "tail amplitude $A_r$ (mm)",
@@ -200,3 +206,54 @@ def plot_shape_overlay(
     ax.set_xlabel("along body (mm)")
     ax.set_ylabel("lateral (mm)")
     return ax
+
+
+def _compact(value: float) -> str:
+    """1.0 -> '1', 0.5 -> '0p5', -2 -> 'm2' (as the batch's run ids)."""
+    value = float(value)
+    text = str(int(value)) if value.is_integer() else f"{value:.6g}"
+    return text.replace("-", "m").replace(".", "p")
+
+
+def kymograph_name(h_b_cm: float, f_Hz: float, B_mT: float) -> str:
+    """File stem of a condition's kymograph: ``kymograph_hb1_f6_B4`` (numbers as in run ids)."""
+    return f"kymograph_hb{_compact(h_b_cm)}_f{_compact(f_Hz)}_B{_compact(B_mT)}"
+
+
+def plot_condition_kymograph(
+    centerlines: pd.DataFrame,
+    *,
+    f_Hz: float,
+    v_phi_mm_s: float,
+    quantity: str = "curvature",
+    cycles: float | None = 4.0,
+    ax: Any = None,
+) -> Any:
+    """One condition's kymograph for the report: a run's curvature (or lateral displacement)
+    against arc length and time, with the wave's phase lines.
+
+    Parameters
+    ----------
+    centerlines : pandas.DataFrame
+        ``centerlines.csv`` of one run of the condition: frame, t_s (s), i (0 = head),
+        x_mm, y_mm.
+    f_Hz : float
+        The run's measured frequency, Hz (``f_Hz`` of its summary row).
+    v_phi_mm_s : float
+        The run's (or the condition's mean) phase velocity, mm/s: the slope of the lines.
+    quantity : {"curvature", "lateral"}
+        See :func:`robotrack.plots.kymograph.plot_kymograph`.
+    cycles : float or None
+        Cycles drawn, from the middle of the run (None: the whole run).
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+        As :func:`robotrack.plots.kymograph.plot_kymograph`.
+    """
+    from .kymograph import plot_kymograph
+
+    return plot_kymograph(
+        centerlines, quantity=quantity, v_phi_mm_s=v_phi_mm_s, f_hz=f_Hz, cycles=cycles, ax=ax
+    )

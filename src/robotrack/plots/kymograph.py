@@ -36,9 +36,9 @@ __all__ = [
 #: Quantities a kymograph shows (``quantity=``).
 KYMOGRAPH_QUANTITIES = ("curvature", "lateral")
 
-_LABELS = {
-    "curvature": ("curvature κ (1/mm)", "curvature_per_mm"),
-    "lateral": ("lateral displacement (mm)", "lateral_mm"),
+_LABELS = {  # colour bar label, column of the shape table, title
+    "curvature": ("κ (1/mm)", "curvature_per_mm", "curvature"),
+    "lateral": ("lateral (mm)", "lateral_mm", "lateral displacement"),
 }
 
 
@@ -227,7 +227,7 @@ def plot_kymograph(
         ax.set_ylim(_edges(t_s)[[0, -1]])
         ax.set_xlabel("arc length s (mm), head → tail")
         ax.set_ylabel("t (s)")
-        title = "curvature" if quantity == "curvature" else "lateral displacement"
+        title = _LABELS[quantity][2]
         if np.isfinite(v_phi):
             title += f", $v_\\phi$ = {v_phi:.3g} mm/s"
         ax.set_title(title)

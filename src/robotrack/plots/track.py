@@ -392,7 +392,8 @@ def plot_curtain(
             lam = v_phi / f if (np.isfinite(f) and f > 0) else float("nan")
             spread = 0.2 * float(np.median(np.ptp(X, axis=1)))
             for fam, (px, py) in (("max", crests), ("min", troughs)):
-                lines = lines_through(px, py, slope=slope, period=abs(lam), spread=spread)
+                lines = lines_through(px, py, slope=slope, period=abs(lam), spread=spread,
+                                      min_points=2)  # fmt: skip
                 for j, line in enumerate(lines):
                     y01 = np.array([line.t_min - 0.5 * row_dt, line.t_max + 0.5 * row_dt])
                     ax.plot(line.intercept + slope * y01, y01, "--", color="C1", lw=0.9,
@@ -519,7 +520,7 @@ def _contact_sheet(ax: Any, tiles: list, centerlines_px: list, labels: list, nco
         if cl is not None and np.isfinite(cl).all():
             ax.plot(cl[:, 0] + c * w, cl[:, 1] + r * h, "-", color="C1", lw=0.8)
             ax.plot(cl[0, 0] + c * w, cl[0, 1] + r * h, "o", color="C3", ms=2.5)
-        ax.text(c * w + 3, r * h + 3, lab, color="yellow", fontsize=6, va="top")
+        ax.text(c * w + 3, r * h + 3, lab, color="yellow", fontsize=7, va="top")
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title("Tracked centerline on the frames (red dot = head)")
