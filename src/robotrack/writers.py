@@ -17,6 +17,7 @@ import os
 import re
 import shutil
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -447,21 +448,38 @@ def _encode_10(frame: np.ndarray) -> np.ndarray:
     return np.take(_nearest_codes(), frame)
 
 
-def _write_cine(
+@dataclass(frozen=True)
+class _CineLayout:
+    """What a .cine file stores, checked: packing, bits, image size and header values."""
+
+    packing: str
+    real_bpp: int
+    limit: int
+    image_bytes: int
+    trigger: int
+    exposure_s: float | None
+    first_no: int
+    serial: int
+    cfa: int
+    camera_model: str
+    description: str
+
+
+def _cine_layout(
     path: Path,
     stream: _FrameStream,
     *,
-    fps: float,
     bit_depth,
-    packing: str = "none",
-    trigger_time: object = None,
-    exposure_s: float | None = None,
-    first_image_number: int = 0,
-    camera_model: str = "robotrack synthetic",
-    serial: int = 0,
-    description: str = "",
-    cfa: int = 0,
-) -> None:
+    packing: str,
+    trigger_time: object,
+    exposure_s: float | None,
+    first_image_number: int,
+    camera_model: str,
+    serial: int,
+    description: str,
+    cfa: int,
+) -> _CineLayout:
+    """Check the options of a .cine file against its frames (one-line errors)."""
     packing = str(packing)
     if packing not in _CINE_PACKINGS:
         raise RobotrackError(
@@ -484,7 +502,6 @@ def _write_cine(
         real_bpp = stream.default_bit_depth(bit_depth)
     limit = {"none": 2**real_bpp, "12": 4096, "10": 4096}[packing]
     stored_bits = {"none": 8 * stream.dtype.itemsize, "10": 10, "12": 12}[packing]
-    image_bytes = (h * w * stored_bits + 7) // 8
     trig = _time64(trigger_time, path)
     if exposure_s is not None:
         try:
@@ -497,133 +514,197 @@ def _write_cine(
             raise RobotrackError(
                 f"exposure_s must be between 0 and 4 s, got {exposure_s}", path=path
             )
-    camera_model, description = str(camera_model), str(description)
     try:
-        first_no = int(first_image_number)
-        serial = int(serial)
-        cfa = int(cfa)
+        first_no, serial, cfa = int(first_image_number), int(serial), int(cfa)
     except (TypeError, ValueError):
         raise RobotrackError(
             "first_image_number, serial and cfa must be integers", path=path
         ) from None
+    return _CineLayout(
+        packing=packing,
+        real_bpp=real_bpp,
+        limit=limit,
+        image_bytes=(h * w * stored_bits + 7) // 8,
+        trigger=trig,
+        exposure_s=exposure_s,
+        first_no=first_no,
+        serial=serial,
+        cfa=cfa,
+        camera_model=str(camera_model),
+        description=str(description),
+    )
 
+
+def _write_cine_images(part: Path, stream: _FrameStream, lay: _CineLayout, path: Path) -> int:
+    """Stream the images (annotation + pixels each) into ``part``; the number written."""
+    count = 0
+    with open(part, "wb") as fh:
+        for frame in stream:
+            if int(frame.max()) >= lay.limit:
+                raise RobotrackError(
+                    f"frame {count} has values up to {int(frame.max())}, more than "
+                    f"{lay.real_bpp if lay.packing != '10' else 12} bits",
+                    path=path,
+                )
+            if lay.packing == "10":
+                data = pack10(_encode_10(frame).ravel())
+            elif lay.packing == "12":
+                data = pack12(frame.ravel())
+            else:
+                data = np.ascontiguousarray(frame[::-1]).astype(
+                    "<u2" if frame.dtype == np.uint16 else np.uint8
+                )
+                data = data.tobytes()
+            fh.write(np.array([F.ANNOTATION_SIZE, lay.image_bytes], dtype="<u4").tobytes())
+            fh.write(data)
+            count += 1
+    return count
+
+
+def _trigger(lay: _CineLayout, fps: float) -> int:
+    """The trigger time stored (TIME64). Without one, the time stamps count from a nominal
+    trigger just after 1 Jan 1970 (read back as "no trigger time"), late enough that none
+    is negative."""
+    if lay.trigger:
+        return lay.trigger
+    return F.seconds_to_time64(float(np.ceil(max(0.0, -lay.first_no / fps))))
+
+
+def _cine_tags(lay: _CineLayout, n: int, fps: float) -> bytes:
+    """The tagged blocks after SETUP: each image's time stamp and exposure."""
+    trig_s = F.time64_to_seconds(_trigger(lay, fps))
+    times = np.array(
+        [F.seconds_to_time64(max(trig_s + (lay.first_no + i) / fps, 0.0)) for i in range(n)],
+        dtype="<u8",
+    )
+    blocks = [_tag_block(F.TAG_TIME_ONLY, times.tobytes())]
+    # per-image exposure (s * 2**32); zeros when unknown, as every Phantom file has one
+    exposure = lay.exposure_s
+    exp_units = 0 if exposure is None else min(int(round(exposure * 2**32)), 2**32 - 1)
+    blocks.append(_tag_block(F.TAG_EXPOSURE_ONLY, np.full(n, exp_units, "<u4").tobytes()))
+    return b"".join(blocks)
+
+
+def _cine_headers(
+    lay: _CineLayout, n: int, shape: tuple[int, int], itemsize: int, fps: float, path: Path
+) -> tuple[bytes, np.ndarray]:
+    """CINEFILEHEADER + BITMAPINFOHEADER + SETUP + tags, and the images' offsets."""
+    h, w = shape
+    size_hdr = F.table_size(F.CINEFILEHEADER)
+    size_bmi = F.table_size(F.BITMAPINFOHEADER)
+    size_setup = F.table_size(F.SETUP)
+    off_setup = size_hdr + size_bmi
+    tags = _cine_tags(lay, n, fps)
+    off_table = off_setup + size_setup + len(tags)
+    first_image = off_table + 8 * n
+    offsets = first_image + np.arange(n, dtype=np.int64) * (F.ANNOTATION_SIZE + lay.image_bytes)
+    header = F.pack_table(
+        F.CINEFILEHEADER,
+        {
+            "Type": F.CINE_MAGIC,
+            "Headersize": size_hdr,
+            "Compression": 0,
+            "Version": 1,
+            "FirstMovieImage": lay.first_no,
+            "TotalImageCount": n,
+            "FirstImageNo": lay.first_no,
+            "ImageCount": n,
+            "OffImageHeader": size_hdr,
+            "OffSetup": off_setup,
+            "OffImageOffsets": off_table,
+            "TriggerTime": _trigger(lay, fps),
+        },
+    )
+    bitmap = F.pack_table(
+        F.BITMAPINFOHEADER,
+        {
+            "biSize": size_bmi,
+            "biWidth": w,
+            "biHeight": h,
+            "biPlanes": 1,
+            "biBitCount": 8 * itemsize,
+            "biCompression": {"none": 0, "10": F.BI_PACKED10, "12": F.BI_PACKED12}[lay.packing],
+            "biSizeImage": lay.image_bytes,
+            "biClrImportant": 2**lay.real_bpp,
+        },
+    )
+    return header + bitmap + _cine_setup(lay, n, shape, fps, size_setup, path) + tags, offsets
+
+
+def _cine_setup(
+    lay: _CineLayout, n: int, shape: tuple[int, int], fps: float, size: int, path: Path
+) -> bytes:
+    """The SETUP block: camera, timing and image settings."""
+    h, w = shape
+    shutter_ns = 0 if lay.exposure_s is None else int(round(float(lay.exposure_s) * 1e9))
+    return F.pack_table(
+        F.SETUP,
+        {
+            "FrameRate16": min(int(round(fps)), 65535),
+            "Shutter16": min(shutter_ns // 1000, 65535),
+            "Mark": b"ST",
+            "Length": size,
+            "lFirstImage": lay.first_no,
+            "dwImageCount": n,
+            "ImWidth": w,
+            "ImHeight": h,
+            "Serial": lay.serial,
+            # the SETUP layout written here (10412 bytes, up to SensorMode) is the one
+            # of Phantom software 781 (PCC 3.3.781, like pims' cine_781.cine); readers
+            # such as pims use this version to know where SETUP ends
+            "SoftwareVersion": _SETUP_SOFTWARE_VERSION,
+            "FrameRate": int(round(fps)),
+            "Shutter": shutter_ns // 1000,
+            "CFA": lay.cfa,
+            "RealBPP": lay.real_bpp,
+            "ShutterNs": shutter_ns,
+            "ImWidthAcq": w,
+            "ImHeightAcq": h,
+            "Description": lay.description.encode("latin-1", "replace")[:4095],
+            "BlackLevel": 0,
+            "WhiteLevel": 2**lay.real_bpp - 1,
+            "fGain": 1.0,
+            "fGamma": 1.0,
+            "fSaturation": 1.0,
+            "CineName": path.stem.encode("latin-1", "replace")[:255],
+            "CreatedBy": b"robotrack",
+            "RecBPP": lay.real_bpp,
+            "CameraModel": lay.camera_model.encode("latin-1", "replace")[:255],
+            "fDecimation": 1.0,
+            "dFrameRate": fps,
+        },
+    )
+
+
+def _write_cine(
+    path: Path,
+    stream: _FrameStream,
+    *,
+    fps: float,
+    bit_depth,
+    packing: str = "none",
+    trigger_time: object = None,
+    exposure_s: float | None = None,
+    first_image_number: int = 0,
+    camera_model: str = "robotrack synthetic",
+    serial: int = 0,
+    description: str = "",
+    cfa: int = 0,
+) -> None:
+    """A Phantom .cine file: the images are streamed to a side file first (their count is
+    known only at the end), then the headers, offsets and images are written into place."""
+    lay = _cine_layout(
+        path, stream, bit_depth=bit_depth, packing=packing, trigger_time=trigger_time,
+        exposure_s=exposure_s, first_image_number=first_image_number,
+        camera_model=camera_model, serial=serial, description=description, cfa=cfa,
+    )  # fmt: skip
     part = path.with_name(f".{path.name}.images.part")
     try:
-        count = 0
-        with open(part, "wb") as fh:
-            for frame in stream:
-                if int(frame.max()) >= limit:
-                    raise RobotrackError(
-                        f"frame {count} has values up to {int(frame.max())}, more than "
-                        f"{real_bpp if packing != '10' else 12} bits",
-                        path=path,
-                    )
-                if packing == "10":
-                    data = pack10(_encode_10(frame).ravel())
-                elif packing == "12":
-                    data = pack12(frame.ravel())
-                else:
-                    data = np.ascontiguousarray(frame[::-1]).astype(
-                        "<u2" if frame.dtype == np.uint16 else np.uint8
-                    )
-                    data = data.tobytes()
-                fh.write(np.array([F.ANNOTATION_SIZE, image_bytes], dtype="<u4").tobytes())
-                fh.write(data)
-                count += 1
-        n = count
-        size_hdr = F.table_size(F.CINEFILEHEADER)
-        size_bmi = F.table_size(F.BITMAPINFOHEADER)
-        size_setup = F.table_size(F.SETUP)
-        off_setup = size_hdr + size_bmi
-        if not trig:
-            # no trigger time: the time stamps count from a nominal trigger just after
-            # 1 Jan 1970 (read back as "no trigger time"), late enough that none is negative
-            trig = F.seconds_to_time64(float(np.ceil(max(0.0, -first_no / fps))))
-        trig_s = F.time64_to_seconds(trig)
-        times = np.array(
-            [F.seconds_to_time64(max(trig_s + (first_no + i) / fps, 0.0)) for i in range(n)],
-            dtype="<u8",
-        )
-        blocks = [_tag_block(F.TAG_TIME_ONLY, times.tobytes())]
-        # per-image exposure (s * 2**32); zeros when unknown, as every Phantom file has one
-        exp_units = 0 if exposure_s is None else min(int(round(exposure_s * 2**32)), 2**32 - 1)
-        blocks.append(_tag_block(F.TAG_EXPOSURE_ONLY, np.full(n, exp_units, "<u4").tobytes()))
-        tags = b"".join(blocks)
-        off_table = off_setup + size_setup + len(tags)
-        first_image = off_table + 8 * n
-        offsets = first_image + np.arange(n, dtype=np.int64) * (F.ANNOTATION_SIZE + image_bytes)
-        header = F.pack_table(
-            F.CINEFILEHEADER,
-            {
-                "Type": F.CINE_MAGIC,
-                "Headersize": size_hdr,
-                "Compression": 0,
-                "Version": 1,
-                "FirstMovieImage": first_no,
-                "TotalImageCount": n,
-                "FirstImageNo": first_no,
-                "ImageCount": n,
-                "OffImageHeader": size_hdr,
-                "OffSetup": off_setup,
-                "OffImageOffsets": off_table,
-                "TriggerTime": trig,
-            },
-        )
-        bitmap = F.pack_table(
-            F.BITMAPINFOHEADER,
-            {
-                "biSize": size_bmi,
-                "biWidth": w,
-                "biHeight": h,
-                "biPlanes": 1,
-                "biBitCount": 8 * stream.dtype.itemsize,
-                "biCompression": {"none": 0, "10": F.BI_PACKED10, "12": F.BI_PACKED12}[packing],
-                "biSizeImage": image_bytes,
-                "biClrImportant": 2**real_bpp,
-            },
-        )
-        shutter_ns = 0 if exposure_s is None else int(round(float(exposure_s) * 1e9))
-        white = 2**real_bpp - 1
-        setup = F.pack_table(
-            F.SETUP,
-            {
-                "FrameRate16": min(int(round(fps)), 65535),
-                "Shutter16": min(shutter_ns // 1000, 65535),
-                "Mark": b"ST",
-                "Length": size_setup,
-                "lFirstImage": first_no,
-                "dwImageCount": n,
-                "ImWidth": w,
-                "ImHeight": h,
-                "Serial": serial,
-                # the SETUP layout written here (10412 bytes, up to SensorMode) is the one
-                # of Phantom software 781 (PCC 3.3.781, like pims' cine_781.cine); readers
-                # such as pims use this version to know where SETUP ends
-                "SoftwareVersion": _SETUP_SOFTWARE_VERSION,
-                "FrameRate": int(round(fps)),
-                "Shutter": shutter_ns // 1000,
-                "CFA": cfa,
-                "RealBPP": real_bpp,
-                "ShutterNs": shutter_ns,
-                "ImWidthAcq": w,
-                "ImHeightAcq": h,
-                "Description": description.encode("latin-1", "replace")[:4095],
-                "BlackLevel": 0,
-                "WhiteLevel": white,
-                "fGain": 1.0,
-                "fGamma": 1.0,
-                "fSaturation": 1.0,
-                "CineName": path.stem.encode("latin-1", "replace")[:255],
-                "CreatedBy": b"robotrack",
-                "RecBPP": real_bpp,
-                "CameraModel": str(camera_model).encode("latin-1", "replace")[:255],
-                "fDecimation": 1.0,
-                "dFrameRate": fps,
-            },
-        )
+        n = _write_cine_images(part, stream, lay, path)
+        head, offsets = _cine_headers(lay, n, stream.shape, stream.dtype.itemsize, fps, path)
         with _atomic(path) as tmp:
             with open(tmp, "wb") as out, open(part, "rb") as src:
-                out.write(header + bitmap + setup + tags)
+                out.write(head)
                 out.write(offsets.astype("<i8").tobytes())
                 shutil.copyfileobj(src, out, 1 << 22)
     except OSError as exc:
