@@ -76,11 +76,12 @@ def write_synth(result: SynthResult, out: str | os.PathLike, **writer_options: A
     return Path(path)
 
 
-def render_robot(**options: Any) -> SynthResult:
-    """Render a back-lit recording of the robot; see :mod:`robotrack.synth.robot`."""
+def render_robot(case: Any = None, **options: Any) -> SynthResult:
+    """Render a back-lit recording of the robot; see :func:`robotrack.synth.robot.render_robot`
+    (``case`` a :class:`robotrack.synth.robot.RobotCase`, ``options`` its fields to change)."""
     from .robot import render_robot as _render
 
-    return _render(**options)
+    return _render(case, **options)
 
 
 def render_grains(**options: Any) -> SynthResult:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import cv2
@@ -57,7 +58,7 @@ from ._optics import (
 )
 from ._optics import bead_texture as _bead_field
 
-__all__ = ["WAVE_COORDINATES", "render_robot", "robot_metrics"]
+__all__ = ["WAVE_COORDINATES", "RobotCase", "render_robot", "robot_metrics"]
 
 #: Allowed values of ``wave_coordinate``.
 WAVE_COORDINATES = ("axis", "arc")
@@ -447,43 +448,11 @@ def _check(cond: bool, message: str) -> None:
         raise RobotrackError(message)
 
 
-def render_robot(
-    *,
-    n_frames: int = 100,
-    fps: float = 100.0,
-    px_per_mm: float = 8.0,
-    width: int = 640,
-    height: int = 320,
-    f_hz: float = 6.0,
-    amplitude_mm: float = 4.0,
-    wavelength_mm: float = 45.0,
-    speed_mm_s: float = 20.0,
-    heading_deg: float = 0.0,
-    start_mm: tuple[float, float] | None = None,
-    turn_deg_s: float = 0.0,
-    rigid_fraction: float = 0.0,
-    noise: float = 2.0,
-    vignetting: float = 0.3,
-    gradient: float = 0.1,
-    flicker: float = 0.01,
-    bead_texture: float = 0.02,
-    jostle_mm: float = 0.15,
-    motion_blur: bool = True,
-    exposure_s: float | None = None,
-    bit_depth: int = 8,
-    seed: int = 0,
-    n_points: int | None = None,
-    light_level: float = 200.0,
-    body_transmission: float = 0.45,
-    magnet_transmission: float = 0.05,
-    envelope_a0: float = 0.15,
-    pivot_mm: float | None = None,
-    wave_coordinate: str = "axis",
-    config: dict | None = None,
-) -> SynthResult:
-    """Render a back-lit top-view recording of the undulating robot with its ground truth.
+@dataclass(frozen=True)
+class RobotCase:
+    """Everything a back-lit render depends on (units in the descriptions).
 
-    Parameters
+    Attributes
     ----------
     n_frames : int
         Number of frames.
@@ -541,8 +510,88 @@ def render_robot(
         Arc length of the rigid-pitching pivot, mm (default: the back of the magnet).
     wave_coordinate : {"axis", "arc"}
         Whether the wave formula is written in axial position or in arc length.
+    """
+
+    n_frames: int = 100
+    fps: float = 100.0
+    px_per_mm: float = 8.0
+    width: int = 640
+    height: int = 320
+    f_hz: float = 6.0
+    amplitude_mm: float = 4.0
+    wavelength_mm: float = 45.0
+    speed_mm_s: float = 20.0
+    heading_deg: float = 0.0
+    start_mm: tuple[float, float] | None = None
+    turn_deg_s: float = 0.0
+    rigid_fraction: float = 0.0
+    noise: float = 2.0
+    vignetting: float = 0.3
+    gradient: float = 0.1
+    flicker: float = 0.01
+    bead_texture: float = 0.02
+    jostle_mm: float = 0.15
+    motion_blur: bool = True
+    exposure_s: float | None = None
+    bit_depth: int = 8
+    seed: int = 0
+    n_points: int | None = None
+    light_level: float = 200.0
+    body_transmission: float = 0.45
+    magnet_transmission: float = 0.05
+    envelope_a0: float = 0.15
+    pivot_mm: float | None = None
+    wave_coordinate: str = "axis"
+
+    def check(self) -> None:
+        """Raise :class:`~robotrack.errors.RobotrackError` for an impossible value."""
+        _check(int(self.n_frames) >= 1, f"n_frames must be >= 1, got {self.n_frames}")
+        _check(self.fps > 0, f"fps must be > 0, got {self.fps}")
+        _check(self.px_per_mm > 0, f"px_per_mm must be > 0, got {self.px_per_mm}")
+        _check(
+            int(self.width) >= 8 and int(self.height) >= 8,
+            f"frame size {self.width}x{self.height} is too small",
+        )
+        _check(self.f_hz > 0, f"f_hz must be > 0, got {self.f_hz}")
+        _check(self.amplitude_mm >= 0, f"amplitude_mm must be >= 0, got {self.amplitude_mm}")
+        _check(self.wavelength_mm > 0, f"wavelength_mm must be > 0, got {self.wavelength_mm}")
+        _check(
+            0.0 <= self.rigid_fraction <= 1.0,
+            f"rigid_fraction must be in [0, 1], got {self.rigid_fraction}",
+        )
+        _check(self.noise >= 0, f"noise must be >= 0, got {self.noise}")
+        _check(
+            int(self.bit_depth) in (8, 10, 12, 16),
+            f"bit_depth must be 8, 10, 12 or 16, got {self.bit_depth}",
+        )
+        _check(
+            self.wave_coordinate in WAVE_COORDINATES,
+            f"wave_coordinate must be one of {WAVE_COORDINATES}",
+        )
+        _check(
+            0 <= self.body_transmission <= 1 and 0 <= self.magnet_transmission <= 1,
+            "transmissions must be in [0, 1]",
+        )
+
+
+_CASE_FIELDS = frozenset(f.name for f in fields(RobotCase))
+
+
+def render_robot(
+    case: RobotCase | None = None, *, config: dict | None = None, **changes: Any
+) -> SynthResult:
+    """Render a back-lit top-view recording of the undulating robot with its ground truth.
+
+    Parameters
+    ----------
+    case : RobotCase, optional
+        The render's parameters (default: ``RobotCase()``).
     config : dict, optional
-        Loaded configuration (default :func:`robotrack.load_config`).
+        Loaded configuration (default :func:`robotrack.load_config`): the robot's geometry,
+        the beads' sizes and the default number of truth points.
+    **changes
+        Fields of :class:`RobotCase` to change (``render_robot(n_frames=40, fps=200.0)``);
+        an unknown name is an error.
 
     Returns
     -------
@@ -551,86 +600,118 @@ def render_robot(
         parameters, per-frame ``centerlines`` ([x_mm, y_mm] head→tail, equidistant in arc
         length), ``head_mm``, ``tail_mm``, ``com_mm``, ``t_s`` and the run ``metrics``
         (see :func:`robot_metrics`).
+
+    Examples
+    --------
+    >>> from robotrack.synth.robot import render_robot
+    >>> res = render_robot(n_frames=3, width=160, height=96, px_per_mm=4.0)
+    >>> res.array().shape
+    (3, 96, 160)
     """
+    unknown = sorted(set(changes) - _CASE_FIELDS)
+    _check(not unknown, f"unknown render parameter(s): {', '.join(unknown)}")
+    case = replace(case or RobotCase(), **changes)
+    case.check()
     cfg = load_config() if config is None else config
     geometry = dict(cfg["robot"])
-    n_points = int(cfg["tracking"]["n_points"] if n_points is None else n_points)
-    _check(int(n_frames) >= 1, f"n_frames must be >= 1, got {n_frames}")
-    _check(fps > 0, f"fps must be > 0, got {fps}")
-    _check(px_per_mm > 0, f"px_per_mm must be > 0, got {px_per_mm}")
-    _check(int(width) >= 8 and int(height) >= 8, f"frame size {width}x{height} is too small")
-    _check(f_hz > 0, f"f_hz must be > 0, got {f_hz}")
-    _check(amplitude_mm >= 0, f"amplitude_mm must be >= 0, got {amplitude_mm}")
-    _check(wavelength_mm > 0, f"wavelength_mm must be > 0, got {wavelength_mm}")
-    _check(0.0 <= rigid_fraction <= 1.0, f"rigid_fraction must be in [0, 1], got {rigid_fraction}")
-    _check(noise >= 0, f"noise must be >= 0, got {noise}")
-    _check(int(bit_depth) in (8, 10, 12, 16), f"bit_depth must be 8, 10, 12 or 16, got {bit_depth}")
-    _check(
-        wave_coordinate in WAVE_COORDINATES, f"wave_coordinate must be one of {WAVE_COORDINATES}"
-    )
-    _check(
-        0 <= body_transmission <= 1 and 0 <= magnet_transmission <= 1,
-        "transmissions must be in [0, 1]",
-    )
+    n_points = int(cfg["tracking"]["n_points"] if case.n_points is None else case.n_points)
     _check(n_points >= 5, f"n_points must be >= 5, got {n_points}")
-    n_frames, width, height, bit_depth = int(n_frames), int(width), int(height), int(bit_depth)
-    fps, k = float(fps), float(px_per_mm)
-    pivot = float(geometry["magnet_height_mm"] if pivot_mm is None else pivot_mm)
-    L = float(geometry["length_mm"])
-    n_grid = max(200, int(math.ceil(L * k / _GRID_PX)) + 1)
-    model = _Robot(
-        geometry=geometry, f_hz=f_hz, amplitude_mm=amplitude_mm, wavelength_mm=wavelength_mm,
-        speed_mm_s=speed_mm_s, heading_deg=heading_deg, turn_deg_s=turn_deg_s,
-        rigid_fraction=rigid_fraction, envelope_a0=envelope_a0, pivot_mm=pivot,
-        wave_coordinate=wave_coordinate, n_grid=n_grid,
+    case = replace(
+        case, n_frames=int(case.n_frames), width=int(case.width), height=int(case.height),
+        bit_depth=int(case.bit_depth), fps=float(case.fps), px_per_mm=float(case.px_per_mm),
+        n_points=n_points,
     )  # fmt: skip
-
-    times = np.arange(n_frames) / fps
-    r_max = 0.5 * max(geometry["magnet_diameter_mm"], geometry["neck_diameter_mm"])
-    if start_mm is None:
-        cl0 = model.centerlines(times, 25)
-        lo, hi = cl0.reshape(-1, 2).min(0) - r_max, cl0.reshape(-1, 2).max(0) + r_max
-        centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0]) / k
-        model.start = centre - 0.5 * (lo + hi)
-    else:
-        _check(len(start_mm) == 2, "start_mm must be (x_mm, y_mm)")
-        model.start = np.asarray(start_mm, float)
-    clines = model.centerlines(times, n_points)
-    lo, hi = clines.reshape(-1, 2).min(0) - r_max, clines.reshape(-1, 2).max(0) + r_max
-    in_view = bool(lo[0] >= 0 and lo[1] >= 0 and hi[0] * k <= width - 1 and hi[1] * k <= height - 1)
-
-    duration = n_frames / fps  # the recording spans n_frames frame intervals
+    model, clines, in_view = _place_robot(case, geometry)
+    duration = case.n_frames / case.fps  # the recording spans n_frames frame intervals
     # the metrics sample the continuous motion densely: a coarser (still exact to < 1 µm)
     # arc-length grid keeps that cheap for long runs
     coarse = copy.copy(model)
-    coarse.u = np.linspace(0.0, 1.0, min(n_grid, _TRUTH_GRID))
+    coarse.u = np.linspace(0.0, 1.0, min(len(model.u), _TRUTH_GRID))
     metrics = robot_metrics(
-        lambda tt: coarse.centerlines(tt, n_points), f_hz=f_hz, duration_s=duration,
+        lambda tt: coarse.centerlines(tt, n_points), f_hz=case.f_hz, duration_s=duration,
         n_points=n_points,
     )  # fmt: skip
+    render_frame, exposure, n_sub = _frame_renderer(case, model, geometry, cfg)
 
-    # -- random, seeded pieces ---------------------------------------------------------------
-    rng = np.random.default_rng(seed)
-    light = backlight(height, width, level=light_level, vignetting=vignetting, gradient=gradient)
+    def frames():
+        for i in range(case.n_frames):
+            yield render_frame(i)
+
+    truth = _robot_truth(case, model, geometry, clines, in_view, metrics, exposure, n_sub)
+    return SynthResult(
+        frames=frames, n_frames=case.n_frames, fps=case.fps, truth=truth, bit_depth=case.bit_depth
+    )
+
+
+def _place_robot(case: RobotCase, geometry: dict) -> tuple[_Robot, np.ndarray, bool]:
+    """The robot's model placed in the frame, its truth centerlines (mm) and whether the
+    whole run stays in view."""
+    k = case.px_per_mm
+    pivot = float(geometry["magnet_height_mm"] if case.pivot_mm is None else case.pivot_mm)
+    L = float(geometry["length_mm"])
+    n_grid = max(200, int(math.ceil(L * k / _GRID_PX)) + 1)
+    model = _Robot(
+        geometry=geometry, f_hz=case.f_hz, amplitude_mm=case.amplitude_mm,
+        wavelength_mm=case.wavelength_mm, speed_mm_s=case.speed_mm_s,
+        heading_deg=case.heading_deg, turn_deg_s=case.turn_deg_s,
+        rigid_fraction=case.rigid_fraction, envelope_a0=case.envelope_a0, pivot_mm=pivot,
+        wave_coordinate=case.wave_coordinate, n_grid=n_grid,
+    )  # fmt: skip
+    times = np.arange(case.n_frames) / case.fps
+    r_max = 0.5 * max(geometry["magnet_diameter_mm"], geometry["neck_diameter_mm"])
+    if case.start_mm is None:
+        cl0 = model.centerlines(times, 25)
+        lo, hi = cl0.reshape(-1, 2).min(0) - r_max, cl0.reshape(-1, 2).max(0) + r_max
+        centre = np.array([(case.width - 1) / 2.0, (case.height - 1) / 2.0]) / k
+        model.start = centre - 0.5 * (lo + hi)
+    else:
+        _check(len(case.start_mm) == 2, "start_mm must be (x_mm, y_mm)")
+        model.start = np.asarray(case.start_mm, float)
+    clines = model.centerlines(times, case.n_points)
+    lo, hi = clines.reshape(-1, 2).min(0) - r_max, clines.reshape(-1, 2).max(0) + r_max
+    in_view = bool(
+        lo[0] >= 0 and lo[1] >= 0 and hi[0] * k <= case.width - 1 and hi[1] * k <= case.height - 1
+    )
+    return model, clines, in_view
+
+
+def _frame_renderer(case: RobotCase, model: _Robot, geometry: dict, cfg: dict):
+    """``(render_frame(i) -> frame, exposure_s, n_subframes)``: the seeded static pieces
+    (back-light, bead texture, flicker) drawn once, each frame drawn on demand."""
+    k, fps, width, height = case.px_per_mm, case.fps, case.width, case.height
+    times = np.arange(case.n_frames) / fps
+    r_max = 0.5 * max(geometry["magnet_diameter_mm"], geometry["neck_diameter_mm"])
+    L = float(geometry["length_mm"])
+    rng = np.random.default_rng(case.seed)
+    light = backlight(
+        height, width, level=case.light_level, vignetting=case.vignetting,
+        gradient=case.gradient,
+    )  # fmt: skip
     texture, _beads = _bead_field(
-        height, width, px_per_mm=k, amplitude=bead_texture, rng=rng,
+        height, width, px_per_mm=k, amplitude=case.bead_texture, rng=rng,
         d_min_mm=cfg["medium"]["grain_diameter_min_mm"],
         d_max_mm=cfg["medium"]["grain_diameter_max_mm"],
     )  # fmt: skip
-    gains = flicker_gains(n_frames, flicker, rng)
+    gains = flicker_gains(case.n_frames, case.flicker, rng)
     jostle_phase = float(rng.uniform(0.0, 2.0 * np.pi))
     base = light * texture
 
-    exposure = min(0.5 / fps, _DEFAULT_EXPOSURE_S) if exposure_s is None else float(exposure_s)
-    v_max = 2.0 * np.pi * f_hz * amplitude_mm + abs(speed_mm_s) + abs(math.radians(turn_deg_s)) * L
+    exposure = (
+        min(0.5 / fps, _DEFAULT_EXPOSURE_S) if case.exposure_s is None else float(case.exposure_s)
+    )
+    v_max = (
+        2.0 * np.pi * case.f_hz * case.amplitude_mm
+        + abs(case.speed_mm_s)
+        + abs(math.radians(case.turn_deg_s)) * L
+    )
     blur_px = v_max * exposure * k
     n_sub = (
         int(np.clip(math.ceil(blur_px / _BLUR_STEP_PX), 1, 8))
-        if motion_blur and exposure > 0
+        if case.motion_blur and exposure > 0
         else 1
     )
     offsets = exposure_offsets(exposure, n_sub)
-    jostle_px = float(jostle_mm) * k if bead_texture > 0 else 0.0
+    jostle_px = float(case.jostle_mm) * k if case.bead_texture > 0 else 0.0
     decay_px = 1.0 * k
     margin = r_max * k + 2.0 + (3.0 * decay_px if jostle_px > 0 else 0.0)
     r_body_max = r_max * k
@@ -649,7 +730,7 @@ def render_robot(
             cov = edge_coverage(r_px - dist)
             # a cylinder is a little darker along its middle than at its rim
             h = np.clip(dist / np.maximum(r_px, 1e-9), 0.0, 1.0)
-            tb = body_transmission ** (0.85 + 0.15 * np.sqrt(1.0 - h**2))
+            tb = case.body_transmission ** (0.85 + 0.15 * np.sqrt(1.0 - h**2))
             trans[near] = 1.0 - cov * (1.0 - tb)
         # magnet: rounded rectangle centred half a magnet behind the head tip
         head = pts_px[0]
@@ -658,7 +739,7 @@ def render_robot(
         along /= max(np.hypot(*along), 1e-12)
         sd = _magnet_sdf(q, 0.5 * (head + back), along, 0.5 * h_m * k, 0.5 * D_m * k, 0.15 * k)
         cov_m = edge_coverage(-sd)
-        trans *= 1.0 - cov_m * (1.0 - magnet_transmission)
+        trans *= 1.0 - cov_m * (1.0 - case.magnet_transmission)
         return trans
 
     def render_frame(i: int) -> np.ndarray:
@@ -689,52 +770,61 @@ def render_robot(
             if jostle_px > 0:
                 roi_tex = _jostled_texture(
                     texture, pts_px[len(t) // 2], s[len(t) // 2], (r0, r1, c0, c1),
-                    amplitude_px=jostle_px * math.cos(2.0 * np.pi * f_hz * times[i] + jostle_phase),
+                    amplitude_px=jostle_px
+                    * math.cos(2.0 * np.pi * case.f_hz * times[i] + jostle_phase),
                     decay_px=decay_px, radius_px=lambda ss: model.radius(np.clip(ss, h_m, None)) * k,
                 )  # fmt: skip
             else:
                 roi_tex = texture[r0:r1, c0:c1]
             frame[r0:r1, c0:c1] = light[r0:r1, c0:c1] * roi_tex * roi_trans
         frame *= np.float32(gains[i])
-        add_noise(frame, noise, np.random.default_rng([int(seed), 0x5EED, i]))
-        return quantise(frame, bit_depth)
+        add_noise(frame, case.noise, np.random.default_rng([int(case.seed), 0x5EED, i]))
+        return quantise(frame, case.bit_depth)
 
-    def frames():
-        for i in range(n_frames):
-            yield render_frame(i)
+    return render_frame, exposure, n_sub
 
+
+def _robot_truth(case, model, geometry, clines, in_view, metrics, exposure, n_sub) -> dict:
+    """The truth file's content: parameters, conventions, metrics and per-frame shapes."""
+    pivot = float(geometry["magnet_height_mm"] if case.pivot_mm is None else case.pivot_mm)
+    times = np.arange(case.n_frames) / case.fps
     params = {
-        "n_frames": n_frames, "fps": fps, "px_per_mm": k, "width": width, "height": height,
-        "f_hz": float(f_hz), "amplitude_mm": float(amplitude_mm),
-        "wavelength_mm": float(wavelength_mm), "speed_mm_s": float(speed_mm_s),
-        "heading_deg": float(heading_deg), "start_mm": [float(v) for v in model.start],
-        "turn_deg_s": float(turn_deg_s), "rigid_fraction": float(rigid_fraction),
-        "noise": float(noise), "vignetting": float(vignetting), "gradient": float(gradient),
-        "flicker": float(flicker), "bead_texture": float(bead_texture),
-        "jostle_mm": float(jostle_mm), "motion_blur": bool(motion_blur),
-        "exposure_s": exposure, "n_subframes": n_sub, "bit_depth": bit_depth, "seed": int(seed),
-        "n_points": n_points, "light_level": float(light_level),
-        "body_transmission": float(body_transmission),
-        "magnet_transmission": float(magnet_transmission), "envelope_a0": float(envelope_a0),
-        "pivot_mm": pivot, "wave_coordinate": wave_coordinate,
+        "n_frames": case.n_frames, "fps": case.fps, "px_per_mm": case.px_per_mm,
+        "width": case.width, "height": case.height,
+        "f_hz": float(case.f_hz), "amplitude_mm": float(case.amplitude_mm),
+        "wavelength_mm": float(case.wavelength_mm), "speed_mm_s": float(case.speed_mm_s),
+        "heading_deg": float(case.heading_deg), "start_mm": [float(v) for v in model.start],
+        "turn_deg_s": float(case.turn_deg_s), "rigid_fraction": float(case.rigid_fraction),
+        "noise": float(case.noise), "vignetting": float(case.vignetting),
+        "gradient": float(case.gradient),
+        "flicker": float(case.flicker), "bead_texture": float(case.bead_texture),
+        "jostle_mm": float(case.jostle_mm), "motion_blur": bool(case.motion_blur),
+        "exposure_s": exposure, "n_subframes": n_sub, "bit_depth": case.bit_depth,
+        "seed": int(case.seed),
+        "n_points": case.n_points, "light_level": float(case.light_level),
+        "body_transmission": float(case.body_transmission),
+        "magnet_transmission": float(case.magnet_transmission),
+        "envelope_a0": float(case.envelope_a0),
+        "pivot_mm": pivot, "wave_coordinate": case.wave_coordinate,
     }  # fmt: skip
     com = clines.mean(axis=1)
-    truth = {
+    return {
         "kind": "robot",
         "parameters": params,
         "geometry_mm": {key: float(v) for key, v in geometry.items() if key.endswith("_mm")},
-        "px_per_mm": k,
-        "fps": fps,
-        "n_frames": n_frames,
-        "n_points": n_points,
-        "width": width,
-        "height": height,
+        "px_per_mm": case.px_per_mm,
+        "fps": case.fps,
+        "n_frames": case.n_frames,
+        "n_points": case.n_points,
+        "width": case.width,
+        "height": case.height,
         "in_view": in_view,
         "conventions": (
             "x_mm = column / px_per_mm, y_mm = row / px_per_mm, pixel centres at integer "
             "(column, row), y down the image; heading_deg = atan2(dy, dx); centerlines head->tail "
             "equidistant in arc length; frame k at t = k / fps (mid-exposure); wave formula in "
-            f"{'axial position' if wave_coordinate == 'axis' else 'arc length'}; body inextensible"
+            f"{'axial position' if case.wave_coordinate == 'axis' else 'arc length'}; "
+            "body inextensible"
         ),
         "metrics": metrics,
         "t_s": [round(float(v), 9) for v in times],
@@ -743,4 +833,3 @@ def render_robot(
         "com_mm": np.round(com, 5).tolist(),
         "centerlines": np.round(clines, 5).tolist(),
     }
-    return SynthResult(frames=frames, n_frames=n_frames, fps=fps, truth=truth, bit_depth=bit_depth)
