@@ -10,7 +10,8 @@ caller's style. Save the figures with :func:`robotrack.plots._save.save_figure` 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -20,6 +21,7 @@ __all__ = [
     "PNG_DPI",
     "SINGLE_COLUMN_IN",
     "figure_width",
+    "journal_axes",
     "new_axes",
     "new_figure",
 ]
@@ -33,7 +35,7 @@ PNG_DPI = 300
 
 #: Matplotlib settings of the figures: 7–8 pt text, 0.6 pt axes, 1 pt data lines.
 JOURNAL_RC: dict[str, Any] = {
-    "font.size": 8,
+    "font.size": 8.4,  # so that "small" (x 0.833) is 7 pt; labels and titles are set to 8
     "axes.titlesize": 8,
     "axes.labelsize": 8,
     "xtick.labelsize": 7,
@@ -121,3 +123,23 @@ def new_axes(
         return
     with new_figure(width=width, height_in=height_in) as (_, new):
         yield new
+
+
+def journal_axes(
+    *, width: str | float = "single", height_in: float = 2.6
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Decorator of a plot function ``f(..., ax=None)``: called without an Axes, it draws on
+    a new journal-sized figure inside :data:`JOURNAL_RC` (:func:`new_axes`); called with one,
+    it draws there as it is."""
+
+    def decorate(func: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(func)
+        def wrapper(*args: Any, ax: Any = None, **kwargs: Any) -> Any:
+            if ax is not None:
+                return func(*args, ax=ax, **kwargs)
+            with new_axes(None, width=width, height_in=height_in) as new:
+                return func(*args, ax=new, **kwargs)
+
+        return wrapper
+
+    return decorate

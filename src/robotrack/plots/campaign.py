@@ -1,6 +1,6 @@
 """Figures over a whole campaign: the paper's Fig. 3 and Fig. 4e, and shape overlays.
 
-Every function takes ``ax=None`` (a new figure when omitted) and returns the Axes; the
+Every function takes ``ax=None`` (a new column-wide figure when omitted) and returns the Axes; the
 batch lays them out and saves them.
 """
 
@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from ._style import journal_axes
 
 __all__ = [
     "kymograph_name",
@@ -44,6 +46,7 @@ def _bed(h_b: float) -> str:
     return "water" if float(h_b) == 0 else f"$h_b$ = {float(h_b):g} cm"
 
 
+@journal_axes(height_in=2.6)
 def plot_condition_metric(
     conditions: pd.DataFrame, metric: str, *, x: str = "B_mT", ax: Any = None
 ) -> Any:
@@ -108,6 +111,7 @@ def plot_condition_metric(
     return ax
 
 
+@journal_axes(height_in=2.6)
 def plot_phi_planes(summary: pd.DataFrame, *, ax: Any = None) -> Any:
     """The paper's Fig. 4e: φ/φ_o against bed depth for each laser plane.
 
@@ -154,6 +158,7 @@ def plot_phi_planes(summary: pd.DataFrame, *, ax: Any = None) -> Any:
     return ax
 
 
+@journal_axes(height_in=2.3)
 def plot_shape_overlay(
     centerlines: pd.DataFrame, *, f_Hz: float, n_shapes: int = 10, ax: Any = None
 ) -> Any:

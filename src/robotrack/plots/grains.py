@@ -1,7 +1,7 @@
 """Figures for the grains stage (the paper's Fig. 4): detections on a frame, the
 time-averaged image, phi/phi_o against time for each plane, and the phi map.
 
-Every function takes ``ax=None`` (a new figure when omitted) and returns the Axes.
+Every function takes ``ax=None`` (a new column-wide figure when omitted) and returns the Axes.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from ._style import journal_axes
 
 __all__ = ["plot_detections", "plot_phi_map", "plot_phi_time", "plot_time_average"]
 
@@ -28,6 +30,7 @@ def _extent(shape: tuple[int, int], px_per_mm: float) -> list[float]:
     return [-0.5 / px_per_mm, (w - 0.5) / px_per_mm, (h - 0.5) / px_per_mm, -0.5 / px_per_mm]
 
 
+@journal_axes(height_in=2.6)
 def plot_detections(
     frame: np.ndarray,
     detections: pd.DataFrame,
@@ -68,6 +71,7 @@ def plot_detections(
     return ax
 
 
+@journal_axes(height_in=2.6)
 def plot_time_average(mean_image: np.ndarray, px_per_mm: float, *, ax=None):
     """The time-averaged image (the paper's Fig. 4c, d: an exposure over several periods)."""
     ax = _axes(ax)
@@ -78,6 +82,7 @@ def plot_time_average(mean_image: np.ndarray, px_per_mm: float, *, ax=None):
     return ax
 
 
+@journal_axes(height_in=2.3)
 def plot_phi_time(series: Mapping[Any, pd.DataFrame] | pd.DataFrame, *, ax=None):
     """phi/phi_o against time, one line per laser plane (the paper's Fig. 4e).
 
@@ -107,6 +112,7 @@ def plot_phi_time(series: Mapping[Any, pd.DataFrame] | pd.DataFrame, *, ax=None)
     return ax
 
 
+@journal_axes(height_in=2.6)
 def plot_phi_map(
     phi_map: pd.DataFrame, *, value: str = "phi_over_phi_o", frame: str = "robot", ax=None
 ):

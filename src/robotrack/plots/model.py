@@ -3,7 +3,7 @@ measured against model speeds (Fig. 8), each against the frequency.
 
 Every function takes a per-run force table (:func:`robotrack.model.forces`, or the ``forces.csv``
 of ``robotrack fit``), an optional bed depth ``h_b_cm`` (all beds when None), and ``ax=None``
-(a new figure when omitted); it returns the Axes. Where several runs share a frequency (a B
+(a new column-wide figure when omitted); it returns the Axes. Where several runs share a frequency (a B
 sweep, trials) every run is drawn as its own marker.
 """
 
@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
+
+from ._style import journal_axes
 
 __all__ = ["plot_forces", "plot_reynolds", "plot_speeds"]
 
@@ -52,6 +54,7 @@ def _bed_label(b: float | None, n_beds: int) -> str:
     return " (water)" if b == 0 else f" ({b:g} cm)"
 
 
+@journal_axes(height_in=2.5)
 def plot_reynolds(
     forces: pd.DataFrame, *, h_b_cm: float | None = None, ax: Axes | None = None
 ) -> Axes:
@@ -96,6 +99,7 @@ _FORCES = [
 ]
 
 
+@journal_axes(height_in=2.5)
 def plot_forces(
     forces: pd.DataFrame, *, h_b_cm: float | None = None, ax: Axes | None = None
 ) -> Axes:
@@ -138,6 +142,7 @@ def plot_forces(
     return ax
 
 
+@journal_axes(height_in=2.5)
 def plot_speeds(
     forces: pd.DataFrame, *, h_b_cm: float | None = None, ax: Axes | None = None
 ) -> Axes:

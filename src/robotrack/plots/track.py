@@ -1,8 +1,11 @@
-"""Figures of the track stage: shapes over the run, one cycle co-moving, curtain plot,
-tail lateral displacement, contact sheet of tracked frames.
+"""Figures of the track stage: shapes over the run, one cycle co-moving, the curtain plot
+(the paper's Fig. 2a), tail lateral displacement, contact sheet of tracked frames; and
+:func:`track_figures`, every figure of a run (with the kymographs of :mod:`.kymograph`).
 
-Every function takes ``ax=None`` (a new figure when omitted) and returns the Axes. Lengths
-in mm, image coordinates (x = column / px_per_mm, y = row / px_per_mm, y down the image).
+Every function takes ``ax=None`` (a new column-wide figure, :mod:`._style`, when omitted) and
+returns the Axes; the centerlines are the ``centerlines.csv`` table (``frame, t_s, i, x_mm,
+y_mm``) or, as before, a (T, N, 2) array with its times. Lengths in mm, image coordinates
+(x = column / px_per_mm, y = row / px_per_mm, y down the image).
 """
 
 from __future__ import annotations
