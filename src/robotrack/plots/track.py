@@ -388,7 +388,7 @@ def plot_curtain(
         if np.isfinite(U_r):
             handles.append(_head_line(ax, X[:, 0], D[:, 0], U_r if lab else 0.0, row_dt))
             handles[-1].set_label(
-                f"head: $U_r$ = {U_r:.3g} mm/s" + ("" if lab else " (subtracted)")
+                f"head: $U_r$ = {_speed(U_r)} mm/s" + ("" if lab else " (subtracted)")
             )
         if np.isfinite(v_phi):
             slope = (U_r - v_phi) if lab else -v_phi
@@ -404,7 +404,7 @@ def plot_curtain(
             if np.isfinite(slope):
                 rel = "slope $U_r - v_\\phi$" if lab else "slope $-v_\\phi$"
                 (h,) = ax.plot([], [], "--", color="C1", lw=0.9)
-                h.set_label(f"antinodes ▲▼: $v_\\phi$ = {v_phi:.3g} mm/s ({rel})")
+                h.set_label(f"antinodes ▲▼: $v_\\phi$ = {_speed(v_phi)} mm/s ({rel})")
                 handles.append(h)
         ax.set_aspect(aspect, adjustable="datalim")
         ax.set_xlabel("position along the swimming direction (mm)" if lab
@@ -417,6 +417,11 @@ def plot_curtain(
         else:
             ax.set_title(title)
         return ax
+
+
+def _speed(v: float) -> str:
+    """A speed for a label: 3 significant digits, at most to 0.01 mm/s (no 3.6e-05)."""
+    return f"{v:.3g}" if abs(v) >= 0.01 else f"{v:.2f}"
 
 
 def _head_line(ax: Any, x: np.ndarray, y: np.ndarray, slope: float, row_dt: float) -> Any:
