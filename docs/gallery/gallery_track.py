@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import matplotlib
@@ -64,6 +65,16 @@ def from_run(run: Path) -> tuple[pd.DataFrame, pd.DataFrame, pd.Series]:
     )
 
 
+def _condition_stem(run: Path | None) -> str:
+    """``kymograph_<condition>`` from a run folder named like the bundled recordings
+    (``hb1cm_f6Hz_B4mT_t1``; the bundled run when None), else ``kymograph_condition``."""
+    m = re.search(r"hb([\dp.]+)cm_f([\dp.]+)Hz_B([\dp.]+)mT", run.name if run else SAMPLE.name)
+    if m is None:
+        return "kymograph_condition"
+    h, f, b = (float(g.replace("p", ".")) for g in m.groups())
+    return kymograph_name(h, f, b)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", nargs="?", type=Path, help="output folder of robotrack track")
@@ -79,7 +90,7 @@ def main() -> None:
     # condition as the campaign report draws it (4 cycles)
     extra = {
         "curtain_comoving": tp.plot_curtain(centerlines, summary=summary, frame="comoving"),
-        kymograph_name(1, 6, 4): plot_condition_kymograph(
+        _condition_stem(args.run): plot_condition_kymograph(
             centerlines, f_Hz=float(summary["f_Hz"]), v_phi_mm_s=float(summary["v_phi_mm_s"])
         ),
     }
