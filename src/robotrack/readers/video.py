@@ -1,8 +1,24 @@
-"""Video files (.avi, .mp4, .mov, ...) read through OpenCV, converted to grayscale."""
+"""Video files (.avi, .mp4, .mov, ...) read through OpenCV, converted to grayscale.
+
+OpenCV's and FFmpeg's own messages are silenced when this module is imported (a broken file
+must give robotrack's one-line error and nothing else on stderr, in a notebook too):
+:func:`quiet_native_logging` sets FFmpeg's log level to quiet (``OPENCV_FFMPEG_LOGLEVEL``,
+which OpenCV reads when it first opens a video, and ``av_log_set_level`` in the loaded
+libavutil, for a process that opened one before) and OpenCV's to silent (its
+``[ WARN ]`` lines). A variable the user set
+(``OPENCV_FFMPEG_LOGLEVEL``, ``OPENCV_LOG_LEVEL``) is left as it is. Videos are opened
+through FFmpeg; only when it refuses a file are OpenCV's other readers tried, with the
+process's stderr muted meanwhile (OpenCV's AVI parser prints raw bytes of a broken header
+with ``fprintf``, beyond any log level).
+"""
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import glob
 import os
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -12,13 +28,89 @@ import numpy as np
 from ..errors import RobotrackError
 from ._base import Recording
 
-__all__ = ["VideoRecording"]
+__all__ = ["VideoRecording", "quiet_native_logging"]
+
+#: FFmpeg's AV_LOG_QUIET.
+_AV_LOG_QUIET = -8
+#: The variables the user set (left alone).
+_USER_LOG_LEVELS = {k: k in os.environ for k in ("OPENCV_FFMPEG_LOGLEVEL", "OPENCV_LOG_LEVEL")}
 
 # Forward gaps up to this many frames are skipped with grab() instead of a (slow,
 # sometimes inexact) seek. grab() still decodes (~1 ms for a 1024x512 MJPG frame) while a
 # seek costs ~15-20 frames' worth, so longer gaps (a sparse subsample such as the
 # background's) are cheaper to seek.
 _MAX_GRAB_GAP = 16
+
+
+def _libavutil_paths() -> list[str]:
+    """The libavutil shared libraries loaded in this process (Linux), else OpenCV's wheel's."""
+    found: list[str] = []
+    with contextlib.suppress(OSError):
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                path = line.split()[-1] if " /" in line else ""
+                if "libavutil" in os.path.basename(path) and path not in found:
+                    found.append(path)
+    if not found:
+        libs = Path(cv2.__file__).resolve().parent.parent
+        found = sorted(glob.glob(str(libs / "opencv_*.libs" / "libavutil*")))
+    return found
+
+
+def quiet_native_logging() -> None:
+    """Silence OpenCV's and FFmpeg's own logging (unless the user set their variables).
+
+    Called when :mod:`robotrack.readers` is imported; safe to call again.
+    """
+    # OpenCV reads OPENCV_FFMPEG_LOGLEVEL when it first opens a video (in this process and in
+    # the worker processes it starts); a process that opened one before keeps FFmpeg's level
+    # of then, which only av_log_set_level changes
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", str(_AV_LOG_QUIET))
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")
+    if not _USER_LOG_LEVELS["OPENCV_LOG_LEVEL"]:
+        with contextlib.suppress(Exception):
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    if not _USER_LOG_LEVELS["OPENCV_FFMPEG_LOGLEVEL"]:
+        for path in _libavutil_paths():
+            with contextlib.suppress(OSError, AttributeError):
+                ctypes.CDLL(path).av_log_set_level(ctypes.c_int(_AV_LOG_QUIET))
+
+
+@contextlib.contextmanager
+def _stderr_muted() -> Iterator[None]:
+    """The process's stderr (file descriptor 2) to /dev/null meanwhile (native prints)."""
+    with contextlib.suppress(Exception):
+        sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _open_capture(path: Path) -> cv2.VideoCapture | None:
+    """An opened capture: FFmpeg's, else (a file FFmpeg refuses) any of OpenCV's readers."""
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    if cap.isOpened():
+        return cap
+    cap.release()
+    with _stderr_muted():
+        cap = cv2.VideoCapture(str(path))
+        if cap.isOpened():
+            return cap
+        cap.release()
+    return None
+
+
+quiet_native_logging()
 
 
 def _to_gray(frame: np.ndarray) -> np.ndarray:
@@ -101,9 +193,8 @@ class VideoRecording(Recording):
     def __init__(self, path: str | os.PathLike, *, fps: float | None = None) -> None:
         path = Path(path)
         self._src = None
-        cap = cv2.VideoCapture(str(path))
-        if not cap.isOpened():
-            cap.release()
+        cap = _open_capture(path)
+        if cap is None:
             raise RobotrackError("cannot open the video (unknown codec or corrupt file)", path=path)
         self._src = _Capture(cap)
         ok, first = cap.read()
