@@ -13,10 +13,9 @@ import pandas as pd
 import pytest
 
 from robotrack import RobotrackError, report
-from robotrack.backlit import tracking
+from robotrack.backlit import CENTERLINE_COLUMNS, FRAME_COLUMNS, SUMMARY_COLUMNS, track, tracking
 from robotrack.backlit.kinematics import run_kinematics
 from robotrack.cli import main
-from robotrack.cli.track_cmd import CENTERLINE_COLUMNS, FRAME_COLUMNS, SUMMARY_COLUMNS, run_track
 from robotrack.config import load_config
 from robotrack.synth import render_robot, write_synth
 
@@ -166,9 +165,9 @@ def test_cli_end_to_end(tiny_avi, tmp_path):
                     "tail_lateral.png"]  # fmt: skip
 
 
-def test_run_track_auto_scale(tiny_avi, tmp_path):
+def test_track_auto_scale(tiny_avi):
     path, _ = tiny_avi
-    row = run_track(path, tmp_path / "auto", px_per_mm="auto", figures=False)
+    row = track(path, px_per_mm="auto").summary
     assert row["px_per_mm"] == pytest.approx(6.0, rel=0.01)
     assert row["length_mm"] == pytest.approx(32.0, rel=0.01)
 
@@ -191,8 +190,11 @@ def test_no_robot_anywhere(tmp_path):
     frames = np.stack([_empty_frame(kw)] * 8)
     path = tmp_path / "empty.npy"
     np.save(path, frames)
+    res = track(path, px_per_mm=6.0, fps=50.0)  # returned: the frames say why
+    assert res.n_tracked == 0 and (res.frames["flag"] == "no_robot").all()
     with pytest.raises(RobotrackError, match="no robot was tracked"):
-        run_track(path, tmp_path / "o", px_per_mm=6.0, fps=50.0)
+        res.save(tmp_path / "o")  # after writing everything, as the command does
+    assert (tmp_path / "o" / "figures" / "shapes.png").is_file()
     flags = pd.read_csv(tmp_path / "o" / "frames.csv")["flag"]
     assert (flags == "no_robot").all() and len(flags) == 8
 
@@ -241,9 +243,10 @@ def _leading_cos(tr):
 def test_real_celegans_auto_head_leads(realdata, tmp_path):
     # the worm's ends look alike: --head auto must pick the end leading its crawl (right)
     path = realdata / "worm_celegans_splinebox" / "celegans.tif"
-    row = run_track(path, tmp_path / "w", px_per_mm=10.0, fps=10.0, figures=False)
+    res = track(path, px_per_mm=10.0, fps=10.0)
+    row = res.summary
     assert row["head_rule"] == "motion"
-    frames = pd.read_csv(tmp_path / "w" / "frames.csv").dropna(subset=["head_x_mm"])
+    frames = res.frames.dropna(subset=["head_x_mm"])
     assert len(frames) > 0.9 * row["n_frames"]
     assert np.mean(frames.head_x_mm > frames.tail_x_mm) > 0.9
     chord = (
@@ -470,7 +473,9 @@ def test_background_file(tiny_avi, tmp_path):
     blank = _empty_frame(dict(kw, motion_blur=False))
     bg_path = tmp_path / "bg.png"
     cv2.imwrite(str(bg_path), blank)
-    row = run_track(path, tmp_path / "o", px_per_mm=6.0, background=bg_path, figures=False)
+    res = track(path, px_per_mm=6.0, background=bg_path)
+    res.save(tmp_path / "o", figures=False)
+    row = res.summary
     assert row["n_tracked"] == 40
     assert row["f_Hz"] == pytest.approx(8.0, rel=REL_TOL["f_Hz"])
     run = json.loads((tmp_path / "o" / "run.json").read_text())
@@ -478,7 +483,7 @@ def test_background_file(tiny_avi, tmp_path):
     small = tmp_path / "small.png"
     cv2.imwrite(str(small), blank[:20, :20])
     with pytest.raises(RobotrackError, match="background is 20x20 px"):
-        run_track(path, tmp_path / "o2", px_per_mm=6.0, background=small, figures=False)
+        track(path, px_per_mm=6.0, background=small)
 
 
 def test_self_contact_is_flagged(rng):
