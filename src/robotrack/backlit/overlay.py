@@ -104,6 +104,8 @@ def write_overlay(
         Per-frame flags.
     path : path-like
         The video (``.mp4``); written beside it under a temporary name, then renamed.
+        Its frames have the recording's size, except that an odd width or height is
+        padded by one pixel (repeating the last column or row): MPEG-4 needs even sides.
     fps : float
         Frame rate of the video, frames per second.
     bit_depth : int, optional
@@ -129,6 +131,9 @@ def write_overlay(
             if i >= len(points_px):
                 raise RobotrackError("more frames than tracked frames", path=path)
             img = draw_overlay(frame, points_px[i], i, flags[i], bit_depth=depth)
+            if img.shape[0] % 2 or img.shape[1] % 2:  # MPEG-4 frames have even sides
+                pad_b, pad_r = img.shape[0] % 2, img.shape[1] % 2
+                img = cv2.copyMakeBorder(img, 0, pad_b, 0, pad_r, cv2.BORDER_REPLICATE)
             if writer is None:
                 writer = _open_writer(tmp, fps, img.shape[1], img.shape[0], path)
             writer.write(img)

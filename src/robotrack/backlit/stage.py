@@ -735,7 +735,7 @@ def _result(parts, opts: _Options, background, recording, inputs, checksums) -> 
         "flag_counts": frames_df["flag"].value_counts().to_dict(),
     }
     return TrackResult(
-        summary=pd.Series(row, dtype=object),
+        summary=pd.Series({k: row[k] for k in SUMMARY_COLUMNS}, dtype=object),
         frames=frames_df,
         centerlines=_centerline_table(parts["pts_mm"], parts["t_s"]),
         warnings=warnings,
