@@ -51,6 +51,7 @@ paper's quantities in the frame moving with the robot):
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -278,6 +279,13 @@ def run_kinematics(
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Kinematics of a run from its centerlines.
 
+    The steps: the frames' own geometry (:func:`_frame_geometry`), the frequency of the
+    tail's swing (:func:`dominant_frequency`), the net motion (:func:`_net_motion`), the
+    blocks of whole cycles (:func:`_block_layout`), the smooth centroid track
+    (:class:`_SmoothTrack`), the measures of each block (:func:`_measure_blocks`), the run
+    metrics over the blocks (:func:`_run_metrics`) and the per-frame tail lateral
+    displacement (:func:`_tail_lateral`).
+
     Parameters
     ----------
     points_mm : ndarray (T, N, 2)
@@ -326,44 +334,95 @@ def run_kinematics(
         return summary, per_frame
     P = pts[valid]
     tv = t[valid]
-    com_v = P.mean(axis=1)
+    com_v, bend[valid], length[valid], orient = _frame_geometry(P)
     com[valid] = com_v
     per_frame["com_x_mm"], per_frame["com_y_mm"] = com[:, 0], com[:, 1]
-    bend[valid] = _bend_rms(P)
-    length[valid] = np.hypot(*np.moveaxis(np.diff(P, axis=1), -1, 0)).sum(axis=1)
-    orient = _orientation(P)
     o_mean = _unit(orient.sum(axis=0))
     summary["length_mm"] = float(np.mean(length[valid]))
     summary["A_b_mm"] = float(np.mean(bend[valid]))
 
     # frequency from the tail's displacement from the centroid, across the mean orientation
     n_mean = np.array([-o_mean[1], o_mean[0]])
-    s = (P[:, -1] - com_v) @ n_mean
-    f = dominant_frequency(tv, s)
+    f = dominant_frequency(tv, (P[:, -1] - com_v) @ n_mean)
     if f_nominal is not None and f_nominal > 0:
-        if not np.isfinite(f):
-            summary["f_check"] = "not measured"
-        elif abs(f - f_nominal) <= 0.05 * f_nominal:
-            summary["f_check"] = "ok"
-        else:
-            summary["f_check"] = f"differs from nominal {f_nominal:g} Hz"
+        summary["f_check"] = _f_check(f, f_nominal)
     span = tv[-1] - tv[0]
-    # advancing? (net centroid displacement with the oscillation fitted out)
-    nh = _n_harm(fps, f, n_harmonics) if np.isfinite(f) else 0
-    tc = tv - tv.mean()
-    ks_c = _centroid_harmonics(f, fps, span) if nh else []
-    x = _design(tc, f, ks_c, trend=True) if nh else _design(tc, 1.0, 0, trend=True)
-    coef, *_ = np.linalg.lstsq(x, com_v, rcond=None)
-    v_glob = coef[1]
-    advancing = bool(np.hypot(*v_glob) * span > min_advance_mm)
+    nh, ks_c, v_glob, advancing = _net_motion(tv, com_v, f, fps, span, n_harmonics,
+                                              min_advance_mm)  # fmt: skip
     summary["advancing"] = advancing
-
     if not np.isfinite(f):
         axis = _unit(v_glob) if advancing else o_mean
         summary["U_r_mm_s"] = float(v_glob @ axis)
         summary["heading_deg"] = math.degrees(math.atan2(axis[1], axis[0]))
         return summary, per_frame
     summary["f_Hz"] = f
+    layout = _block_layout(span, f, fps, nh, min_block_samples)
+    summary["n_cycles"] = layout.n_cyc
+    smooth = _SmoothTrack(tv, com_v, f, ks_c, layout.n_cyc, span)
+    # the co-moving frame of every frame: axis along the smooth track's direction of travel
+    # at that instant (it turns with a turning robot), or, when the robot does not advance,
+    # the mean body orientation of the frame's block
+    track_v = smooth.pos(tv)
+    ex_v = _unit(smooth.vel(tv)) if advancing else np.repeat(o_mean[None, :], len(tv), axis=0)
+    per, block_id = _measure_blocks(P, tv, com_v, orient, length[valid], track_v, ex_v,
+                                    f=f, fps=fps, ks_c=ks_c, layout=layout,
+                                    advancing=advancing)  # fmt: skip
+    summary["n_blocks"] = len(per["A_r"])
+    if not per["A_r"]:
+        return summary, per_frame
+    _run_metrics(summary, per, smooth, tv, v_glob, o_mean, f=f, fps=fps, nh=layout.nh,
+                 n_cyc=layout.n_cyc, advancing=advancing)  # fmt: skip
+    tail_lat[valid] = _tail_lateral(P, tv, track_v, ex_v, block_id, advancing)
+    return summary, per_frame
+
+
+def _frame_geometry(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame (of frames with a centerline): centroid (T, 2), bend RMS (T,), arc length
+    (T,) and orientation (T, 2), in the points' unit."""
+    com_v = P.mean(axis=1)
+    bend = _bend_rms(P)
+    length = np.hypot(*np.moveaxis(np.diff(P, axis=1), -1, 0)).sum(axis=1)
+    return com_v, bend, length, _orientation(P)
+
+
+def _f_check(f: float, f_nominal: float) -> str:
+    """``f_check``: the measured frequency against the nominal one (Hz), within 5 %."""
+    if not np.isfinite(f):
+        return "not measured"
+    if abs(f - f_nominal) <= 0.05 * f_nominal:
+        return "ok"
+    return f"differs from nominal {f_nominal:g} Hz"
+
+
+def _net_motion(
+    tv: np.ndarray, com_v: np.ndarray, f: float, fps: float, span: float, n_harmonics: int,
+    min_advance_mm: float,
+) -> tuple[int, list[int], np.ndarray, bool]:  # fmt: skip
+    """The net centroid velocity (mm/s) with the stroke's oscillation fitted out, and
+    whether the robot advances; also the harmonics of the fits (``nh`` for the tail, ``ks_c``
+    for the centroid)."""
+    nh = _n_harm(fps, f, n_harmonics) if np.isfinite(f) else 0
+    tc = tv - tv.mean()
+    ks_c = _centroid_harmonics(f, fps, span) if nh else []
+    x = _design(tc, f, ks_c, trend=True) if nh else _design(tc, 1.0, 0, trend=True)
+    coef, *_ = np.linalg.lstsq(x, com_v, rcond=None)
+    v_glob = coef[1]
+    return nh, ks_c, v_glob, bool(np.hypot(*v_glob) * span > min_advance_mm)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """The blocks of whole cycles: harmonics of the tail fit, cycles per block, whole
+    cycles in the run, a block's duration (s) and the number of blocks."""
+
+    nh: int
+    k_cyc: int
+    n_cyc: int
+    block_len: float
+    n_blocks: int
+
+
+def _block_layout(span: float, f: float, fps: float, nh: int, min_block_samples: int) -> _Layout:
     spc = fps / f
     # a block holds whole cycles, at least min_block_samples frames and enough frames for the
     # harmonic fit of the tail (2 nh + 1 coefficients, with some redundancy)
@@ -373,44 +432,54 @@ def run_kinematics(
     # whole cycles in the span; the span's own last frame closes a cycle, so one frame
     # interval of slack keeps a cycle that a slightly low f would otherwise cut
     n_cyc = int(math.floor((span + 1.0 / fps) * f + 1e-9))
-    summary["n_cycles"] = n_cyc
     block_len = k_cyc / f
     n_blocks = max(1, int(math.floor((span + 1.0 / fps) / block_len + 1e-9)))
     if n_cyc < k_cyc:
         block_len = span + 1.0 / fps
-    # smooth centroid track over the whole run: a low-order polynomial in time (slow turns)
-    # plus the stroke's harmonics; the swimming axis at any time is its direction of travel
-    tm, half = float(tv.mean()), max(0.5 * span, 1e-9)
-    deg_p = 3 if n_cyc >= 4 else (2 if n_cyc >= 2 else 1)
-    xs_ = np.column_stack(
-        [((tv - tm) / half) ** j for j in range(deg_p + 1)]
-        + [c for c in _design(tc, f, ks_c, trend=False).T[1:]]
-    )
-    poly = np.linalg.lstsq(xs_, com_v, rcond=None)[0][: deg_p + 1]
+    return _Layout(nh, k_cyc, n_cyc, block_len, n_blocks)
 
-    def _pos(tt):
-        u = (np.atleast_1d(tt) - tm) / half
-        return sum(poly[j][None, :] * (u**j)[:, None] for j in range(deg_p + 1))
 
-    def _vel(tt):
-        u = (np.atleast_1d(tt) - tm) / half
+class _SmoothTrack:
+    """The centroid's smooth track over the whole run: a low-order polynomial in time (slow
+    turns) fitted together with the stroke's harmonics; the swimming axis at any time is its
+    direction of travel. Positions in mm, velocities in mm/s."""
+
+    def __init__(self, tv, com_v, f: float, ks_c: list[int], n_cyc: int, span: float) -> None:
+        tc = tv - tv.mean()
+        self.tm, self.half = float(tv.mean()), max(0.5 * span, 1e-9)
+        self.deg = 3 if n_cyc >= 4 else (2 if n_cyc >= 2 else 1)
+        xs_ = np.column_stack(
+            [((tv - self.tm) / self.half) ** j for j in range(self.deg + 1)]
+            + [c for c in _design(tc, f, ks_c, trend=False).T[1:]]
+        )
+        self.poly = np.linalg.lstsq(xs_, com_v, rcond=None)[0][: self.deg + 1]
+
+    def pos(self, tt) -> np.ndarray:
+        u = (np.atleast_1d(tt) - self.tm) / self.half
+        return sum(self.poly[j][None, :] * (u**j)[:, None] for j in range(self.deg + 1))
+
+    def vel(self, tt) -> np.ndarray:
+        u = (np.atleast_1d(tt) - self.tm) / self.half
         return (
-            sum(j * poly[j][None, :] * (u ** (j - 1))[:, None] for j in range(1, deg_p + 1)) / half
+            sum(j * self.poly[j][None, :] * (u ** (j - 1))[:, None] for j in range(1, self.deg + 1))
+            / self.half
         )
 
-    # the co-moving frame of every frame: axis along the smooth track's direction of travel
-    # at that instant (it turns with a turning robot), or, when the robot does not advance,
-    # the mean body orientation of the frame's block
-    track_v = _pos(tv)
-    ex_v = _unit(_vel(tv)) if advancing else np.repeat(o_mean[None, :], len(tv), axis=0)
 
+def _measure_blocks(P, tv, com_v, orient, length_v, track_v, ex_v, *, f, fps, ks_c, layout,
+                    advancing) -> tuple[dict[str, list], np.ndarray]:  # fmt: skip
+    """Each block's measures: tail amplitude and harmonic coefficients, wavelength, bend,
+    speed along its axis, heading, length and the tail's phase; and each frame's block (-1
+    outside). A robot that does not advance gets each block's mean orientation as its
+    axis (written into ``ex_v``)."""
+    nh = layout.nh
     per = {m: [] for m in ("f", "A_r", "A_b", "lam", "U", "head", "len")}
     t0 = tv[0]
     block_id = np.full(len(tv), -1)
-    for b in range(n_blocks):
-        a, e = t0 + b * block_len, t0 + (b + 1) * block_len
+    for b in range(layout.n_blocks):
+        a, e = t0 + b * layout.block_len, t0 + (b + 1) * layout.block_len
         sel = (tv >= a - 1e-9) & (tv < e - 1e-9)
-        expected = block_len * fps
+        expected = layout.block_len * fps
         if sel.sum() < max(6, 0.6 * expected, 2 * nh + 3):
             continue
         tb = tv[sel] - 0.5 * (a + e)
@@ -438,46 +507,55 @@ def run_kinematics(
         ex_mid = _unit(ex.sum(axis=0))
         per["U"].append(float(V @ ex_mid))
         per["head"].append(math.atan2(ex_mid[1], ex_mid[0]))
-        per["len"].append(float(np.mean(length[valid][sel])))
+        per["len"].append(float(np.mean(length_v[sel])))
         # phase of the tail's fundamental at a common time origin (for the local frequency)
         per["f"].append(math.atan2(-ch[2, -1], ch[1, -1]) - 2 * np.pi * f * 0.5 * (a + e))
         per.setdefault("tmid", []).append(0.5 * (a + e))
         block_id[sel] = b
-    summary["n_blocks"] = len(per["A_r"])
-    if not per["A_r"]:
-        return summary, per_frame
+    return per, block_id
 
-    def _mean_err(values):
-        v = np.asarray([x for x in values if np.isfinite(x)], float)
-        if v.size == 0:
-            return float("nan"), float("nan")
-        return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan")
 
+def _mean_err(values) -> tuple[float, float]:
+    """Mean and sample standard deviation of the finite values (NaN when too few)."""
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    if v.size == 0:
+        return float("nan"), float("nan")
+    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan")
+
+
+def _denoised_amplitudes(coefs: np.ndarray, tail_se2: list[float], nh: int) -> list[float]:
+    """Each block's A_r with its harmonics above the fundamental as far as the run shows
+    them above the noise.
+
+    Blocks are whole cycles, so their coefficients add coherently: noise in a harmonic only
+    ever widens the peak-to-peak (+5-9 % on small, noisy strokes with all of them kept), and
+    dropping a real one biases the other way. Each harmonic of the blocks is scaled by
+    g = sqrt(max(0, 1 - 2 se² / |c|²)), |c| its block-mean amplitude and se the noise of one
+    component of that mean, so that |g c|² is the noise-corrected power of the harmonic (0
+    for a harmonic lost in the noise). The noise is judged twice, from the fits' residuals
+    (white noise) and from the scatter of the coefficients over the blocks (tracking errors
+    correlated from frame to frame, which the residuals underrate); the larger counts.
+    """
+    nb = len(coefs)
+    se2_res = float(np.mean(tail_se2)) / nb
+    mean_c = coefs.mean(axis=0)
+    gain = np.ones(coefs.shape[1])
+    for k in range(2, nh + 1):
+        c2 = float(np.sum(mean_c[2 * k - 1 : 2 * k + 1] ** 2))
+        se2 = se2_res
+        if nb >= 3:
+            v = coefs[:, 2 * k - 1 : 2 * k + 1].var(axis=0, ddof=1)
+            se2 = max(se2, 0.5 * float(v.sum()) / nb)
+        g = math.sqrt(max(0.0, 1.0 - 2.0 * se2 / c2)) if c2 > 0 else 0.0
+        gain[2 * k - 1 : 2 * k + 1] = g
+    return [_half_p2p(gain * c, nh) for c in coefs]
+
+
+def _run_metrics(summary, per, smooth: _SmoothTrack, tv, v_glob, o_mean, *, f, fps, nh, n_cyc,
+                 advancing) -> None:  # fmt: skip
+    """The run metrics and their spreads over the blocks, into ``summary``."""
     if nh > 1 and per.get("tail_coef"):
-        # Harmonics above the fundamental as far as the run shows them above the noise
-        # (blocks are whole cycles, so their coefficients add coherently): noise in a
-        # harmonic only ever widens the peak-to-peak (+5-9 % on small, noisy strokes with
-        # all of them kept), and dropping a real one biases the other way. Each harmonic of
-        # the blocks is scaled by g = sqrt(max(0, 1 - 2 se² / |c|²)), |c| its block-mean
-        # amplitude and se the noise of one component of that mean, so that |g c|² is the
-        # noise-corrected power of the harmonic (0 for a harmonic lost in the noise). The
-        # noise is judged twice, from the fits' residuals (white noise) and from the
-        # scatter of the coefficients over the blocks (tracking errors correlated from
-        # frame to frame, which the residuals underrate); the larger counts.
-        coefs = np.asarray(per["tail_coef"])
-        nb = len(coefs)
-        se2_res = float(np.mean(per["tail_se2"])) / nb
-        mean_c = coefs.mean(axis=0)
-        gain = np.ones(coefs.shape[1])
-        for k in range(2, nh + 1):
-            c2 = float(np.sum(mean_c[2 * k - 1 : 2 * k + 1] ** 2))
-            se2 = se2_res
-            if nb >= 3:
-                v = coefs[:, 2 * k - 1 : 2 * k + 1].var(axis=0, ddof=1)
-                se2 = max(se2, 0.5 * float(v.sum()) / nb)
-            g = math.sqrt(max(0.0, 1.0 - 2.0 * se2 / c2)) if c2 > 0 else 0.0
-            gain[2 * k - 1 : 2 * k + 1] = g
-        per["A_r"] = [_half_p2p(gain * c, nh) for c in coefs]
+        per["A_r"] = _denoised_amplitudes(np.asarray(per["tail_coef"]), per["tail_se2"], nh)
     summary["A_r_mm"], summary["A_r_mm_err"] = _mean_err(per["A_r"])
     _, summary["A_b_mm_err"] = _mean_err(per["A_b"])
     # U_r over the whole run of whole cycles (least sensitive to the stroke's own
@@ -485,10 +563,11 @@ def run_kinematics(
     # track, so its path length over the span divided by the span (the chord, for a turning
     # robot, would be shorter); when the robot does not advance, the net velocity along the
     # mean orientation (zero within noise). The spread comes from the blocks.
+    t0 = tv[0]
     if advancing:
         t_end = t0 + max(n_cyc, 1) / f if n_cyc >= 1 else tv[-1]
         tq = np.linspace(t0, min(t_end, tv[-1] + 1.0 / fps), 513)
-        speed = np.hypot(*_vel(tq).T)
+        speed = np.hypot(*smooth.vel(tq).T)
         summary["U_r_mm_s"] = float(np.trapezoid(speed, tq) / max(tq[-1] - tq[0], 1e-12))
     else:
         summary["U_r_mm_s"] = float(v_glob @ o_mean)
@@ -500,7 +579,7 @@ def run_kinematics(
     if len(per["f"]) >= 3:
         # local frequency between consecutive blocks from the advance of the tail's phase
         ph = np.unwrap(np.asarray(per["f"]))
-        t_mid = np.asarray(per["tmid"])  # (not ``tm``: the smooth track's time origin)
+        t_mid = np.asarray(per["tmid"])
         f_loc = f + np.diff(ph) / (2 * np.pi * np.diff(t_mid))
         summary["f_Hz_err"] = float(np.std(f_loc, ddof=1))
     _, summary["length_mm_err"] = _mean_err(per["len"])
@@ -508,13 +587,17 @@ def run_kinematics(
     mc, ms = np.cos(h).mean(), np.sin(h).mean()
     summary["heading_deg"] = math.degrees(math.atan2(ms, mc))
     if advancing:  # the chord of the smooth track (direction of travel over the run)
-        chord = (_pos(tv[-1]) - _pos(tv[0]))[0]
+        chord = (smooth.pos(tv[-1]) - smooth.pos(tv[0]))[0]
         summary["heading_deg"] = math.degrees(math.atan2(chord[1], chord[0]))
     if h.size > 1:
         r = min(np.hypot(mc, ms), 1.0)
         summary["heading_deg_err"] = math.degrees(math.sqrt(max(-2 * math.log(r), 0.0)))
-    # per-frame tail lateral displacement, each frame in its co-moving frame (frames outside
-    # the blocks: the axis of the nearest block when the robot does not advance)
+
+
+def _tail_lateral(P, tv, track_v, ex_v, block_id, advancing: bool) -> np.ndarray:
+    """The tail's lateral displacement of every frame (with a centerline) in its co-moving
+    frame, mm; frames outside the blocks take the axis of the nearest block when the robot
+    does not advance."""
     if not advancing:
         inb = np.flatnonzero(block_id >= 0)
         near = inb[np.clip(np.searchsorted(tv[inb], tv), 0, len(inb) - 1)]
@@ -522,8 +605,7 @@ def run_kinematics(
         near = np.where(np.abs(tv[left] - tv) < np.abs(tv[near] - tv), left, near)
         ex_v = np.where((block_id >= 0)[:, None], ex_v, ex_v[near])
     ey_v = np.column_stack([-ex_v[:, 1], ex_v[:, 0]])
-    tail_lat[valid] = np.einsum("tk,tk->t", P[:, -1] - track_v, ey_v)
-    return summary, per_frame
+    return np.einsum("tk,tk->t", P[:, -1] - track_v, ey_v)
 
 
 def frame_table(
