@@ -7,7 +7,7 @@ case: relative errors of f, A_r, A_b, v_phi, U_r (absolute for U = 0), centerlin
 in body diameters (mean and worst frame), head/tail flips and failed frames.
 
 Speed: a 1024x512, 1500-frame render written as MJPG .avi, uncompressed TIFF and Phantom
-.cine; ``run_track`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the
+.cine; ``track`` + ``save`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the
 TIFF and .cine (goal >= 1000 on 2 cores); one stream, two threads, two processes; each timing the best
 of ``--repeat`` runs (the machine is shared); then the first run in a fresh process (numba's
 set-up and kernel loading and the fork server's imports are paid once per process). The
@@ -205,7 +205,7 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
 
     import cv2
 
-    from robotrack.cli.track_cmd import run_track
+    from robotrack.backlit import track
     from robotrack.readers import open_recording
     from robotrack.synth import render_robot, write_synth
 
@@ -258,12 +258,14 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
                 if cached:  # settled (the cache takes files not modified in the last 2 s)
                     old = time.time() - 60
                     os.utime(path, (old, old))
-                    run_track(path, out, px_per_mm=8.0, fps=100.0, figures=False)
+                    track(path, px_per_mm=8.0, fps=100.0, jobs=1).save(out, figures=False)
 
                 def run(out=out, workers=workers, executor=executor, path=path):
                     cpu0 = time.process_time()
-                    row = run_track(path, out, px_per_mm=8.0, fps=100.0, figures=False,
-                                    workers=workers, executor=executor)  # fmt: skip
+                    res = track(path, px_per_mm=8.0, fps=100.0, jobs=workers,
+                                executor=executor)  # fmt: skip
+                    row = res.summary
+                    res.save(out, figures=False)
                     cpu = time.process_time() - cpu0  # this process's threads
                     run_json = json.loads((out / "run.json").read_text())
                     return row, cpu, run_json["parameters"]["tracking_info"]["timing_s"]
@@ -282,11 +284,11 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
         code = (
             "import sys, time\n"
             "from pathlib import Path\n"
-            "from robotrack.cli.track_cmd import run_track\n"
+            "from robotrack.backlit import track\n"
             "if __name__ == '__main__':\n"
             "    t0 = time.perf_counter()\n"
-            "    run_track(Path(sys.argv[1]), Path(sys.argv[2]), px_per_mm=8.0, fps=100.0,\n"
-            "              figures=False, workers=2, executor=sys.argv[3])\n"
+            "    track(Path(sys.argv[1]), px_per_mm=8.0, fps=100.0, jobs=2,\n"
+            "          executor=sys.argv[3]).save(Path(sys.argv[2]), figures=False)\n"
             "    print(time.perf_counter() - t0)\n"
         )
         script = tmp / "cold_run.py"

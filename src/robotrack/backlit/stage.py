@@ -529,8 +529,10 @@ def track(
     n_background : int, optional
         Frames in the background subsample (default 41).
     jobs : int, optional
-        Parallel streams tracking chunks of the recording; None or 0: one per available
-        core, at most 4; 1: a single streaming pass. The results do not depend on it.
+        Parallel streams tracking chunks (of at least 150 frames) of the recording; None or
+        0: one per available core, at most 4; 1: a single streaming pass. The tables agree
+        whatever the number, to rounding: a frame just after a chunk's start is measured in
+        another window, which changes the last digits (~1e-13 mm).
     executor : {"auto", "process", "thread"}
         What the parallel streams are (:func:`robotrack.backlit.tracking.track`).
     allow_border : bool

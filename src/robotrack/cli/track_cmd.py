@@ -69,9 +69,9 @@ def run_track(
 @click.option("--max-interpolated-frames", type=int, default=None,
               help="Longest gap of failed frames filled by interpolation.")  # fmt: skip
 @click.option("-j", "--jobs", "--workers", "jobs", type=int, default=None,
-              help="Parallel streams tracking chunks of the recording (default and 0: one "
-              "per available core, at most 4; 1 = a single streaming pass). The results do "
-              "not depend on it.")  # fmt: skip
+              help="Parallel streams tracking chunks of at least 150 frames (default and 0: "
+              "one per available core, at most 4; 1 = a single streaming pass). The tables "
+              "agree to rounding (~1e-13 mm) whatever the number.")  # fmt: skip
 @click.option("--executor", type=click.Choice(["auto", "process", "thread"]), default="auto",
               show_default=True,
               help="The parallel streams are worker processes (which import the tracker "
