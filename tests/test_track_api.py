@@ -80,10 +80,12 @@ def test_an_open_recording_is_tracked_and_left_open(tiny, tmp_path):
         assert again.recording is rec
         assert np.asarray(rec[3]).shape == (130, 280)  # still open
     pd.testing.assert_frame_equal(again.frames, res.frames)
-    # closed by its owner: save reopens it for the contact sheet
-    out = again.save(tmp_path / "o", figure_format=("png",))
-    figs = sorted(p.name for p in (out / "figures").iterdir())
-    assert figs == [f"{n}.png" for n in sorted(stage.FIGURE_NAMES)]
+    # closed by its owner: reopened to be read again (the contact sheet, the overlay)
+    with robotrack.open(again.write_overlay_video(tmp_path / "ov.mp4")) as ov:
+        assert len(ov) == 40
+    with pytest.raises(RobotrackError, match="unknown figure format 'tiff'"):
+        again.save(tmp_path / "o", figure_format=("png", "tiff"))
+    assert not (tmp_path / "o").exists()  # checked before anything is written
 
 
 @pytest.mark.parametrize(
@@ -114,9 +116,9 @@ def test_missing_calibration_is_an_api_error(tmp_path):
 
 
 def test_jobs_default_is_the_available_cores_at_most_four(monkeypatch):
-    monkeypatch.setattr(stage, "available_cores", lambda: 16)
+    monkeypatch.setattr(stage, "_available_cores", lambda: 16)
     assert stage._streams(None) == stage._streams(0) == 4
-    monkeypatch.setattr(stage, "available_cores", lambda: 2)
+    monkeypatch.setattr(stage, "_available_cores", lambda: 2)
     assert stage._streams(None) == 2 and stage._streams(3) == 3
 
 

@@ -40,6 +40,7 @@ __all__ = [
     "LENGTH_WARNING_FRACTION",
     "SUMMARY_COLUMNS",
     "TrackResult",
+    "length_warning",
     "track",
 ]
 
@@ -167,6 +168,11 @@ class TrackResult:
         return int(self.summary["n_tracked"])
 
     @property
+    def flags(self) -> tuple[str, ...]:
+        """Per-frame flags: "ok", why the frame failed, or "interpolated:<why>"."""
+        return tuple(self.frames["flag"])
+
+    @property
     def points_mm(self) -> np.ndarray:
         """The centerlines head→tail, mm, (T, n_points, 2); NaN rows where none."""
         return self.points_px / float(self.summary["px_per_mm"])
@@ -205,7 +211,9 @@ class TrackResult:
             every frame failed), as the command does.
         """
         from .. import report
+        from ..plots._save import check_figure_formats
 
+        formats = check_figure_formats(figure_format) if figures else ()
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         row = self.summary.to_dict()
@@ -217,7 +225,7 @@ class TrackResult:
                              inputs=self.inputs, results={**row, "warnings": list(self.warnings)},
                              checksums=self.checksums)  # fmt: skip
         if figures:
-            self._save_figures(out / "figures", figure_format)
+            self._save_figures(out / "figures", formats)
         if overlay_video:
             self.write_overlay_video(out / "overlay.mp4")
         if self.n_tracked == 0:
@@ -251,7 +259,7 @@ class TrackResult:
             return write_overlay(
                 rec,
                 self.points_px,
-                self.frames["flag"].tolist(),
+                self.flags,
                 path,
                 fps=float(self.summary["fps"]),
             )
@@ -310,7 +318,7 @@ class TrackResult:
     def _contact_sheet(self) -> tuple[list[np.ndarray], list[np.ndarray | None], list[str]]:
         """12 evenly spaced frames cropped around the robot: tiles, centerlines, labels."""
         pts = self.points_px
-        flags = self.frames["flag"].tolist()
+        flags = self.flags
         n = len(pts)
         idx = np.unique(np.linspace(0, n - 1, min(12, n)).round().astype(int))
         valid = np.isfinite(pts).all(axis=(1, 2))
@@ -374,7 +382,7 @@ def _parse_px(px_per_mm: Any) -> float | str | None:
     return value
 
 
-def available_cores() -> int:
+def _available_cores() -> int:
     """Cores this process may run on (a cluster job's allocation, not the node's count)."""
     try:
         return len(os.sched_getaffinity(0))
@@ -385,7 +393,7 @@ def available_cores() -> int:
 def _streams(jobs: int | None) -> int:
     """Parallel streams for ``jobs``: None or <= 0 → the available cores, at most 4."""
     if jobs is None or int(jobs) <= 0:
-        return max(1, min(available_cores(), MAX_AUTO_JOBS))
+        return max(1, min(_available_cores(), MAX_AUTO_JOBS))
     return int(jobs)
 
 
