@@ -271,11 +271,12 @@ class TrackResult:
         if isinstance(rec, Recording):
             try:
                 rec[0]
-                yield rec
-                return
             except RobotrackError:  # closed by its owner: reopen the same frames
                 reopen, args = rec.__reduce__()
                 rec = reopen(*args)
+            else:
+                yield rec
+                return
         else:
             from ..readers import open_recording
 
@@ -284,9 +285,8 @@ class TrackResult:
             yield rec
 
     def _save_figures(self, folder: Path, formats: str | Sequence[str]) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
+        # (the backend is the caller's: the CLI's is Agg; a notebook's stays as it is, and
+        # each figure is closed once written)
         import matplotlib.pyplot as plt
 
         from ..plots import track as tp
