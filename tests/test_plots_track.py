@@ -1,6 +1,6 @@
 """The run figures show what they are for, read back from the drawn artists.
 
-The curtain plot (the paper's Fig. 2a) on an exact travelling wave (tests/_waves.py): its
+The curtain plot (the paper's Fig. 6a) on an exact travelling wave (tests/_waves.py): its
 snapshots 10 ms apart, the drawn peak-to-peak at least the set fraction of the row spacing,
 the stated exaggeration factor true on the page, antinode markers at the drawn curves'
 local extrema and on the crests of the wave, the v_phi lines of slope U_r - v_phi (lab) or

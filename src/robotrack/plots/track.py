@@ -1,5 +1,5 @@
 """Figures of the track stage: shapes over the run, one cycle co-moving, the curtain plot
-(the paper's Fig. 2a), tail lateral displacement, contact sheet of tracked frames; and
+(the paper's Fig. 6a), tail lateral displacement, contact sheet of tracked frames; and
 :func:`track_figures`, every figure of a run (with the kymographs of :mod:`.kymograph`).
 
 Every function takes ``ax=None`` (a new column-wide figure, :mod:`._style`, when omitted) and
@@ -290,7 +290,7 @@ def plot_curtain(
     lateral_scale: float = 1.0,
     ax: Any = None,
 ) -> Any:
-    """Curtain plot (the paper's Fig. 2a): snapshots stacked by time, the antinodes marked
+    """Curtain plot (the paper's Fig. 6a): snapshots stacked by time, the antinodes marked
     and the lines of slope U_r (through the head) and of the wave (through the antinodes).
 
     Each snapshot is drawn at the height of its time t (s, upwards), position along the
