@@ -13,6 +13,8 @@ import pytest
 from robotrack import RobotrackError, load_config
 from robotrack import grains as G
 from robotrack.cli.grains_cmd import run_grains
+from robotrack.grains import blobs, illumination, markers, measurement, splitting
+from robotrack.grains._morphology import _dilate_at, _ellipse
 from robotrack.synth import write_synth
 from robotrack.synth.grains import render_grains, robot_mask, truth_in_box
 
@@ -463,7 +465,7 @@ def test_blob_suppression_equals_greedy():
         px = rng.integers(0, 90, n).astype(float)
         py = rng.integers(0, 60, n).astype(float)
         rr = rng.choice([1.8, 2.8, 4.4, 6.9], n)
-        np.testing.assert_array_equal(G._suppress(px, py, rr), _greedy_suppress(px, py, rr))
+        np.testing.assert_array_equal(blobs._suppress(px, py, rr), _greedy_suppress(px, py, rr))
 
 
 def test_dilation_at_points_equals_opencv():
@@ -473,8 +475,8 @@ def test_dilation_at_points_equals_opencv():
     img = rng.random((37, 53)).astype(np.float32)  # non-square
     ys, xs = np.nonzero(np.ones(img.shape, bool))  # every pixel, the frame's edges too
     for radius in (1, 2, 4):
-        full = cv2.dilate(img, G._ellipse(radius))
-        np.testing.assert_array_equal(G._dilate_at(img, ys, xs, radius), full[ys, xs])
+        full = cv2.dilate(img, _ellipse(radius))
+        np.testing.assert_array_equal(_dilate_at(img, ys, xs, radius), full[ys, xs])
 
 
 @pytest.mark.parametrize("phi", [0.4, 0.6])
@@ -700,10 +702,10 @@ def test_seed_labels_are_the_nearest_seed_disc():
     x = rng.integers(0, 67, 30).astype(float)
     y = rng.integers(0, 41, 30).astype(float)
     d = rng.uniform(0.5, 7.0, 30)
-    lab = G._seed_labels(ext, x, y, d)
+    lab = splitting._seed_labels(ext, x, y, d)
     yy, xx = np.mgrid[: shape[0], : shape[1]]
-    rad = np.maximum(d - G._SEED_OFFSET, 0.0) + 0.4
-    reach = G._SEED_OFFSET + 3.0 + 0.25 * d
+    rad = np.maximum(d - splitting._SEED_OFFSET, 0.0) + 0.4
+    reach = splitting._SEED_OFFSET + 3.0 + 0.25 * d
     e = np.hypot(yy[None] - y[:, None, None], xx[None] - x[:, None, None]) - rad[:, None, None]
     e = np.maximum(e, 0.0)
     e[e > reach[:, None, None]] = np.inf
@@ -722,7 +724,7 @@ def test_envelope_lookup_equals_opencv_resize():
     shape = (40, 101)
     full = cv2.resize(small, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
     ys, xs = np.nonzero(np.ones(shape, bool))
-    env = G._Envelope(small, shape)
+    env = illumination._Envelope(small, shape)
     np.testing.assert_allclose(env.at(ys, xs), full[ys, xs], atol=1e-3)
 
 
@@ -755,7 +757,7 @@ def _reference_texture_fill(core, n, thr):
     import cv2
     from scipy import ndimage
 
-    t = np.float32(G._TEXTURE_DEPTH * thr)
+    t = np.float32(markers._TEXTURE_DEPTH * thr)
     shallow = (core == 0) & (n >= t)
     deep = (core == 0) & (n < t)
     lab, nl = ndimage.label(shallow)  # 4-connected (the default structure)
@@ -764,8 +766,8 @@ def _reference_texture_fill(core, n, thr):
     oy, ox = np.mgrid[-3:4, -3:4]
     disc4[oy**2 + ox**2 < 16] = 1
     deep_core = cv2.erode(core, disc4)
-    thick = cv2.dilate(deep_core, G._ellipse(4)) > 0
-    ndil = cv2.dilate(n, G._ellipse(2))
+    thick = cv2.dilate(deep_core, _ellipse(4)) > 0
+    ndil = cv2.dilate(n, _ellipse(2))
     out = core.copy()
     h, w = core.shape
     for k in range(1, nl + 1):
@@ -775,7 +777,7 @@ def _reference_texture_fill(core, n, thr):
             continue
         if (m & near_deep).any() or not (m & thick).any():
             continue
-        if n[m].min() >= G._TEXTURE_DEPTH * ndil[m].max():
+        if n[m].min() >= markers._TEXTURE_DEPTH * ndil[m].max():
             out[m] = 1
     return out
 
@@ -801,9 +803,9 @@ def test_texture_holes_filled_by_the_rule():
         img = cv2.GaussianBlur(img, (0, 0), 0.8)
         thr = 0.45
         core = (img > thr).astype(np.uint8)
-        ndil = cv2.dilate(img, G._ellipse(G._VALLEY_RADIUS_PX))
+        ndil = cv2.dilate(img, _ellipse(markers._VALLEY_RADIUS_PX))
         want = _reference_texture_fill(core, img, thr)
-        got = G._fill_texture_holes(core.copy(), img, ndil, thr)
+        got = markers._fill_texture_holes(core.copy(), img, ndil, thr)
         np.testing.assert_array_equal(got, want)
         filled_any += int((want != core).any())
     assert filled_any >= 3  # (the renders do have texture holes to fill)
@@ -908,7 +910,7 @@ def test_pieces_of_a_disc_are_joined_touching_discs_are_not():
     hl[np.hypot(xx - 129, yy - 35) <= 5] = 9
     area, sx, sy = (np.bincount(hl.ravel(), v.ravel(), 10) for v in (np.ones_like(xx), xx, yy))
     area[0] = sx[0] = sy[0] = 0.0
-    root = G._merge_pieces(area, sx, sy, hl, 20.0)
+    root = measurement._merge_pieces(area, sx, sy, hl, 20.0)
     assert root is not None
     assert root[1] == root[2]
     assert len(set(root[3:8])) == 1
@@ -947,4 +949,4 @@ def test_noise_estimate_ignores_striations_either_way():
     img = 120.0 + streaks[None, :] + rng.normal(0.0, 3.0, (h, w))
     img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     for frame in (img, np.ascontiguousarray(img.T)):
-        assert abs(G._noise_sigma(frame) / 3.0 - 1) <= NOISE_TOL
+        assert abs(illumination._noise_sigma(frame) / 3.0 - 1) <= NOISE_TOL

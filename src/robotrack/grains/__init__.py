@@ -1,27 +1,50 @@
 """The laser-sheet stage: grains detected in every frame, counted in boxes, phi/phi_o.
 
-:func:`segment_grains` finds the grains of one frame; :func:`find_robot` the robot's dark
-silhouette; :class:`Box`, :func:`box_measure` and :class:`PhiMap` measure the medium around
-it; :func:`fit_recovery` the burrow's closing. See the modules of this package.
+:func:`locate_grains` finds the grains of one frame (a table in mm) and
+:func:`measure_grains` runs the whole stage over a recording (:class:`GrainsResult`, whose
+``save`` writes what ``robotrack grains`` writes). The parts: :func:`segment_grains` (the
+detection, :mod:`~robotrack.grains.segmentation` and its steps), :func:`find_robot` (the
+robot's dark silhouette, :mod:`~robotrack.grains.robot`), :class:`Box` and
+:func:`box_measure` (:mod:`~robotrack.grains.boxes`), :class:`PhiMap`
+(:mod:`~robotrack.grains.maps`), :func:`fit_recovery` (the burrow's closing,
+:mod:`~robotrack.grains.recovery`), the tables' columns (:mod:`~robotrack.grains.tables`).
 """
 
 from __future__ import annotations
 
-from ._core import *  # noqa: F403
-from ._core import (  # noqa: F401  (used by the tests; to move with the package's split)
-    _SEED_OFFSET,
-    _SMOOTH_SIGMA_PX,
-    _TEXTURE_DEPTH,
-    _VALLEY_RADIUS_PX,
-    _dilate_at,
-    _ellipse,
-    _Envelope,
-    _fill_texture_holes,
-    _merge_pieces,
-    _noise_sigma,
-    _seed_labels,
-    _suppress,
+from .boxes import Box, box_measure, follow_box, reference_density
+from .maps import PhiMap
+from .recovery import fit_recovery
+from .robot import Robot, find_robot, robot_from_track
+from .segmentation import (
+    MIN_RESOLVED_RADIUS_PX,
+    Segmentation,
+    default_radii_mm,
+    polarity_score,
+    reduction_factor,
+    segment_grains,
 )
-from ._core import __all__ as _core_all
+from .tables import DETECTION_COLUMNS, GRAINS_COLUMNS, MAP_COLUMNS, SUMMARY_COLUMNS, summarize
 
-__all__ = list(_core_all)
+__all__ = [
+    "DETECTION_COLUMNS",
+    "GRAINS_COLUMNS",
+    "MAP_COLUMNS",
+    "MIN_RESOLVED_RADIUS_PX",
+    "SUMMARY_COLUMNS",
+    "Box",
+    "PhiMap",
+    "Robot",
+    "Segmentation",
+    "box_measure",
+    "default_radii_mm",
+    "find_robot",
+    "fit_recovery",
+    "follow_box",
+    "polarity_score",
+    "reduction_factor",
+    "reference_density",
+    "robot_from_track",
+    "segment_grains",
+    "summarize",
+]
