@@ -24,7 +24,7 @@ Prints these tables:
    ``trackpy.locate`` (numba and python engines) on the same frames; first in a fresh
    process with glibc's default allocator, then with freed buffers kept for reuse as the
    CLI sets it;
-7. the whole stage (``run_grains``) with one thread and with two worker threads.
+7. the whole stage (``measure_grains`` and its ``save``) with one thread and with two worker threads.
 
 Run: ``.venv/bin/python benchmarks/bench_grains.py [SECTION ...]`` (needs the ``bench`` extra
 for trackpy; sections: accuracy, ours, xcheck, real, robust, speed, stage; default all).
@@ -306,7 +306,7 @@ def _init_worker(frames, reuse=True):
     global _SPEED_FRAMES
     import cv2
 
-    from robotrack.cli.grains_cmd import _reuse_freed_memory
+    from robotrack.grains._parallel import _reuse_freed_memory
 
     if reuse:
         _reuse_freed_memory()
@@ -357,12 +357,12 @@ def _trackpy_ms(frames, engine="auto"):
 def speed() -> None:
     """segment_grains alone on 1024x512 frames: one thread in a fresh process with glibc's
     default allocator; then, with the freed buffers kept for reuse as the CLI does
-    (:func:`robotrack.cli.grains_cmd._reuse_freed_memory`), one thread, a pool of two
+    (:func:`robotrack.grains._parallel._reuse_freed_memory`), one thread, a pool of two
     threads (as ``robotrack grains -j 2``), two spawned processes; trackpy.locate with its
     numba and its python engine on the same frames, in this process."""
     import cv2
 
-    from robotrack.cli.grains_cmd import _reuse_freed_memory, _segmented
+    from robotrack.grains._parallel import _reuse_freed_memory, _segmented
 
     res = render_grains(n_frames=4, phi=0.6, px_per_mm=10.0, width=1024, height=512, seed=9)
     frames = res.array()
@@ -405,7 +405,7 @@ def speed() -> None:
     dt, dc = serial(20)
     row("seeded, 1 thread", dt, dc, 1, tp_cpu, tpp_cpu)
     n = 40
-    # (the CLI's own frame pool: robotrack.cli.grains_cmd._segmented with two threads)
+    # (the stage's own frame pool: robotrack.grains._parallel._segmented with two threads)
     seg_kw = {"min_radius_mm": RMIN, "max_radius_mm": RMAX}
     for _ in _segmented(list(frames), 10.0, seg_kw, 2, None):
         pass
@@ -435,14 +435,14 @@ def speed() -> None:
 
 
 def stage_speed() -> None:
-    """The whole stage (run_grains) over a recording, one thread and two worker threads
+    """The whole stage (measure_grains and its save) over a recording, one thread and two worker threads
     (after a warm-up run: imports and compiled kernels loaded): a bed without the robot (the
     goal's frames) and one with the robot and its burrow in the sheet (the robot's own
     plane: its silhouette is searched for in every frame)."""
     import resource
     import tempfile
 
-    from robotrack.cli.grains_cmd import run_grains
+    from robotrack.grains import measure_grains
 
     def cpu():
         a = resource.getrusage(resource.RUSAGE_SELF)
@@ -451,7 +451,7 @@ def stage_speed() -> None:
 
     n_copies = 60  # (240 frames: a recording's steady rate; the start-up, ~0.15 s of polarity
     # check and output writing, is 9 % of an 80-frame run)
-    print(f"\n## Whole stage (run_grains, {4 * n_copies} frames of 1024x512, no figures; -j 1 "
+    print(f"\n## Whole stage (measure_grains + save, {4 * n_copies} frames of 1024x512, no figures; -j 1 "
           "and -j 2)")  # fmt: skip
     print("| frames | worker threads | wall frames/s | CPU ms/frame | frames/s on idle cores | "
           "load average |")  # fmt: skip
@@ -461,13 +461,13 @@ def stage_speed() -> None:
                             seed=9, robot=robot, burrow=robot)  # fmt: skip
         frames = np.concatenate([res.array()] * n_copies)
         with tempfile.TemporaryDirectory() as d:
-            run_grains(frames[:4], d, px_per_mm=10.0, fps=50.0, figures=False, robot=robot)
+            measure_grains(frames[:4], px_per_mm=10.0, fps=50.0, robot=robot).save(d, figures=False)
         what = "robot and burrow, searched" if robot else "bed only, no robot search"
         for w in (1, 2):
             with tempfile.TemporaryDirectory() as d:
                 t, c = time.perf_counter(), cpu()
-                run_grains(frames, d, px_per_mm=10.0, fps=50.0, figures=False, workers=w,
-                           robot=robot)  # fmt: skip
+                g = measure_grains(frames, px_per_mm=10.0, fps=50.0, jobs=w, robot=robot)
+                g.save(d, figures=False)
                 dt, dc = time.perf_counter() - t, cpu() - c
             n = len(frames)
             print(f"| {what} | {w} | {n / dt:.1f} | {1000 * dc / n:.0f} | {w * n / dc:.1f} | "

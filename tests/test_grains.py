@@ -12,7 +12,6 @@ import pytest
 
 from robotrack import RobotrackError, load_config
 from robotrack import grains as G
-from robotrack.cli.grains_cmd import run_grains
 from robotrack.grains import blobs, illumination, markers, measurement, splitting
 from robotrack.grains._morphology import _dilate_at, _ellipse
 from robotrack.synth import write_synth
@@ -143,14 +142,10 @@ def test_phi_over_phi_o_against_reference_file(tmp_path):
     meas = _render(0.35, 22, n_frames=2)
     write_synth(ref, tmp_path / "ref.tif")
     write_synth(meas, tmp_path / "meas.tif")
-    s = run_grains(
-        tmp_path / "meas.tif",
-        tmp_path / "out",
-        px_per_mm=PPM,
-        reference=tmp_path / "ref.tif",
-        plane_mm=5.0,
-        figures=False,
+    g = G.measure_grains(
+        tmp_path / "meas.tif", px_per_mm=PPM, reference=tmp_path / "ref.tif", plane_mm=5.0
     )
+    s = g.summary
     inset = RMAX  # the whole-frame box is inset by the largest radius
     lo = -0.5 / PPM + inset
     box = (lo, lo, (W - 0.5) / PPM - inset, (H - 0.5) / PPM - inset)
@@ -161,29 +156,28 @@ def test_phi_over_phi_o_against_reference_file(tmp_path):
     assert abs(s["phi_over_phi_o_mean"] / (dens / dens_ref) - 1) <= RATIO_TOL
     assert s["phi_mean"] == pytest.approx(0.6 * s["phi_over_phi_o_mean"])
     assert s["plane_mm"] == 5.0
-    series = pd.read_csv(tmp_path / "out" / "grains.csv")
+    series = g.grains
     assert list(series.columns[: len(G.GRAINS_COLUMNS)]) == G.GRAINS_COLUMNS
     assert (series["plane_mm"] == 5.0).all()
     t_af = np.mean([t["area_fraction"] for t in t_meas])
     assert abs(s["area_fraction_mean"] - t_af) <= AF_TOL
 
 
-def test_reference_roi_and_no_reference(tmp_path):
+def test_reference_roi_and_no_reference():
     res = _render(0.55, 31, n_frames=2, width=480)
     frames = res.array()
     roi = (1.5, 1.5, 19.0, 18.5)
     ref_roi = (20.0, 1.5, 38.5, 18.5)
-    s = run_grains(frames, tmp_path / "a", px_per_mm=PPM, fps=50.0, roi=roi,
-                   reference_roi=ref_roi, figures=False)  # fmt: skip
+    s = G.measure_grains(frames, px_per_mm=PPM, fps=50.0, roi=roi, reference_roi=ref_roi).summary
     shape = frames.shape[1:]
     tr = [truth_in_box(f, roi, px_per_mm=PPM, shape=shape) for f in res.truth["frames"]]
     tq = [truth_in_box(f, ref_roi, px_per_mm=PPM, shape=shape) for f in res.truth["frames"]]
     d_ref = sum(t["n_grains"] for t in tq) / sum(t["medium_area_mm2"] for t in tq)
     d = np.mean([t["n_grains"] / t["medium_area_mm2"] for t in tr])
     assert abs(s["phi_over_phi_o_mean"] / (d / d_ref) - 1) <= RATIO_TOL
-    s2 = run_grains(frames, tmp_path / "b", px_per_mm=PPM, fps=50.0, roi=roi, figures=False)
-    assert math.isnan(s2["phi_over_phi_o_mean"])
-    series = pd.read_csv(tmp_path / "b" / "grains.csv")
+    g2 = G.measure_grains(frames, px_per_mm=PPM, fps=50.0, roi=roi)
+    assert math.isnan(g2.summary["phi_over_phi_o_mean"])
+    series = g2.grains
     assert series["phi_over_phi_o"].isna().all() and series["phi"].isna().all()
     assert series["t_s"].tolist() == pytest.approx([0.0, 0.02])
 
@@ -229,9 +223,9 @@ def test_moving_box_follows_track(tmp_path):
     track = _track_from_truth(res.truth)
     track.to_csv(tmp_path / "frames.csv", index=False)
     follow = (10.0, 8.0, 8.0)
-    s = run_grains(frames, tmp_path / "out", px_per_mm=PPM, fps=100.0, follow=follow,
-                   follow_track=tmp_path / "frames.csv", figures=False)  # fmt: skip
-    series = pd.read_csv(tmp_path / "out" / "grains.csv")
+    g = G.measure_grains(frames, px_per_mm=PPM, fps=100.0, follow=follow,
+                         follow_track=tmp_path / "frames.csv")  # fmt: skip
+    s, series = g.summary, g.grains
     n_true = n_det = 0
     for (_, row), truth in zip(series.iterrows(), res.truth["frames"]):
         hx, hy = truth["robot"]["centerline_mm"][0]
@@ -249,7 +243,7 @@ def test_moving_box_follows_track(tmp_path):
     assert abs(n_det - n_true) / n_true <= COUNT_TOL
     assert s["map_frame"] == "robot"
     assert s["robot_speed_mm_s"] == pytest.approx(20.0, rel=0.01)  # from the track
-    pmap = pd.read_csv(tmp_path / "out" / "phi_map.csv")
+    pmap = g.phi_map
     assert list(pmap.columns[: len(G.MAP_COLUMNS)]) == G.MAP_COLUMNS
     # the burrow: lower area fraction just behind the head than far ahead of it
     near = pmap[(pmap.x_mm < 0) & (pmap.x_mm > -8) & (pmap.y_mm.abs() < 4)]
@@ -259,7 +253,7 @@ def test_moving_box_follows_track(tmp_path):
     assert w_near < 0.8 * w_ahead
 
 
-def test_invert_dark_grains_on_bright_field(tmp_path):
+def test_invert_dark_grains_on_bright_field():
     res = _render(0.5, 41)
     frame = next(iter(res.frames()))
     dark = (255 - frame).astype(np.uint8)
@@ -268,27 +262,27 @@ def test_invert_dark_grains_on_bright_field(tmp_path):
     assert abs(m_dark["n_grains"] - m_bright["n_grains"]) <= COUNT_TOL * m_bright["n_grains"]
     assert abs(m_dark["area_fraction"] - m_bright["area_fraction"]) <= AF_TOL
     with pytest.raises(RobotrackError, match="--invert"):
-        run_grains(dark[None], tmp_path / "x", px_per_mm=PPM, fps=10.0, figures=False)
-    s = run_grains(dark[None], tmp_path / "y", px_per_mm=PPM, fps=10.0, invert=True,
-                   figures=False)  # fmt: skip
+        G.measure_grains(dark[None], px_per_mm=PPM, fps=10.0)
+    s = G.measure_grains(dark[None], px_per_mm=PPM, fps=10.0, invert=True).summary
     assert s["n_grains_mean"] > 0
 
 
-def test_bad_input_messages(tmp_path):
+def test_bad_input_messages():
     rng = np.random.default_rng(3)
     blank = (20 + 2 * rng.standard_normal((2, H, W))).clip(0, 255).astype(np.uint8)
     with pytest.raises(RobotrackError, match="no grains"):
-        run_grains(blank, tmp_path / "a", px_per_mm=PPM, fps=10.0, figures=False)
+        G.measure_grains(blank, px_per_mm=PPM, fps=10.0)
     frames = _render(0.5, 51).array()
     with pytest.raises(RobotrackError, match="outside the frame"):
-        run_grains(frames, tmp_path / "b", px_per_mm=PPM, fps=10.0, roi=(1, 1, 80, 5),
-                   figures=False)  # fmt: skip
+        G.measure_grains(frames, px_per_mm=PPM, fps=10.0, roi=(1, 1, 80, 5))
     with pytest.raises(RobotrackError, match="not both"):
-        run_grains(frames, tmp_path / "c", px_per_mm=PPM, fps=10.0, roi=(1, 1, 5, 5),
-                   follow=(5, 5, 5), figures=False)  # fmt: skip
-    with pytest.raises(RobotrackError, match="frame rate"):  # (one frame needs none)
-        run_grains(np.concatenate([frames, frames]), tmp_path / "d", px_per_mm=PPM,
-                   figures=False)  # fmt: skip
+        G.measure_grains(frames, px_per_mm=PPM, fps=10.0, roi=(1, 1, 5, 5), follow=(5, 5, 5))
+    with pytest.raises(RobotrackError, match="jobs"):
+        G.measure_grains(frames, px_per_mm=PPM, jobs=0)
+    with pytest.raises(RobotrackError, match="fps"):
+        G.measure_grains(frames, px_per_mm=PPM, fps=-1.0)
+    with pytest.raises(RobotrackError, match="2-D"):
+        G.locate_grains(frames, px_per_mm=PPM)
     with pytest.raises(RobotrackError, match="min radius"):
         G.segment_grains(frames[0], px_per_mm=PPM, min_radius_mm=1.0, max_radius_mm=0.5)
     with pytest.raises(RobotrackError, match="method"):
@@ -318,6 +312,15 @@ def test_cli_end_to_end(tmp_path, capsys):
                     "fig4_time_average.png"]  # fmt: skip
     det = pd.read_csv(out / "detections.csv")
     assert list(det.columns) == G.DETECTION_COLUMNS and set(det.frame) == {0, 1, 2, 3}
+    # the Python API with the same options writes the same tables, byte for byte
+    g = G.measure_grains(tmp_path / "laser.tif", px_per_mm=12.0, follow=(8, 8, 6),
+                         reference_roi=(1.5, 1.5, 9, 6), plane_mm=0.0)  # fmt: skip
+    assert g.save(tmp_path / "api") == tmp_path / "api"
+    for name in ("grains.csv", "detections.csv", "phi_map.csv", "summary.csv"):
+        assert (tmp_path / "api" / name).read_bytes() == (out / name).read_bytes(), name
+    assert sorted(p.name for p in (tmp_path / "api" / "figures").iterdir()) == figs
+    pd.testing.assert_frame_equal(g.detections, det)
+    pd.testing.assert_frame_equal(g.grains, pd.read_csv(out / "grains.csv"), check_dtype=False)
     summ = pd.read_csv(out / "summary.csv")
     assert list(summ.columns[: len(G.SUMMARY_COLUMNS)]) == G.SUMMARY_COLUMNS
     assert summ.n_frames[0] == 4 and summ.phi_over_phi_o_mean.notna()[0]
@@ -346,6 +349,100 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert run["parameters"]["reduction"] == 2
 
 
+def test_locate_grains_counts_match_truth():
+    n_true = n_found = 0
+    for phi, seed in ((0.3, 1), (0.55, 2)):
+        res = _render(phi, seed, width=300, height=180)
+        frame = next(iter(res.frames()))
+        d = G.locate_grains(frame, px_per_mm=PPM)
+        assert list(d.columns) == G.LOCATE_COLUMNS
+        seg = G.segment_grains(frame, px_per_mm=PPM, min_radius_mm=RMIN, max_radius_mm=RMAX)
+        np.testing.assert_array_equal(d["x_px"], seg.grains["x_px"])
+        np.testing.assert_array_equal(d["r_mm"], seg.grains["r_px"] / PPM)
+        box = (1.5, 1.5, 300 / PPM - 1.5, 180 / PPM - 1.5)
+        truth = truth_in_box(res.truth["frames"][0], box, px_per_mm=PPM, shape=(180, 300))
+        n_true += truth["n_grains"]
+        b = G.Box.from_corners(*box)
+        n_found += int(b.contains(d["x_mm"].to_numpy(), d["y_mm"].to_numpy()).sum())
+    assert abs(n_found - n_true) / n_true <= COUNT_TOL
+    empty = G.locate_grains(np.zeros((40, 60), np.uint8), px_per_mm=PPM)
+    assert len(empty) == 0 and list(empty.columns) == G.LOCATE_COLUMNS
+
+
+def _no_fps_recordings(tmp_path):
+    """Three frames of a bed with the robot as a TIFF stack and as a folder of PNG images,
+    neither with a frame rate."""
+    import tifffile
+
+    frames = render_grains(n_frames=3, phi=0.6, px_per_mm=PPM, width=360, height=200,
+                           seed=62).array()  # fmt: skip
+    tifffile.imwrite(tmp_path / "stack.tif", frames, photometric="minisblack")
+    (tmp_path / "images").mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(tmp_path / "images" / f"img_{i:03d}.png"), f)
+    return frames, [tmp_path / "stack.tif", tmp_path / "images"]
+
+
+def test_no_frame_rate_leaves_times_blank(tmp_path, capsys):
+    from robotrack.cli import main
+    from robotrack.grains.quality import NO_FRAME_RATE_NOTE
+
+    frames, paths = _no_fps_recordings(tmp_path)
+    timed = G.measure_grains(frames, px_per_mm=PPM, fps=50.0)
+    timed_series = pd.read_csv(timed.save(tmp_path / "timed", figures=False) / "grains.csv")
+    for k, path in enumerate(paths):
+        out = tmp_path / f"out{k}"
+        figures = ["--no-figures"] if k == 0 else []  # (the figures drawn against frames)
+        with pytest.raises(SystemExit) as exc:
+            main(["grains", str(path), "--out", str(out), "--px-per-mm", str(PPM), *figures])
+        err = capsys.readouterr().err
+        assert exc.value.code == 0, err
+        assert err.count(NO_FRAME_RATE_NOTE) == 1
+        series = pd.read_csv(out / "grains.csv")
+        assert series["t_s"].isna().all() and series["frame"].tolist() == [0, 1, 2]
+        summary = pd.read_csv(out / "summary.csv")
+        for col in ("fps", "robot_speed_mm_s", "recovery_time_s"):
+            assert summary[col].isna().all(), col
+        assert NO_FRAME_RATE_NOTE in summary["warning"][0]
+        assert (out / "figures" / "fig4_phi_time.png").is_file() == (k == 1)
+        # everything else as with a frame rate
+        pd.testing.assert_frame_equal(
+            series.drop(columns="t_s"), timed_series.drop(columns="t_s"), check_dtype=False
+        )
+        assert (out / "detections.csv").read_bytes() == timed.detections_path.read_bytes()
+    g = G.measure_grains(paths[0], px_per_mm=PPM)
+    assert NO_FRAME_RATE_NOTE in g.warnings and g.grains["t_s"].isna().all()
+    assert NO_FRAME_RATE_NOTE not in timed.warnings
+
+
+def test_jobs_default_to_the_available_cores(tmp_path, monkeypatch):
+    import os
+
+    from click.testing import CliRunner
+
+    from robotrack.cli import cli
+    from robotrack.grains import stage
+
+    used = []
+
+    def spy(frames, ppm, seg_kw, workers, path):
+        used.append(workers)
+        return segmented(frames, ppm, seg_kw, workers, path)
+
+    segmented = stage._segmented
+    monkeypatch.setattr(stage, "_segmented", spy)
+    frames = _render(0.5, 63, n_frames=2, width=200, height=120).array()
+    np.save(tmp_path / "f.npy", frames)
+    cores = len(os.sched_getaffinity(0))
+    r = CliRunner().invoke(cli, ["grains", str(tmp_path / "f.npy"), "--out",
+                                 str(tmp_path / "a"), "--px-per-mm", "12", "--fps", "10",
+                                 "--no-figures"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    G.measure_grains(frames, px_per_mm=PPM, fps=10.0)
+    G.measure_grains(frames, px_per_mm=PPM, fps=10.0, jobs=1)
+    assert used == [cores, cores, 1]
+
+
 def test_real_orbeez_slice(realdata, tmp_path):
     path = realdata / "hydrogel_lasersheet_orbeez" / "raw" / "orbeez_slice.tif"
     import tifffile
@@ -363,30 +460,29 @@ def test_real_orbeez_slice(realdata, tmp_path):
     assert 0.6 < r_mm.median() < 1.0
     frac = seg.grain_mask.mean()
     assert 0.5 < frac < 0.75
-    s = run_grains(path, tmp_path / "real", px_per_mm=12.0, fps=1.0, figures=False)
+    s = G.measure_grains(path, px_per_mm=12.0, fps=1.0).summary
     assert s["n_frames"] == 1 and s["n_grains_mean"] > 60
     with pytest.raises(RobotrackError, match="--invert"):
-        run_grains(path, tmp_path / "inv", px_per_mm=12.0, fps=1.0, invert=True, figures=False)
+        G.measure_grains(path, px_per_mm=12.0, fps=1.0, invert=True)
 
 
-def test_worker_threads_give_the_same_outputs(tmp_path):
+def test_worker_threads_give_the_same_outputs():
     res = _render(0.5, 41, n_frames=5, height=200)
     frames = res.array()
-    kw = dict(px_per_mm=PPM, fps=50.0, figures=False)
-    run_grains(frames, tmp_path / "one", workers=1, **kw)
-    run_grains(frames, tmp_path / "two", workers=2, **kw)
-    for name in ("grains.csv", "detections.csv"):
-        a = pd.read_csv(tmp_path / "one" / name)
-        b = pd.read_csv(tmp_path / "two" / name)
-        pd.testing.assert_frame_equal(a, b)
+    one = G.measure_grains(frames, px_per_mm=PPM, fps=50.0, jobs=1)
+    two = G.measure_grains(frames, px_per_mm=PPM, fps=50.0, jobs=2)
+    pd.testing.assert_frame_equal(one.grains, two.grains)
+    pd.testing.assert_frame_equal(one.detections, two.detections)
+    assert one.detections_path.read_bytes() == two.detections_path.read_bytes()
 
 
 def test_warns_when_grains_are_too_small_to_split(tmp_path):
     coarse = _render(0.5, 42, px_per_mm=5.0, n_frames=1, height=200)
     fine = _render(0.5, 42, px_per_mm=16.0, n_frames=1, height=200)
-    s_coarse = run_grains(coarse.array(), tmp_path / "c", px_per_mm=5.0, fps=10.0,
-                          figures=False)  # fmt: skip
-    s_fine = run_grains(fine.array(), tmp_path / "f", px_per_mm=16.0, fps=10.0, figures=False)
+    g_coarse = G.measure_grains(coarse.array(), px_per_mm=5.0, fps=10.0)
+    g_coarse.save(tmp_path / "c", figures=False)
+    s_coarse = g_coarse.summary
+    s_fine = G.measure_grains(fine.array(), px_per_mm=16.0, fps=10.0).summary
     assert s_coarse["median_radius_px"] < G.MIN_RESOLVED_RADIUS_PX
     assert "px/mm" in s_coarse["warning"]
     assert s_fine["warning"] is None
@@ -396,13 +492,12 @@ def test_warns_when_grains_are_too_small_to_split(tmp_path):
     assert sidecar["results"]["warning"] == s_coarse["warning"]
 
 
-def test_warns_when_grains_are_larger_than_the_radius_range(tmp_path):
+def test_warns_when_grains_are_larger_than_the_radius_range():
     # grains up to ~1 mm in radius with --max-radius 0.45 mm (or a scale too small): the
     # larger ones are dropped, and the stage says how much of the bright area went
     frames = _render(0.5, 9, n_frames=1).array()
-    fine = run_grains(frames, tmp_path / "a", px_per_mm=PPM, figures=False)
-    small = run_grains(frames, tmp_path / "b", px_per_mm=PPM, figures=False,
-                       max_radius_mm=0.45)  # fmt: skip
+    fine = G.measure_grains(frames, px_per_mm=PPM).summary
+    small = G.measure_grains(frames, px_per_mm=PPM, max_radius=0.45).summary
     assert fine["too_large_area_fraction"] == 0.0 and fine["warning"] is None
     assert small["too_large_area_fraction"] > 0.2
     assert "--max-radius" in small["warning"]
@@ -425,17 +520,15 @@ def test_single_image_needs_no_frame_rate(tmp_path, capsys):
     assert np.isnan(pd.read_csv(tmp_path / "o" / "summary.csv").fps[0])
 
 
-def test_warns_when_frames_are_blurred_or_noisy(tmp_path):
+def test_warns_when_frames_are_blurred_or_noisy():
     # each frame's edge width and smoothing are in grains.csv and their medians in the
     # summary; blurred frames warn of fused grains, noisy ones of missed dim grains (their
     # extra smoothing is not taken for the camera's blur), sharp quiet frames do not warn
     runs = {}
     for name, kw in (("sharp", {}), ("blurred", {"blur": 2.5}), ("noisy", {"noise": 50.0})):
         res = _render(0.5, 3, n_frames=2, **kw)
-        summary = run_grains(res.array(), tmp_path / name, px_per_mm=PPM, fps=10.0,
-                             figures=False)  # fmt: skip
-        series = pd.read_csv(tmp_path / name / "grains.csv")
-        runs[name] = (summary, series)
+        g = G.measure_grains(res.array(), px_per_mm=PPM, fps=10.0)
+        runs[name] = (g.summary, g.grains)
     summary, series = runs["sharp"]
     assert summary["warning"] is None
     assert series["smooth_px"].tolist() == pytest.approx([0.8, 0.8])
@@ -731,7 +824,7 @@ def test_envelope_lookup_equals_opencv_resize():
 def test_fixed_point_detection_rows_read_back():
     import io
 
-    from robotrack.cli.grains_cmd import _fixed_rows
+    from robotrack.grains._detections import _fixed_rows
 
     rng = np.random.default_rng(9)
     vals = rng.uniform(-50.0, 300.0, (37, 4))

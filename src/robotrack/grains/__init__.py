@@ -24,15 +24,18 @@ from .segmentation import (
     reduction_factor,
     segment_grains,
 )
+from .stage import LOCATE_COLUMNS, GrainsResult, locate_grains, measure_grains
 from .tables import DETECTION_COLUMNS, GRAINS_COLUMNS, MAP_COLUMNS, SUMMARY_COLUMNS, summarize
 
 __all__ = [
     "DETECTION_COLUMNS",
     "GRAINS_COLUMNS",
+    "LOCATE_COLUMNS",
     "MAP_COLUMNS",
     "MIN_RESOLVED_RADIUS_PX",
     "SUMMARY_COLUMNS",
     "Box",
+    "GrainsResult",
     "PhiMap",
     "Robot",
     "Segmentation",
@@ -41,6 +44,8 @@ __all__ = [
     "find_robot",
     "fit_recovery",
     "follow_box",
+    "locate_grains",
+    "measure_grains",
     "polarity_score",
     "reduction_factor",
     "reference_density",

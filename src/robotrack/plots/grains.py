@@ -85,7 +85,8 @@ def plot_phi_time(series: Mapping[Any, pd.DataFrame] | pd.DataFrame, *, ax=None)
     ----------
     series : mapping plane_mm -> DataFrame, or a DataFrame
         ``grains.csv`` tables (``t_s`` and ``phi_over_phi_o``; the area fraction is drawn
-        instead when there is no reference).
+        instead when there is no reference; against ``frame`` when a table's times are
+        blank: no frame rate).
     """
     ax = _axes(ax)
     if isinstance(series, pd.DataFrame):
@@ -93,15 +94,18 @@ def plot_phi_time(series: Mapping[Any, pd.DataFrame] | pd.DataFrame, *, ax=None)
             series["plane_mm"].iloc[0] if "plane_mm" in series and len(series) else None: series
         }
     ylabel = r"$\phi/\phi_o$"
+    # (without a frame rate the times are blank: against the frame number instead)
+    timed = all(df["t_s"].notna().any() for df in series.values() if len(df))
+    xcol, xlabel = ("t_s", "t (s)") if timed else ("frame", "frame")
     for plane, df in series.items():
         label = "plane ?" if plane is None or pd.isna(plane) else f"plane {plane:g} mm"
         if df["phi_over_phi_o"].notna().any():
-            ax.plot(df["t_s"], df["phi_over_phi_o"], marker="o", ms=3, label=label)
+            ax.plot(df[xcol], df["phi_over_phi_o"], marker="o", ms=3, label=label)
         else:
-            ax.plot(df["t_s"], df["area_fraction"], marker="o", ms=3, label=label)
+            ax.plot(df[xcol], df["area_fraction"], marker="o", ms=3, label=label)
             ylabel = r"area fraction (no reference)"
     ax.axhline(1.0 if ylabel.startswith("$") else np.nan, color="0.5", lw=0.8, ls=":")
-    ax.set_xlabel("t (s)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize="small")
     return ax
