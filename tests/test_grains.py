@@ -369,6 +369,18 @@ def test_locate_grains_counts_match_truth():
     assert len(empty) == 0 and list(empty.columns) == G.LOCATE_COLUMNS
 
 
+@pytest.mark.parametrize(
+    "module", ["stage", "segmentation", "boxes", "maps", "recovery", "robot", "tables"]
+)
+def test_docstring_examples_run(module):
+    import doctest
+    import importlib
+
+    mod = importlib.import_module(f"robotrack.grains.{module}")
+    result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0
+
+
 def _no_fps_recordings(tmp_path):
     """Three frames of a bed with the robot as a TIFF stack and as a folder of PNG images,
     neither with a frame rate."""

@@ -26,6 +26,20 @@ class PhiMap:
         negative behind; y across, to the robot's left in image coordinates).
     cell_mm : float
         Cell size, mm.
+
+    Examples
+    --------
+    >>> from robotrack.grains import PhiMap, segment_grains
+    >>> from robotrack.synth import render_grains
+    >>> res = render_grains(n_frames=1, px_per_mm=12.0, width=240, height=160, phi=0.5,
+    ...                     robot=False, burrow=False, seed=3)
+    >>> seg = segment_grains(next(iter(res.frames())), px_per_mm=12.0, min_radius_mm=0.125,
+    ...                      max_radius_mm=1.3)
+    >>> pmap = PhiMap((0.0, 20.0), (0.0, 12.0), 4.0)
+    >>> pmap.add(seg, px_per_mm=12.0)
+    >>> table = pmap.table(reference_density_mm2=None)
+    >>> len(table), float(table["medium_area_mm2"].iloc[0])  # 5 x 3 cells of 16 mm²
+    (15, 16.0)
     """
 
     def __init__(
@@ -59,7 +73,22 @@ class PhiMap:
         angle: float = 0.0,
         robot_mask: np.ndarray | None = None,
     ) -> None:
-        """Add one frame (origin and angle: the robot's head and heading, or 0)."""
+        """Add one frame's grains and medium.
+
+        Parameters
+        ----------
+        seg : Segmentation
+            The frame's detections.
+        px_per_mm : float
+            Image scale, pixels per mm.
+        origin_mm : (float, float)
+            The grid's origin in the image, mm (the robot's head; 0, 0 for a grid fixed in
+            the image).
+        angle : float
+            The grid's x axis from the image's +x, radians (the robot's heading, or 0).
+        robot_mask : numpy.ndarray of bool, optional
+            The robot's silhouette, not medium.
+        """
         c, s = math.cos(angle), math.sin(angle)
         step = 2
         size = self.count.size
@@ -112,7 +141,11 @@ class PhiMap:
         self._ppm = px_per_mm
 
     def table(self, reference_density_mm2: float | None) -> pd.DataFrame:
-        """The map as a table with :data:`MAP_COLUMNS` (one row per cell)."""
+        """The map as a table with :data:`robotrack.grains.MAP_COLUMNS` (one row per cell):
+        cell centre ``x_mm``, ``y_mm``; ``n_grains`` (summed over frames);
+        ``medium_area_mm2`` (mm², summed); ``number_density_mm2`` (per mm²);
+        ``area_fraction``; ``phi_over_phi_o`` (the density over ``reference_density_mm2``,
+        per mm², NaN without it); ``n_frames`` (frames with medium in the cell)."""
         ppm = getattr(self, "_ppm", 1.0)
         xc = 0.5 * (self.x_edges[:-1] + self.x_edges[1:])
         yc = 0.5 * (self.y_edges[:-1] + self.y_edges[1:])

@@ -98,9 +98,6 @@ def _heal_cracks(core: np.ndarray, n: np.ndarray, ndil: np.ndarray, thr: float) 
     return core
 
 
-#: Largest grain radius (pixels) per unit of reduction: frames whose largest radius
-
-
 def _merge_peaks(
     pts: np.ndarray, vals: np.ndarray, dist: np.ndarray, r_max_px: float
 ) -> np.ndarray:

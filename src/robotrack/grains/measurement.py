@@ -60,6 +60,7 @@ def _box_means(
     return [_nb_box_means(np.ascontiguousarray(img), xi, yi, d) for img in imgs]
 
 
+#: A union of regions is one grain's pieces when its normalised polar moment
 #: (:func:`_polar_moment`) is at most this (a disc: 1; a digitised disc with a rough edge:
 #: up to about 1.03; two touching discs of radii 1 and 0.3, the most unequal pair kept
 #: apart: 1.08).

@@ -10,7 +10,12 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import OptimizeWarning, curve_fit
 
+from ..errors import RobotrackError
+
 __all__ = ["fit_recovery"]
+
+#: The quantities whose profile :func:`fit_recovery` fits.
+_VALUES = {"phi_over_phi_o", "area_fraction"}
 
 
 def _recovery_model(s: np.ndarray, plateau: float, depth: float, ell: float) -> np.ndarray:
@@ -40,10 +45,31 @@ def fit_recovery(
     Returns
     -------
     dict
-        ``recovery_distance_mm`` (``l``), ``recovery_depth``, ``recovery_plateau``; NaN when
-        the profile cannot be fitted, shows no depletion, or its length runs to a bound
-        (0.25 mm, or twice the profile's length).
+        ``recovery_distance_mm`` (``l``, mm), ``recovery_depth``, ``recovery_plateau`` (in
+        the units of ``value``, dimensionless); NaN when the profile cannot be fitted,
+        shows no depletion, or its length runs to a bound (0.25 mm, or twice the profile's
+        length).
+
+    Raises
+    ------
+    RobotrackError
+        An unknown ``value``.
+
+    Examples
+    --------
+    >>> import numpy as np, pandas as pd
+    >>> from robotrack.grains import fit_recovery
+    >>> x = -np.arange(0.5, 30.0, 1.0)  # cell centres behind the head, mm
+    >>> af = 0.6 - 0.3 * np.exp(x / 6.0)  # closing over 6 mm
+    >>> pmap = pd.DataFrame({"x_mm": x, "y_mm": 0.0, "n_grains": 1.0, "medium_area_mm2": 4.0,
+    ...                      "number_density_mm2": 0.25, "area_fraction": af,
+    ...                      "phi_over_phi_o": np.nan, "n_frames": 10})
+    >>> fit = fit_recovery(pmap, band_mm=2.0, value="area_fraction")
+    >>> round(fit["recovery_distance_mm"], 3), round(fit["recovery_depth"], 3)
+    (6.0, 0.3)
     """
+    if value not in _VALUES:
+        raise RobotrackError(f"unknown value {value!r} (known: {', '.join(sorted(_VALUES))})")
     nan = {
         "recovery_distance_mm": float("nan"),
         "recovery_depth": float("nan"),

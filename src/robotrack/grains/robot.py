@@ -19,7 +19,17 @@ __all__ = ["Robot", "find_robot", "robot_from_track"]
 
 @dataclass
 class Robot:
-    """The robot in one frame: head position (mm), heading and silhouette mask."""
+    """The robot in one frame.
+
+    Attributes
+    ----------
+    head_mm : (float, float)
+        The head's position ``(x, y)``, mm (the front end of the magnet).
+    heading_rad : float
+        The direction the head points to, radians from +x (image coordinates: +y down).
+    mask : numpy.ndarray of bool, optional
+        Its silhouette, frame-sized (None when taken from a track).
+    """
 
     head_mm: tuple[float, float]
     heading_rad: float
@@ -27,6 +37,7 @@ class Robot:
 
     @property
     def axis(self) -> np.ndarray:
+        """The unit vector of the heading, ``(cos, sin)``."""
         return np.array([math.cos(self.heading_rad), math.sin(self.heading_rad)])
 
 
@@ -56,10 +67,40 @@ def find_robot(
     silhouette, shrunk by 1.5 px, is at least 92 % dark, its head and neck too (a winding
     chain of voids in a loose bed is not).
 
+    Parameters
+    ----------
+    seg : Segmentation
+        The frame's detections (its ``dark_mask``).
+    px_per_mm : float
+        Image scale, pixels per mm.
+    body_half_width_mm : float
+        Half the elastic body's diameter, mm.
+    min_area_mm2 : float
+        Least area of a dark region to be the robot, mm².
+    head_half_width_mm : float
+        Half the magnet's diameter, mm.
+    previous : Robot, optional
+        The robot in the previous frame (keeps the heading's sense).
+    model : dict, optional
+        The robot's lengths and half widths, mm (keys above) for the silhouette model.
+
     Returns
     -------
     Robot or None
-        ``None`` when no region is large enough.
+        ``None`` when no region is large enough (or, with ``model``, none is the robot).
+
+    Examples
+    --------
+    >>> import math
+    >>> from robotrack.grains import find_robot, segment_grains
+    >>> from robotrack.synth import render_grains
+    >>> res = render_grains(n_frames=1, px_per_mm=12.0, width=480, height=220, seed=5)
+    >>> seg = segment_grains(next(iter(res.frames())), px_per_mm=12.0, min_radius_mm=0.125,
+    ...                      max_radius_mm=1.3)
+    >>> rob = find_robot(seg, px_per_mm=12.0, body_half_width_mm=0.815, min_area_mm2=13.0)
+    >>> hx, hy = res.truth["frames"][0]["robot"]["head_mm"]
+    >>> math.hypot(rob.head_mm[0] - hx, rob.head_mm[1] - hy) < 3.0  # mm
+    True
     """
     dark_mask = seg.dark_mask
     dark = dark_mask.astype(np.uint8)
@@ -241,8 +282,30 @@ def _model_mask(
 def robot_from_track(track: pd.DataFrame, frame: int) -> Robot | None:
     """The robot's head and heading in one frame from a back-lit track (``frames.csv``).
 
-    Uses ``head_x_mm``, ``head_y_mm``, ``tail_x_mm``, ``tail_y_mm`` (heading from tail to
-    head); ``None`` when the frame is missing or was not tracked.
+    Parameters
+    ----------
+    track : pandas.DataFrame
+        ``frames.csv`` of ``robotrack track``: ``frame``, ``head_x_mm``, ``head_y_mm``,
+        ``tail_x_mm``, ``tail_y_mm`` (mm); the heading points from the tail to the head.
+    frame : int
+        The frame's index.
+
+    Returns
+    -------
+    Robot or None
+        Without a mask; ``None`` when the frame is missing or was not tracked.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from robotrack.grains import robot_from_track
+    >>> track = pd.DataFrame({"frame": [0], "head_x_mm": [30.0], "head_y_mm": [10.0],
+    ...                       "tail_x_mm": [0.0], "tail_y_mm": [10.0]})
+    >>> rob = robot_from_track(track, 0)
+    >>> rob.head_mm, rob.heading_rad
+    ((30.0, 10.0), 0.0)
+    >>> robot_from_track(track, 1) is None
+    True
     """
     row = track[track["frame"] == frame]
     if row.empty:

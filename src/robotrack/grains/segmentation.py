@@ -82,6 +82,24 @@ def default_radii_mm(config: dict[str, Any]) -> tuple[float, float]:
     radius are rare, dim and too small to be measured, so the lower cut is half the smallest
     sphere radius. The upper cut leaves 30 % room above the largest sphere radius (soft
     grains flatten at contacts; blur widens them).
+
+    Parameters
+    ----------
+    config : dict
+        A loaded configuration (:func:`robotrack.load_config`); its ``medium`` table's
+        ``grain_diameter_min_mm`` and ``grain_diameter_max_mm`` (mm).
+
+    Returns
+    -------
+    (float, float)
+        The smallest and largest section radius, mm.
+
+    Examples
+    --------
+    >>> from robotrack import load_config
+    >>> from robotrack.grains import default_radii_mm
+    >>> default_radii_mm(load_config())  # beads of 0.5-2 mm
+    (0.125, 1.3)
     """
     med = config["medium"]
     return 0.25 * med["grain_diameter_min_mm"], 0.65 * med["grain_diameter_max_mm"]
@@ -103,7 +121,14 @@ class Segmentation:
     dark_mask : numpy.ndarray of bool
         Pixels below the extent threshold (fluid, robot).
     normalised : numpy.ndarray of float32
-        The illumination-corrected image (grain plateau ~ 1, fluid ~ 0).
+        The illumination-corrected image (grain plateau ~ 1, fluid ~ 0; at the size
+        detection works at).
+    threshold : float
+        The core threshold in the normalised image (dimensionless).
+    extra : dict
+        What the detection measured on the way (see :func:`segment_grains`): among them
+        ``reduction``, ``edge_sigma_px``, ``smooth_px``, ``blur_scale`` and
+        ``too_large_area_px``.
     """
 
     grains: pd.DataFrame
@@ -131,6 +156,7 @@ _BLUR_ADAPT_SIGMA_PX = 1.5
 _BLUR_ADAPT_SMOOTHED_SIGMA_PX = 1.2
 
 
+#: Largest grain radius (pixels) per unit of reduction: frames whose largest radius
 #: (``max_radius_mm`` at ``px_per_mm``) is ``k`` times this or more are reduced ``k`` times.
 _WORK_MAX_RADIUS_PX = 11.0
 
@@ -162,11 +188,20 @@ def reduction_factor(px_per_mm: float, max_radius_mm: float, reduction: int | st
     Returns
     -------
     int
+        The factor, at least 1.
 
     Raises
     ------
     RobotrackError
         For a ``reduction`` that is neither "auto" nor an integer >= 1.
+
+    Examples
+    --------
+    >>> from robotrack.grains import reduction_factor
+    >>> [reduction_factor(ppm, 1.3) for ppm in (10.0, 20.0, 35.0)]
+    [1, 2, 4]
+    >>> reduction_factor(35.0, 1.3, 1)
+    1
     """
     if isinstance(reduction, str) and reduction == "auto":
         if not px_per_mm > 0:
@@ -225,8 +260,27 @@ def segment_grains(
         detection works at) of the bright regions dropped for being larger than
         ``max_radius_mm``. ``extra["smooth_px"]`` is the sigma (px) of the Gaussian
         smoothing the frame was detected after: 0.8, more for a frame whose pixel noise is
-        over 11 % of the grains' median level (:func:`_smoothing_for_noise`; the contrast a
-        grain needs is then measured against the noise left by it).
+        over 11 % of the grains' median level (the contrast a grain needs is then measured
+        against the noise left by it).
+
+    Raises
+    ------
+    RobotrackError
+        A frame that is not 2-D, a scale that is not positive, radii not ordered
+        ``0 < min < max``, an unknown method or a bad reduction.
+
+    Examples
+    --------
+    >>> from robotrack.grains import segment_grains
+    >>> from robotrack.synth import render_grains
+    >>> res = render_grains(n_frames=1, px_per_mm=12.0, width=240, height=160, phi=0.4,
+    ...                     robot=False, burrow=False, seed=1)
+    >>> frame = next(iter(res.frames()))
+    >>> seg = segment_grains(frame, px_per_mm=12.0, min_radius_mm=0.125, max_radius_mm=1.3)
+    >>> list(seg.grains.columns)
+    ['x_px', 'y_px', 'r_px', 'area_px', 'brightness', 'level']
+    >>> seg.grain_mask.shape, seg.extra["reduction"], seg.extra["smooth_px"]
+    ((160, 240), 1, 0.8)
     """
     k = reduction_factor(px_per_mm, max_radius_mm, reduction)
     f = np.asarray(frame)
@@ -347,6 +401,29 @@ def polarity_score(seg: Segmentation) -> float:
     wrong polarity the "grains" are the interstices between the real ones (concave
     triangles) or the fluid network with the real grains as holes, which score far lower.
     The median is taken over at most ``_POLARITY_SAMPLE`` grains (every k-th one).
+
+    Parameters
+    ----------
+    seg : Segmentation
+        A frame's detections (:func:`segment_grains`).
+
+    Returns
+    -------
+    float
+        The median solidity (dimensionless; 0 without grains).
+
+    Examples
+    --------
+    >>> from robotrack.grains import polarity_score, segment_grains
+    >>> from robotrack.synth import render_grains
+    >>> res = render_grains(n_frames=1, px_per_mm=12.0, width=240, height=160, phi=0.5,
+    ...                     robot=False, burrow=False, seed=1)
+    >>> frame = next(iter(res.frames()))
+    >>> kw = dict(px_per_mm=12.0, min_radius_mm=0.125, max_radius_mm=1.3)
+    >>> polarity_score(segment_grains(frame, **kw)) > 0.88  # round grains
+    True
+    >>> polarity_score(segment_grains(255 - frame, **kw)) < 0.88  # the wrong polarity
+    True
     """
     from skimage.measure import regionprops
 

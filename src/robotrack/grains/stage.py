@@ -134,7 +134,7 @@ def locate_grains(
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class GrainsResult:
     """The grains stage's result for one recording (:func:`measure_grains`).
 
@@ -171,7 +171,8 @@ class GrainsResult:
     inputs : tuple of str
         The input files (recording, reference, track) ``run.json`` checksums.
     detections_path : pathlib.Path
-        The spooled ``detections.csv`` (a temporary file, deleted with the result).
+        The spooled ``detections.csv`` (a temporary file in ``TMPDIR``, deleted when the
+        result is garbage-collected; copies of the result share it).
     """
 
     grains: pd.DataFrame
@@ -185,6 +186,14 @@ class GrainsResult:
     time_average: np.ndarray = field(repr=False)
     inputs: tuple[str, ...]
     detections_path: Path = field(repr=False)
+
+    def __repr__(self) -> str:
+        s = self.summary
+        return (
+            f"<GrainsResult {s['n_frames']} frames, {s['n_grains_mean']:.1f} grains in the box, "
+            f"area fraction {s['area_fraction_mean']:.3f}, phi/phi_o "
+            f"{s['phi_over_phi_o_mean']:.3f}, {len(self.warnings)} warning(s)>"
+        )
 
     @cached_property
     def detections(self) -> pd.DataFrame:

@@ -71,7 +71,36 @@ def summarize(
     reference_phi: float,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """One summary row (:data:`SUMMARY_COLUMNS`) from the per-frame series."""
+    """One summary row (:data:`SUMMARY_COLUMNS`) from the per-frame series.
+
+    Parameters
+    ----------
+    series : pandas.DataFrame
+        The per-frame table (``grains.csv``'s columns).
+    plane_mm : float or None
+        The laser plane's height above the robot's, mm.
+    reference : (float, float) or None
+        The settled reference's number density (per mm²) and area fraction.
+    reference_phi : float
+        phi of the settled reference (dimensionless).
+    extra : dict, optional
+        More entries (they replace those of the same name).
+
+    Returns
+    -------
+    dict
+        Means and sample standard deviations over the frames (NaN when a column has no
+        values; std 0 for one frame), the reference's entries, then ``extra``.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from robotrack.grains import summarize
+    >>> series = pd.DataFrame({"n_grains": [10, 12], "area_fraction": [0.5, 0.54]})
+    >>> row = summarize(series, plane_mm=0.0, reference=(0.2, 0.6), reference_phi=0.6)
+    >>> row["n_grains_mean"], round(row["phi_area_over_phi_o_mean"], 6)
+    (11.0, 0.866667)
+    """
 
     def stat(col: str, fn: str) -> float:
         v = series[col].dropna() if col in series else pd.Series(dtype=float)
