@@ -279,6 +279,8 @@ def test_bad_input_messages():
         G.measure_grains(frames, px_per_mm=PPM, fps=10.0, roi=(1, 1, 5, 5), follow=(5, 5, 5))
     with pytest.raises(RobotrackError, match="jobs"):
         G.measure_grains(frames, px_per_mm=PPM, jobs=0)
+    with pytest.raises(RobotrackError, match="method"):
+        G.measure_grains(frames, px_per_mm=PPM, method="hough")
     with pytest.raises(RobotrackError, match="fps"):
         G.measure_grains(frames, px_per_mm=PPM, fps=-1.0)
     with pytest.raises(RobotrackError, match="2-D"):
@@ -319,6 +321,10 @@ def test_cli_end_to_end(tmp_path, capsys):
     for name in ("grains.csv", "detections.csv", "phi_map.csv", "summary.csv"):
         assert (tmp_path / "api" / name).read_bytes() == (out / name).read_bytes(), name
     assert sorted(p.name for p in (tmp_path / "api" / "figures").iterdir()) == figs
+    g.save(tmp_path / "pdf", figure_format="pdf")
+    assert sorted(p.name for p in (tmp_path / "pdf" / "figures").iterdir()) == [
+        f.replace(".png", ".pdf") for f in figs
+    ]
     pd.testing.assert_frame_equal(g.detections, det)
     pd.testing.assert_frame_equal(g.grains, pd.read_csv(out / "grains.csv"), check_dtype=False)
     summ = pd.read_csv(out / "summary.csv")

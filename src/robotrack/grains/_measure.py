@@ -26,6 +26,7 @@ from .quality import NO_FRAME_RATE_NOTE, _check_polarity, _nanmedian, stage_warn
 from .recovery import fit_recovery
 from .robot import Robot, find_robot, robot_from_track
 from .segmentation import Segmentation, default_radii_mm, reduction_factor, segment_grains
+from .splitting import _METHODS
 from .tables import summarize
 
 
@@ -122,8 +123,13 @@ def _settings(cfg: dict[str, Any], o: dict[str, Any]) -> _Settings:
     if not 0 < rmin < rmax:
         raise RobotrackError(f"need 0 < min radius < max radius, got {rmin:g} and {rmax:g} mm")
     k_used = reduction_factor(ppm, rmax, o["reduction"])
+    if o["method"] not in _METHODS:
+        known = ", ".join(sorted(_METHODS))
+        raise RobotrackError(f"unknown detection method {o['method']!r} (known: {known})")
     jobs = o["jobs"]
-    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+    if jobs is not None and (
+        isinstance(jobs, bool) or not isinstance(jobs, int | np.integer) or jobs < 1
+    ):
         raise RobotrackError(f"jobs must be an integer >= 1 (or None: every core), got {jobs!r}")
     track = _read_track(o["follow_track"]) if o["follow_track"] is not None else None
     plane_mm = o["plane_mm"]

@@ -241,10 +241,8 @@ class GrainsResult:
         return out
 
     def _figures(self, fig_dir: Path, formats: tuple[str, ...]) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        # (figures without pyplot: no backend is chosen or changed, e.g. in a notebook)
+        from matplotlib.figure import Figure
 
         from ..plots import grains as P
         from ..plots._save import save_figure
@@ -264,13 +262,10 @@ class GrainsResult:
             ),
         }
         for stem in _FIGURES:
-            fig, ax = plt.subplots(figsize=(6.4, 4.0))
-            try:
-                draw[stem](ax)
-                fig.tight_layout()
-                save_figure(fig, fig_dir, stem, formats=formats, dpi=110)
-            finally:
-                plt.close(fig)
+            fig = Figure(figsize=(6.4, 4.0))
+            draw[stem](fig.subplots())
+            fig.tight_layout()
+            save_figure(fig, fig_dir, stem, formats=formats, dpi=110)
 
 
 def measure_grains(
