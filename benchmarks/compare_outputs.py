@@ -27,12 +27,27 @@ def compare_table(a: Path, b: Path, rtol: float) -> dict:
     if a.read_bytes() == b.read_bytes():
         return {"status": "identical"}
     da, db = pd.read_csv(a), pd.read_csv(b)
+    added = [c for c in db.columns if c not in da.columns]
+    if added and list(db.columns[: len(da.columns)]) == list(da.columns) and len(da) == len(db):
+        # columns appended at the end: compare the ones both have
+        res = compare_table_frames(da, db[list(da.columns)], rtol)
+        res["added_columns"] = added
+        if res["status"] == "identical":
+            res["status"] = "added"
+        return res
     if list(da.columns) != list(db.columns) or len(da) != len(db):
         return {
             "status": "different",
             "why": f"shape {da.shape} vs {db.shape}, columns equal: "
             f"{list(da.columns) == list(db.columns)}",
         }
+    return compare_table_frames(da, db, rtol)
+
+
+def compare_table_frames(da: pd.DataFrame, db: pd.DataFrame, rtol: float) -> dict:
+    """Cell-by-cell comparison of two tables with the same columns and rows."""
+    if da.equals(db):
+        return {"status": "identical"}
     columns = {}
     worst = "close"
     for col in da.columns:
@@ -75,7 +90,12 @@ def main(argv: list[str] | None = None) -> int:
     for name, res in report.items():
         counts[res["status"]] = counts.get(res["status"], 0) + 1
         if res["status"] != "identical":
-            print(f"{res['status']:>9}  {name}  {res.get('why', '')}")
+            note = (
+                f"columns added: {', '.join(res['added_columns'])}"
+                if "added_columns" in res
+                else ""
+            )
+            print(f"{res['status']:>9}  {name}  {res.get('why', '')}{note}")
             for col, c in res.get("columns", {}).items():
                 print(f"           {col}: {c}")
     for name in extra:
@@ -84,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps({"tables": report, "new": [str(e) for e in extra],
                                          "rtol": args.rtol}, indent=1))  # fmt: skip
-    return 0 if all(r["status"] in ("identical", "close") for r in report.values()) else 1
+    return 0 if all(r["status"] in ("identical", "close", "added") for r in report.values()) else 1
 
 
 if __name__ == "__main__":
