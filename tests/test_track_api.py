@@ -284,3 +284,27 @@ def test_the_robot_config_is_not_changed_by_a_run(tiny):
     before = copy.deepcopy(cfg)
     res = track(tiny[0], px_per_mm=6.0, config=cfg, jobs=1)
     assert cfg == before and res.parameters["robot"] == cfg["robot"]
+
+
+def test_cli_figure_formats(tiny, tmp_path):
+    """--figure-format (repeatable) writes every figure in each format; PDFs embed their
+    fonts (TrueType), SVGs draw text as paths; without it only PNGs are written."""
+    from robotrack.backlit.stage import FIGURE_NAMES
+
+    path, _ = tiny
+    args = ["track", str(path), "--px-per-mm", "6", "-j", "1"]
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "v"), "--figure-format", "pdf",
+              "--figure-format", "svg"])  # fmt: skip
+    assert exc.value.code == 0
+    written = sorted(p.name for p in (tmp_path / "v" / "figures").iterdir())
+    assert written == sorted(f"{n}.{ext}" for n in FIGURE_NAMES for ext in ("pdf", "svg"))
+    pdf = (tmp_path / "v" / "figures" / "curtain.pdf").read_bytes()
+    assert b"/FontFile2" in pdf and b"/Type3" not in pdf
+    assert b"<text" not in (tmp_path / "v" / "figures" / "curtain.svg").read_bytes()
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "d")])
+    assert exc.value.code == 0
+    assert sorted(p.suffix for p in (tmp_path / "d" / "figures").iterdir()) == [".png"] * len(
+        FIGURE_NAMES
+    )

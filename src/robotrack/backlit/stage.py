@@ -74,7 +74,15 @@ CENTERLINE_COLUMNS = ("frame", "t_s", "i", "x_mm", "y_mm")
 #: frame; a compiled fixed-point writer, ~10x faster than the shortest round-trip text).
 CENTERLINE_DECIMALS = {"t_s": 9, "x_mm": 6, "y_mm": 6}
 #: The figures :meth:`TrackResult.save` writes (``figures/<name>.<format>``).
-FIGURE_NAMES = ("shapes", "cycle_shapes", "curtain", "tail_lateral", "contact_sheet")
+#: Stems of the run's figures (``figures/<stem>.png``, and ``.pdf``/``.svg`` when asked).
+FIGURE_NAMES = (
+    "shapes",
+    "cycle_shapes",
+    "curtain",
+    "tail_lateral",
+    "kymograph",
+    "contact_sheet",
+)
 #: A median tracked body length further than this fraction from the configured robot's
 #: ``[robot] length_mm`` is a warning (the scale is likely wrong).
 LENGTH_WARNING_FRACTION = 0.25
@@ -291,28 +299,15 @@ class TrackResult:
 
         from ..plots import track as tp
         from ..plots._save import save_figure
+        from ..plots._style import PNG_DPI
 
-        s = self.summary
-        pts_mm = self.points_mm
-        t_s = self.frames["t_s"].to_numpy()
-        tail_lateral = self.frames["tail_lateral_mm"].to_numpy()
-        heading = s["heading_deg"]
-
-        def draw(name: str):
-            if name == "shapes":
-                return tp.plot_shapes(pts_mm, t_s)
-            if name == "cycle_shapes":
-                return tp.plot_cycle_shapes(pts_mm, t_s, f_hz=s["f_Hz"], heading_deg=heading)
-            if name == "curtain":
-                return tp.plot_curtain(pts_mm, t_s, heading_deg=heading,
-                                       v_phi_mm_s=s["v_phi_mm_s"], U_r_mm_s=s["U_r_mm_s"])  # fmt: skip
-            if name == "tail_lateral":
-                return tp.plot_tail_lateral(t_s, tail_lateral, A_r_mm=s["A_r_mm"], f_hz=s["f_Hz"])
-            return tp.plot_contact_sheet(*self._contact_sheet())
-
-        for name in FIGURE_NAMES:
-            fig = draw(name).figure
-            save_figure(fig, folder, name, formats=formats, dpi=110)
+        figs = tp.track_figures(
+            self.centerlines, self.frames, self.summary, contact_sheet=self._contact_sheet()
+        )
+        for name, fig in figs.items():
+            save_figure(
+                fig, folder, name, formats=formats, dpi=150 if name == "contact_sheet" else PNG_DPI
+            )
             plt.close(fig)
 
     def _contact_sheet(self) -> tuple[list[np.ndarray], list[np.ndarray | None], list[str]]:

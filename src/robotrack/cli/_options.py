@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-__all__ = ["recording_options"]
+__all__ = ["figure_format_option", "recording_options"]
 
 
 def recording_options(
@@ -60,3 +60,18 @@ def recording_options(
         return func
 
     return decorate
+
+
+def figure_format_option() -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--figure-format png|pdf|svg`` (repeatable; default PNG only) as ``figure_format``."""
+    from ..plots._save import FIGURE_FORMATS
+
+    return click.option(
+        "--figure-format",
+        "figure_format",
+        type=click.Choice(FIGURE_FORMATS, case_sensitive=False),
+        multiple=True,
+        default=(),
+        help="Figure file format, repeatable (e.g. --figure-format png --figure-format pdf); "
+        "default png. PDF embeds its fonts, SVG draws text as paths.",
+    )

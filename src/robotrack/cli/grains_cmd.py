@@ -14,6 +14,7 @@ import click
 import numpy as np
 
 from ..errors import RobotrackError
+from ._options import figure_format_option
 
 __all__ = ["command", "run_grains"]
 
@@ -157,6 +158,7 @@ def _floats(n: int):
     default=None,
     help="Frames segmented in parallel (worker threads; default: one per available core).",
 )
+@figure_format_option()
 def command(
     recording: str,
     out_dir: str,
@@ -178,6 +180,7 @@ def command(
     config,
     no_figures: bool,
     jobs: int | None,
+    figure_format: tuple[str, ...],
 ) -> None:
     """Count grains in a box (fixed or following the robot) and compare with a reference."""
     from ..grains import measure_grains
@@ -202,7 +205,7 @@ def command(
         jobs=jobs,
         config=config,
     )
-    res.save(out_dir, figures=not no_figures)
+    res.save(out_dir, figures=not no_figures, figure_format=figure_format or ("png",))
     summary = res.summary
 
     def fmt(v):

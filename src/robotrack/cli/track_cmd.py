@@ -16,6 +16,8 @@ from typing import Any
 
 import click
 
+from ._options import figure_format_option
+
 __all__ = ["command", "run_track"]
 
 
@@ -83,9 +85,10 @@ def run_track(
 @click.option("--overlay-video", is_flag=True,
               help="Also write overlay.mp4: every frame with its centerline, head, frame "
               "number and flag drawn.")  # fmt: skip
+@figure_format_option()
 def command(recording, out_dir, px_per_mm, fps, config, background, no_figures, f_nominal,
             n_points, head, max_interpolated_frames, jobs, executor, allow_border,
-            overlay_video) -> None:  # fmt: skip
+            overlay_video, figure_format) -> None:  # fmt: skip
     from ..backlit import track
 
     res = track(
@@ -94,7 +97,8 @@ def command(recording, out_dir, px_per_mm, fps, config, background, no_figures, 
         max_interpolated_frames=max_interpolated_frames, jobs=jobs, executor=executor,
         allow_border=allow_border,
     )  # fmt: skip
-    res.save(out_dir, figures=not no_figures, overlay_video=overlay_video)
+    res.save(out_dir, figures=not no_figures, figure_format=figure_format or ("png",),
+             overlay_video=overlay_video)  # fmt: skip
     for warning in res.warnings:
         click.echo(f"robotrack: warning: {warning}", err=True)
     row = res.summary

@@ -30,8 +30,10 @@ __all__ = [
 SINGLE_COLUMN_IN = 3.35
 #: Width of a double column (full page width), inches (178 mm).
 DOUBLE_COLUMN_IN = 7.0
-#: Resolution of the PNGs of column-sized figures, dots per inch (a 1000 px wide column).
-PNG_DPI = 300
+#: Resolution of the PNGs of column-sized figures, dots per inch (a 670 px wide column: sharp
+#: on screen and in the report, files half the size of 300 dpi ones; print takes the vector
+#: PDF, ``--figure-format pdf``).
+PNG_DPI = 200
 
 #: Matplotlib settings of the figures: 7–8 pt text, 0.6 pt axes, 1 pt data lines.
 JOURNAL_RC: dict[str, Any] = {
