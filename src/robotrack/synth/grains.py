@@ -402,56 +402,10 @@ def render_grains(
     u_keep = rng.random(n)
     brightness = 1.0 - brightness_spread * rng.random(n)
     texture_phase = rng.uniform(0, 2 * np.pi, (n, 2))
-    strat = _striation_field(rng, height, width, striations, px_per_mm)
-    cols = np.arange(width, dtype=np.float32)[None, :]
-    rows = np.arange(height, dtype=np.float32)[:, None]
-    sheet = np.exp(np.log(max(1.0 - sheet_falloff, 1e-3)) * cols / max(width - 1, 1))
-    sheet = sheet * (1.0 - 0.15 * ((rows - height / 2) / (height / 2)) ** 2)
-    illum = (sheet * strat).astype(np.float32)
-
-    frames_truth: list[dict[str, Any]] = []
-    present_list: list[np.ndarray] = []
-    for i in range(n_frames):
-        t = i / fps
-        present = np.ones(n, bool)
-        rob = None
-        if robot_p is not None:
-            pts, half = _robot_centerline(robot_p, t)
-            dist = _robot_distance(discs[:, 0], discs[:, 1], pts, half)
-            present &= dist > discs[:, 2]
-            head = pts[0]
-            rob = {
-                "centerline_mm": np.round(pts, 4).tolist(),
-                "half_width_mm": np.round(half, 4).tolist(),
-                "head_mm": np.round(head, 4).tolist(),
-                "heading_deg": 0.0,
-            }
-            if burrow_p is not None:
-                speed = float(robot_p["speed_mm_s"])
-                ell = (
-                    speed * burrow_p["recovery_time_s"]
-                    if speed > 0
-                    else burrow_p["recovery_distance_mm"]
-                )
-                s_behind = head[0] - discs[:, 0]
-                eta = discs[:, 1] - robot_p["head_y_mm"]
-                dep = (
-                    burrow_p["depth"]
-                    * np.exp(-np.clip(s_behind, 0, None) / max(ell, 1e-9))
-                    * np.exp(-0.5 * (eta / burrow_p["half_width_mm"]) ** 2)
-                )
-                dep[s_behind < 0] = 0.0
-                present &= u_keep >= dep
-        present_list.append(present)
-        d = discs[present]
-        frames_truth.append(
-            {
-                "frame": i,
-                "t_s": t,
-                "discs": np.round(d, 5).tolist(),
-                "robot": rob,
-            }
-        )
+    illum = _illumination(rng, height, width, px_per_mm, sheet_falloff, striations)
+    frames_truth, present_list = _frames_truth(
+        discs, u_keep, robot_p, burrow_p, n_frames=n_frames, fps=fps
+    )
     for ft in frames_truth:
         whole = truth_in_box(ft, None, px_per_mm=px_per_mm, shape=(height, width), supersample=2)
         ft["n_grains"] = len(ft["discs"])
@@ -506,6 +460,78 @@ def render_grains(
             )
 
     return SynthResult(frames=frames, n_frames=n_frames, fps=fps, truth=truth, bit_depth=bit_depth)
+
+
+def _illumination(
+    rng: np.random.Generator,
+    height: int,
+    width: int,
+    px_per_mm: float,
+    sheet_falloff: float,
+    striations: float,
+) -> np.ndarray:
+    """The sheet's intensity (float32, relative): fall-off along +x and across, streaks."""
+    strat = _striation_field(rng, height, width, striations, px_per_mm)
+    cols = np.arange(width, dtype=np.float32)[None, :]
+    rows = np.arange(height, dtype=np.float32)[:, None]
+    sheet = np.exp(np.log(max(1.0 - sheet_falloff, 1e-3)) * cols / max(width - 1, 1))
+    sheet = sheet * (1.0 - 0.15 * ((rows - height / 2) / (height / 2)) ** 2)
+    return (sheet * strat).astype(np.float32)
+
+
+def _frames_truth(
+    discs: np.ndarray,
+    u_keep: np.ndarray,
+    robot_p: dict[str, Any] | None,
+    burrow_p: dict[str, Any] | None,
+    *,
+    n_frames: int,
+    fps: float,
+) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
+    """Per frame: the truth (discs present, the robot) and which discs are drawn. A disc is
+    absent where the robot's body covers its centre region or, behind the head, where the
+    burrow has not yet refilled (depth decaying over the recovery distance)."""
+    n = len(discs)
+    frames_truth: list[dict[str, Any]] = []
+    present_list: list[np.ndarray] = []
+    for i in range(n_frames):
+        t = i / fps
+        present = np.ones(n, bool)
+        rob = None
+        if robot_p is not None:
+            pts, half = _robot_centerline(robot_p, t)
+            dist = _robot_distance(discs[:, 0], discs[:, 1], pts, half)
+            present &= dist > discs[:, 2]
+            head = pts[0]
+            rob = {
+                "centerline_mm": np.round(pts, 4).tolist(),
+                "half_width_mm": np.round(half, 4).tolist(),
+                "head_mm": np.round(head, 4).tolist(),
+                "heading_deg": 0.0,
+            }
+            if burrow_p is not None:
+                present &= u_keep >= _burrow_depth(discs, head, robot_p, burrow_p)
+        present_list.append(present)
+        d = discs[present]
+        frames_truth.append({"frame": i, "t_s": t, "discs": np.round(d, 5).tolist(), "robot": rob})
+    return frames_truth, present_list
+
+
+def _burrow_depth(
+    discs: np.ndarray, head: np.ndarray, robot_p: dict[str, Any], burrow_p: dict[str, Any]
+) -> np.ndarray:
+    """Probability that each disc is missing from the burrow behind the head (0 ahead)."""
+    speed = float(robot_p["speed_mm_s"])
+    ell = speed * burrow_p["recovery_time_s"] if speed > 0 else burrow_p["recovery_distance_mm"]
+    s_behind = head[0] - discs[:, 0]
+    eta = discs[:, 1] - robot_p["head_y_mm"]
+    dep = (
+        burrow_p["depth"]
+        * np.exp(-np.clip(s_behind, 0, None) / max(ell, 1e-9))
+        * np.exp(-0.5 * (eta / burrow_p["half_width_mm"]) ** 2)
+    )
+    dep[s_behind < 0] = 0.0
+    return dep
 
 
 def _draw_frame(
