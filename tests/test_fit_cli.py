@@ -1,17 +1,19 @@
-"""``robotrack fit`` and ``run_fit``: outputs and their columns, bad input, mu_k from the onset."""
+"""``robotrack fit`` and ``robotrack.fit``: outputs and their columns, bad input, mu_k from the
+onset, and the API's tables byte-identical to the command's."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from robotrack import RobotrackError, load_config
+import robotrack as rt
+from robotrack import RobotrackError, fitting, load_config
 from robotrack import model as m
 from robotrack.cli import main
-from robotrack.cli.fit_cmd import run_fit
 
 PHI_TOL = 0.005
 NOISE_REL = 0.02
@@ -207,17 +209,65 @@ def test_onset_without_a_usable_sweep(tmp_path, capsys):
     assert "no B sweep has both a non-advancing and an advancing run" in err.splitlines()[-1]
 
 
-def test_run_fit_from_python_with_a_dataframe_and_a_config_dict(tmp_path):
-    notes = []
+def test_fit_from_python_with_a_dataframe_and_a_config_dict(tmp_path):
     cfg = load_config()
     cfg["model"]["mu_k"] = 0.004
-    result = run_fit(_summary(), tmp_path / "o", config=cfg, figures=False, warn=notes.append)
-    assert notes == []
-    assert result["mu_k"] == 0.004
-    assert list(result["fit"].columns) == m.FIT_COLUMNS
-    assert (tmp_path / "o" / "run.json").exists()
+    result = fitting.fit(_summary(), config=cfg)
+    assert result.warnings == ()
+    assert result.notes == ("ignored 1 row(s) whose kind is not backlit",)
+    assert result.mu_k == 0.004 and result.mu_k_table is None
+    assert list(result.fit.columns) == m.FIT_COLUMNS
+    assert result.parameters["summary"] == "<DataFrame>" and result.inputs == ()
+    assert not (tmp_path / "o").exists()  # fit() computes; only save() writes
+    assert result.save(tmp_path / "o", figures=False) == tmp_path / "o"
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
+        "fit.csv",
+        "forces.csv",
+        "run.json",
+    ]
     with pytest.raises(RobotrackError, match="lacks column"):
-        run_fit(_summary().drop(columns=["B_mT"]), tmp_path / "p", figures=False)
+        fitting.fit(_summary().drop(columns=["B_mT"]))
+    with pytest.raises(RobotrackError, match="--mu-k"):
+        fitting.fit(_summary(), mu_k=-1)
+    # skipped rows are warnings (named by row label for a DataFrame), kept in notes too
+    df = _summary()
+    df.loc[3, "status"] = "error"
+    result = fitting.fit(df, config=cfg)
+    assert result.warnings == ("skipped 1 row(s), status is not ok: row 3 (run003)",)
+    assert result.warnings[0] in result.notes
+
+
+def test_fit_error_carries_the_warnings_found_before():
+    df = _summary()
+    df.loc[df["kind"] == "backlit", "status"] = "error"
+    with pytest.raises(fitting.FitError, match="no usable runs") as info:
+        fitting.fit(df)
+    assert len(info.value.warnings) == 1 and "status is not ok" in info.value.warnings[0]
+
+
+@pytest.mark.parametrize("mu_k", [None, "onset"])
+def test_api_save_and_command_write_identical_tables(tmp_path, capsys, mu_k):
+    src = tmp_path / "summary.csv"
+    df = _summary()
+    df.loc[3, "U_r_mm_s"] = np.nan  # a skipped row: the same warning both ways
+    df.to_csv(src, index=False)
+    cli_out, api_out = tmp_path / "cli", tmp_path / "api"
+    argv = ["fit", str(src), "--out", str(cli_out)] + ([] if mu_k is None else ["--mu-k", mu_k])
+    code, _, err = _run(argv, capsys)
+    assert code == 0, err
+    result = rt.fit(src, mu_k=mu_k)
+    assert err == "".join(f"robotrack fit: {w}\n" for w in result.warnings) != ""
+    result.save(api_out)
+    names = ["fit.csv", "forces.csv"] + ([] if mu_k is None else ["mu_k.csv"])
+    assert sorted(p.name for p in cli_out.glob("*.csv")) == sorted(names)
+    for name in names:
+        assert (api_out / name).read_bytes() == (cli_out / name).read_bytes(), name
+    figs = sorted(p.name for p in (api_out / "figures").iterdir())
+    assert figs == ["fig5_reynolds.png", "fig7_forces.png", "fig8_speeds.png"]
+    assert figs == sorted(p.name for p in (cli_out / "figures").iterdir())
+    a, b = (json.loads((d / "run.json").read_text()) for d in (api_out, cli_out))
+    assert a["parameters"] == b["parameters"] and a["results"] == b["results"]
+    assert a["inputs"] == b["inputs"] and Path(a["inputs"][0]["path"]) == src.resolve()
 
 
 def test_config_file_sets_mu_k_and_is_checksummed(tmp_path, capsys):

@@ -27,4 +27,33 @@ def open(path, **kwargs):  # the pims-style entry point shadows open() on purpos
     return open_recording(path, **kwargs)
 
 
-__all__ = ["RobotrackError", "__version__", "load_config", "open"]
+#: Public names imported on first use (``robotrack.fit`` loads the model, not the trackers).
+_LAZY = {
+    "fit": ("fitting", "fit"),
+    "FitResult": ("fitting", "FitResult"),
+    "run_batch": ("batch", "run_batch"),
+    "BatchResult": ("batch", "BatchResult"),
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from importlib import import_module
+
+        module, attr = _LAZY[name]
+        value = getattr(import_module(f"{__name__}.{module}"), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [
+    "BatchResult",
+    "FitResult",
+    "RobotrackError",
+    "__version__",
+    "fit",
+    "load_config",
+    "open",
+    "run_batch",
+]
