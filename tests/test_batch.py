@@ -27,13 +27,6 @@ from robotrack.report import write_csv, write_json
 # Aggregates (mean, std over trials) against pandas on the same rows: float round-off only.
 AGG_TOL = 1e-12
 
-HERE = "test_batch"
-FAKE = {
-    "backlit": f"{HERE}:fake_track",
-    "laser": f"{HERE}:fake_grains",
-    "fit": f"{HERE}:fake_fit",
-}
-
 
 def _count(out_dir: Path, run_id: str) -> None:
     # out_dir = OUT/runs/<run_id>; one line per stage call, appended atomically
@@ -144,6 +137,10 @@ def fake_fit(summary, out_dir, *, config=None, mu_k=None, figures=True):
     fit["phi"] = 0.5
     write_csv(fit, Path(out_dir) / "fit.csv")
     return {"n_beds": len(fit)}
+
+
+#: The stand-in stages, as runners (``run_batch(..., runners=FAKE)``).
+FAKE = {"backlit": fake_track, "laser": fake_grains, "fit": fake_fit}
 
 
 def _recording(path: Path, rng: np.random.Generator, *, level: float) -> Path:
@@ -310,7 +307,8 @@ def test_corrupt_recording_fails_alone(tmp_path, rng, cfg):
 
 def test_cli_exit_status_is_1_when_a_run_failed(tmp_path, rng, monkeypatch):
     manifest = _campaign(tmp_path, rng, corrupt=True)
-    monkeypatch.setattr(batch, "DEFAULT_RUNNERS", dict(FAKE))
+    for kind, runner in FAKE.items():
+        monkeypatch.setitem(batch.DEFAULT_RUNNERS, kind, runner)
     out = tmp_path / "out"
     res = CliRunner().invoke(
         cli, ["batch", str(manifest), "--out", str(out), "--executor", "serial", "--no-figures"]

@@ -1,4 +1,9 @@
-"""``robotrack batch``: a whole campaign from a manifest (or a folder) to report.html."""
+"""``robotrack batch``: a whole campaign from a manifest (or a folder) to report.html.
+
+Parses the options, reads the runs (:func:`robotrack.batch.load_runs`, so that a bad manifest
+is reported line by line before anything runs), calls :func:`robotrack.batch.run_batch` with a
+progress display on stderr, and prints what failed and where the report is.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ import click
 
 from ..batch import EXECUTORS, ManifestError, load_runs, run_batch
 from ..config import load_config
+from ..fitting import parse_mu_k
 
 
 def _clock(seconds: float) -> str:
@@ -152,10 +158,7 @@ def command(
     no_figures: bool,
 ) -> None:
     config = load_config(config_path)
-    if mu_k is not None:
-        from .fit_cmd import parse_mu_k
-
-        mu_k = parse_mu_k(mu_k)  # a bad value is an error before any work starts
+    mu_k = parse_mu_k(mu_k)  # a bad value is an error before any work starts
     if executor is None:
         executor = "dask" if scheduler else "process"
     if scheduler and executor != "dask":
@@ -206,7 +209,7 @@ def command(
             figures=not no_figures,
             progress=progress,
             log=log,
-            source=source,
+            manifest=source,
             mu_k=mu_k,
         )
     finally:

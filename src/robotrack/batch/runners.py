@@ -1,0 +1,171 @@
+"""The stage runners a batch calls for each run: the API's stage functions, then their ``save``.
+
+A runner takes the recording (or, for the fit, the summary table) and the run's folder, calls
+the stage, writes the stage's outputs into the folder and returns the run's summary row. The
+batch looks them up in :data:`DEFAULT_RUNNERS` (by kind: ``backlit``, ``laser``, ``fit``);
+``run_batch(..., runners={...})`` replaces any of them with another callable of the same
+signature (the tests' stand-in stages do).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+__all__ = ["DEFAULT_RUNNERS", "fit_runner", "laser_runner", "track_runner"]
+
+
+def track_runner(
+    recording: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    px_per_mm: float | None = None,
+    fps: float | None = None,
+    config: Mapping[str, Any] | None = None,
+    background: str | os.PathLike | None = None,
+    figures: bool = True,
+    f_nominal: float | None = None,
+) -> Any:
+    """Track a back-lit run and write ``robotrack track``'s outputs into ``out_dir``.
+
+    Parameters
+    ----------
+    recording : path-like
+    out_dir : path-like
+        The run's folder.
+    px_per_mm : float, optional
+        Image scale, px/mm (None: the config's, or the stage's default).
+    fps : float, optional
+        Frame rate, frames/s (None: the config's, else the file's).
+    config : mapping, optional
+        The loaded configuration.
+    background : path-like, optional
+        Background image or recording.
+    figures : bool
+        Draw the run's figures.
+    f_nominal : float, optional
+        Drive frequency from the manifest, Hz.
+
+    Returns
+    -------
+    dict or pandas.Series
+        The run's ``summary.csv`` row.
+    """
+    from ..cli.track_cmd import run_track  # until robotrack.backlit.stage.track lands
+
+    return run_track(
+        recording,
+        out_dir,
+        px_per_mm=px_per_mm,
+        fps=fps,
+        config=config,
+        background=background,
+        figures=figures,
+        f_nominal=f_nominal,
+    )
+
+
+def laser_runner(
+    recording: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    px_per_mm: float | None,
+    roi: Sequence[float] | None = None,
+    reference: str | os.PathLike | None = None,
+    plane_mm: float | None = None,
+    fps: float | None = None,
+    config: Mapping[str, Any] | None = None,
+    figures: bool = True,
+) -> Any:
+    """Measure the grains of a laser-sheet run and write ``robotrack grains``'s outputs.
+
+    Parameters
+    ----------
+    recording : path-like
+    out_dir : path-like
+        The run's folder.
+    px_per_mm : float
+        Image scale, px/mm.
+    roi : 4 floats, optional
+        Measurement box ``(x0, y0, x1, y1)``, mm.
+    reference : path-like, optional
+        Recording of the settled bed (for phi/phi_o).
+    plane_mm : float, optional
+        Height of the laser plane above the robot's plane, mm.
+    fps : float, optional
+        Frame rate, frames/s.
+    config : mapping, optional
+    figures : bool
+
+    Returns
+    -------
+    dict or pandas.Series
+        The run's ``summary.csv`` row.
+    """
+    from ..cli.grains_cmd import run_grains  # until robotrack.grains.stage.measure_grains lands
+
+    return run_grains(
+        recording,
+        out_dir,
+        px_per_mm=px_per_mm,
+        roi=roi,
+        reference=reference,
+        plane_mm=plane_mm,
+        fps=fps,
+        config=config,
+        figures=figures,
+    )
+
+
+def fit_runner(
+    summary: pd.DataFrame,
+    out_dir: str | os.PathLike,
+    *,
+    config: Mapping[str, Any] | None = None,
+    mu_k: float | str | None = None,
+    figures: bool = True,
+    warn: Callable[[str], None] | None = None,
+) -> Any:
+    """Fit the force model to the campaign's ok back-lit rows and write ``fit/``.
+
+    Parameters
+    ----------
+    summary : pandas.DataFrame
+        Rows of ``summary.csv``.
+    out_dir : path-like
+        The batch's ``fit/`` folder.
+    config : mapping, optional
+    mu_k : float, "onset" or None
+        See :func:`robotrack.fitting.fit`.
+    figures : bool
+    warn : callable, optional
+        Receives each of the fit's warnings.
+
+    Returns
+    -------
+    robotrack.fitting.FitResult
+    """
+    from ..fitting import FitError, fit
+
+    try:
+        result = fit(summary, config=config, mu_k=mu_k)
+    except FitError as exc:
+        for message in exc.warnings if warn is not None else ():
+            warn(message)
+        raise
+    for message in result.warnings if warn is not None else ():
+        warn(message)
+    result.save(Path(out_dir), figures=figures)
+    return result
+
+
+#: The stage runner of each kind of run, and of the fit.
+DEFAULT_RUNNERS: dict[str, Callable[..., Any]] = {
+    "backlit": track_runner,
+    "laser": laser_runner,
+    "fit": fit_runner,
+}
