@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -555,7 +556,9 @@ def test_real_stages_end_to_end(tmp_path):
         )  # fmt: skip
         synth.write_synth(result, rec / name)
         truth[f"rec/{name}"] = result.truth
-        lines.append(f"rec/{name},backlit,0,5,4,{trial},0,100,5,,")
+        blank = trial == 2  # plane_mm and fps left blank: the frame rate from the file
+        lines.append(f"rec/{name},backlit,0,5,4,{trial},{'' if blank else 0},"
+                     f"{'' if blank else 100},5,,")  # fmt: skip
     settled = dict(n_frames=4, px_per_mm=8.0, width=200, height=104, robot=False, burrow=False)
     synth.write_synth(synth.render_grains(**settled, seed=5), rec / "reference.tif")
     synth.write_synth(synth.render_grains(**settled, phi=0.5, seed=6), rec / "laser.tif")
@@ -577,6 +580,10 @@ def test_real_stages_end_to_end(tmp_path):
         assert summary.loc[path, "status"] == "ok", summary.loc[path, "error"]
         assert summary.loc[path, "A_r_mm"] > 0 and summary.loc[path, "n_tracked"] > 0
         assert (out / "runs" / summary.loc[path, "run_id"] / "centerlines.csv").is_file()
+    raw = pd.read_csv(out / "summary.csv", keep_default_na=False).set_index("path")
+    assert raw.loc["rec/hb0cm_f5Hz_B4mT_t2.avi", "plane_mm"] == ""  # blank stays blank
+    assert raw.loc["rec/hb0cm_f5Hz_B4mT_t1.avi", "plane_mm"] == "0.0"
+    assert summary.loc["rec/hb0cm_f5Hz_B4mT_t2.avi", "fps"] == 100.0  # the file's
     laser = summary.loc["rec/laser.tif"]
     assert laser["status"] == "ok", laser["error"]
     assert 0 < laser["phi_over_phi_o_mean"] < 1.2
@@ -631,3 +638,108 @@ def test_mu_k_option_reaches_the_fit(tmp_path, rng, cfg):
     batch.run_batch(runs, tmp_path / "b", config=cfg, executor="serial", runners=stages,
                     figures=False)  # fmt: skip
     assert seen == ["onset", None]
+
+
+def _echo_track(recording, out_dir, *, px_per_mm=None, fps=None, config=None, background=None,
+                figures=True):  # fmt: skip
+    """A back-lit stand-in reporting the calibration it was handed (None stays None)."""
+    row = fake_track(recording, out_dir, px_per_mm=1.0, fps=1.0, config=config)
+    seen = {"px_per_mm": px_per_mm, "fps": fps, "background": background}
+    write_json(seen, Path(out_dir) / "seen.json")
+    return {**row, "px_per_mm": px_per_mm, "fps": fps}
+
+
+def _echo_grains(recording, out_dir, *, px_per_mm, roi=None, reference=None, plane_mm=None,
+                 fps=None, config=None, figures=True):  # fmt: skip
+    """A laser stand-in reporting what it was handed."""
+    row = fake_grains(recording, out_dir, px_per_mm=px_per_mm, fps=1.0, plane_mm=plane_mm)
+    seen = {"px_per_mm": px_per_mm, "fps": fps, "roi": roi, "reference": reference,
+            "plane_mm": plane_mm}  # fmt: skip
+    write_json(seen, Path(out_dir) / "seen.json")
+    return {**row, "fps": fps}
+
+
+def test_blank_manifest_cells_stay_blank_in_every_table(tmp_path, rng):
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    lines = ["path,kind,h_b_cm,f_Hz,B_mT,trial,plane_mm,fps,px_per_mm,roi_mm,reference"]
+    for trial in (1, 2):  # back-lit: every optional cell blank
+        _recording(rec / f"b{trial}.npy", rng, level=60 + trial)
+        lines.append(f"rec/b{trial}.npy,backlit,1,5,4,{trial},,,,,")
+    _recording(rec / "z0.npy", rng, level=90)  # laser: blank plane, fps, roi, reference
+    lines.append("rec/z0.npy,laser,1,5,4,1,,,8,,")
+    _recording(rec / "z5.npy", rng, level=95)
+    lines.append("rec/z5.npy,laser,1,5,4,1,5,100,8,2 2 10 10,")
+    manifest = tmp_path / "manifest.csv"
+    manifest.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    stages = {"backlit": _echo_track, "laser": _echo_grains}  # and the real fit
+    res = batch.run_batch(manifest, out, executor="serial", runners=stages, figures=True)
+    assert res.n_error == 0 and res.fit_error == "", res.summary["error"].tolist()
+
+    # the stages were handed None, not 0 or "nan"
+    seen = {p.parent.name: json.loads(p.read_text()) for p in out.glob("runs/*/seen.json")}
+    assert seen["hb1_f5_B4_t1_backlit"] == {"px_per_mm": None, "fps": None, "background": None}
+    assert seen["hb1_f5_B4_t1_laser_z0"] == {"px_per_mm": 8.0, "fps": None, "roi": None,
+                                             "reference": None, "plane_mm": None}  # fmt: skip
+    # the tables: the blank cells are empty (never 0, "nan" or "None")
+    text = {name: (out / name).read_text() for name in
+            ("summary.csv", "conditions.csv", "planes.csv", "fit/forces.csv")}  # fmt: skip
+    for name, body in text.items():
+        cells = {c for line in body.splitlines() for c in line.split(",")}
+        assert not cells & {"nan", "NaN", "None", "<NA>"}, name
+    summary = pd.read_csv(out / "summary.csv", keep_default_na=False).set_index("path")
+    for path in ("rec/b1.npy", "rec/b2.npy", "rec/z0.npy"):
+        assert summary.loc[path, "plane_mm"] == "", path
+    for path in ("rec/b1.npy", "rec/b2.npy"):
+        assert summary.loc[path, "fps"] == "" and summary.loc[path, "px_per_mm"] == ""
+    assert summary.loc["rec/z0.npy", "fps"] == ""
+    assert float(summary.loc["rec/z5.npy", "plane_mm"]) == 5.0
+    assert float(summary.loc["rec/z5.npy", "fps"]) == 100.0
+    planes = pd.read_csv(out / "planes.csv", keep_default_na=False)
+    assert planes["plane_mm"].tolist() == ["5.0", ""]  # the blank plane is a group of its own
+    forces = pd.read_csv(out / "fit" / "forces.csv", keep_default_na=False)
+    assert forces["plane_mm"].tolist() == ["", ""]
+    # the report shows them empty too
+    html = (out / "report.html").read_text()
+    table = html[html.index("<h2>All runs</h2>") :]
+    header = re.findall(r"<th[^>]*>([^<]*)</th>", table[: table.index("</thead>")])
+    col = header.index("plane_mm")
+    for rid, plane in (("hb1_f5_B4_t1_backlit", ""), ("hb1_f5_B4_t1_laser_z0", ""),
+                       ("hb1_f5_B4_t1_laser_z5", "5")):  # fmt: skip
+        row = table[table.index(f">{rid}</a>") :]
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", row[: row.index("</tr>")])
+        assert len(cells) == len(header) - 1 and cells[col - 1] == plane, (rid, cells)
+        assert not {"nan", "None"} & set(cells)
+    table = html[html.index("<p class='meta'>planes.csv</p>") :]
+    table = table[: table.index("</table>")]
+    rows = [re.findall(r"<td[^>]*>(.*?)</td>", r) for r in table.split("<tr>")[2:]]
+    assert [r[3] for r in rows] == ["5", ""]  # h_b, f, B, plane_mm, ...
+    assert "fig4e_phi_planes.png" in {p.name for p in (out / "figures").iterdir()}
+
+
+def test_run_batch_from_the_top_level_with_a_manifest_path(tmp_path, rng, monkeypatch):
+    import robotrack as rt
+
+    manifest = _campaign(tmp_path, rng)
+    for kind, runner in FAKE.items():
+        monkeypatch.setitem(batch.DEFAULT_RUNNERS, kind, runner)
+    out = tmp_path / "out"
+    res = rt.run_batch(manifest, out, jobs=1, executor="serial", figures=False)
+    assert isinstance(res, rt.BatchResult) and res.n_ok == 10 and not res.failed
+    again = tmp_path / "again.csv"
+    write_csv(res.summary, again, columns=batch.SUMMARY_COLUMNS)
+    assert again.read_bytes() == (out / "summary.csv").read_bytes()
+    sidecar = json.loads((out / "run.json").read_text())
+    assert sidecar["parameters"]["source"] == os.fspath(manifest.resolve())
+    assert sidecar["inputs"][0]["path"] == os.fspath(manifest.resolve())
+    # a second run reuses every run; the folder source works the same way (pattern + manifest)
+    res = rt.run_batch(os.fspath(manifest), out, executor="serial", figures=False)
+    assert res.n_skipped == 10
+    with pytest.raises(RobotrackError, match="executor"):
+        rt.run_batch(manifest, tmp_path / "o2", executor="threads")
+    with pytest.raises(RobotrackError, match="--mu-k"):
+        rt.run_batch(manifest, tmp_path / "o2", mu_k="lots")
+    with pytest.raises(batch.ManifestError):
+        rt.run_batch(tmp_path / "rec", tmp_path / "o2", pattern="nothing_{trial}.npy")
+    assert not (tmp_path / "o2").exists()  # bad input: nothing written
