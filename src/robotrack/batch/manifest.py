@@ -187,9 +187,36 @@ def _number(
     return value
 
 
+def _roi(text: str, problems: list[str], where: str) -> tuple[float, float, float, float] | None:
+    """A measurement box ``"x0 y0 x1 y1"`` (mm) from a cell, or None with the problem noted."""
+    bits = [b for b in re.split(r"[\s,;]+", text) if b]
+    vals = [_number(b, "roi_mm", problems, where) for b in bits]
+    if len(bits) != 4:
+        problems.append(f"{where}: roi_mm needs 4 numbers 'x0 y0 x1 y1', got {text!r}")
+        return None
+    if any(v is None for v in vals):
+        return None
+    x0, y0, x1, y1 = (float(v) for v in vals)  # type: ignore[arg-type]
+    if not (x1 > x0 and y1 > y0):
+        problems.append(f"{where}: roi_mm needs x1 > x0 and y1 > y0, got {text!r}")
+        return None
+    return (x0, y0, x1, y1)
+
+
+def _reference(text: str, base: Path, problems: list[str], where: str) -> str:
+    """The absolute path of a reference recording (relative to ``base``); notes a missing one."""
+    ref = Path(text).expanduser()
+    if not ref.is_absolute():
+        ref = base / ref
+    if not ref.exists():
+        problems.append(f"{where}: reference not found: {text}")
+    return os.fspath(ref.resolve())
+
+
 def _validate_row(
     values: Mapping[str, str], where: str, line: int, base: Path, config: Mapping[str, Any]
 ) -> tuple[Run | None, list[str]]:
+    """A :class:`Run` from one row's cells, or None and the row's problems."""
     problems: list[str] = []
     get = {k: (values.get(k) or "").strip() for k in MANIFEST_COLUMNS}
     quiet = set((values.get("__quiet__") or "").split(","))  # reported once as a column
@@ -232,26 +259,8 @@ def _validate_row(
             problems.append(f"{where}: {name} {msg}, got {text!r}")
             value = None
         nums[name] = value
-    roi = None
-    if get["roi_mm"]:
-        bits = [b for b in re.split(r"[\s,;]+", get["roi_mm"]) if b]
-        vals = [_number(b, "roi_mm", problems, where) for b in bits]
-        if len(bits) != 4:
-            problems.append(f"{where}: roi_mm needs 4 numbers 'x0 y0 x1 y1', got {get['roi_mm']!r}")
-        elif all(v is not None for v in vals):
-            x0, y0, x1, y1 = (float(v) for v in vals)  # type: ignore[arg-type]
-            if not (x1 > x0 and y1 > y0):
-                problems.append(f"{where}: roi_mm needs x1 > x0 and y1 > y0, got {get['roi_mm']!r}")
-            else:
-                roi = (x0, y0, x1, y1)
-    reference = None
-    if get["reference"]:
-        ref = Path(get["reference"]).expanduser()
-        if not ref.is_absolute():
-            ref = base / ref
-        if not ref.exists():
-            problems.append(f"{where}: reference not found: {get['reference']}")
-        reference = os.fspath(ref.resolve())
+    roi = _roi(get["roi_mm"], problems, where) if get["roi_mm"] else None
+    reference = _reference(get["reference"], base, problems, where) if get["reference"] else None
     if kind == "laser" and nums.get("px_per_mm") is None and not get["px_per_mm"]:
         if config.get("camera", {}).get("px_per_mm") is None:
             problems.append(
