@@ -252,21 +252,26 @@ def test_api_save_and_command_write_identical_tables(tmp_path, capsys, mu_k):
     df.loc[3, "U_r_mm_s"] = np.nan  # a skipped row: the same warning both ways
     df.to_csv(src, index=False)
     cli_out, api_out = tmp_path / "cli", tmp_path / "api"
-    argv = ["fit", str(src), "--out", str(cli_out)] + ([] if mu_k is None else ["--mu-k", mu_k])
+    figures = mu_k == "onset"  # the figures once (they take seconds; the command's: above)
+    argv = ["fit", str(src), "--out", str(cli_out), "--no-figures"]
+    argv += [] if mu_k is None else ["--mu-k", mu_k]
     code, _, err = _run(argv, capsys)
     assert code == 0, err
     result = rt.fit(src, mu_k=mu_k)
     assert err == "".join(f"robotrack fit: {w}\n" for w in result.warnings) != ""
-    result.save(api_out)
+    result.save(api_out, figures=figures)
     names = ["fit.csv", "forces.csv"] + ([] if mu_k is None else ["mu_k.csv"])
     assert sorted(p.name for p in cli_out.glob("*.csv")) == sorted(names)
     for name in names:
         assert (api_out / name).read_bytes() == (cli_out / name).read_bytes(), name
-    figs = sorted(p.name for p in (api_out / "figures").iterdir())
-    assert figs == ["fig5_reynolds.png", "fig7_forces.png", "fig8_speeds.png"]
-    assert figs == sorted(p.name for p in (cli_out / "figures").iterdir())
+    if figures:
+        figs = sorted(p.name for p in (api_out / "figures").iterdir())
+        assert figs == ["fig5_reynolds.png", "fig7_forces.png", "fig8_speeds.png"]
+    else:
+        assert not (api_out / "figures").exists()
     a, b = (json.loads((d / "run.json").read_text()) for d in (api_out, cli_out))
-    assert a["parameters"] == b["parameters"] and a["results"] == b["results"]
+    assert a["parameters"] == {**b["parameters"], "figures": figures}
+    assert a["results"] == b["results"]
     assert a["inputs"] == b["inputs"] and Path(a["inputs"][0]["path"]) == src.resolve()
 
 

@@ -280,15 +280,15 @@ def fit(
             warnings.append(msg)
     phi_by_bed = {float(b): float(p) for b, p in zip(fit_table["h_b_cm"], fit_table["phi"])}
     forces = model.forces(runs, phi=phi_by_bed, config=cfg, mu_k=mu)
+    # forces.csv's columns: the summary's, in its order, then the model's
     columns = list(raw.columns) + [c for c in model.FORCE_COLUMNS if c not in raw.columns]
-    from .report import fixed_columns
-
+    columns += [c for c in forces.columns if c not in columns]
     inputs = [os.fspath(summary)] if from_file else []  # type: ignore[arg-type]
     if isinstance(config, str | os.PathLike):
         inputs.append(os.fspath(config))
     return FitResult(
         fit=fit_table,
-        forces=fixed_columns(forces, columns),
+        forces=forces[columns],
         mu_k=mu,
         mu_k_table=mu_table,
         notes=tuple(notes),
