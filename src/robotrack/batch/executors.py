@@ -46,6 +46,7 @@ def _accepts(func: Callable[..., Any], name: str) -> bool:
 
 
 def _plain(value: Any) -> Any:
+    """A JSON-ready scalar: numpy scalars as Python ones, NaN/NaT/NA as None."""
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -56,6 +57,7 @@ def _plain(value: Any) -> Any:
 
 
 def _row_dict(row: Any) -> dict[str, Any]:
+    """A stage's summary row (dict, Series or one-row DataFrame) as a plain dict."""
     if row is None:
         return {}
     if isinstance(row, pd.DataFrame):
@@ -66,6 +68,7 @@ def _row_dict(row: Any) -> dict[str, Any]:
 
 
 def _reason(exc: BaseException) -> str:
+    """Why a run failed, on one line (a RobotrackError's message, else the type too)."""
     if isinstance(exc, RobotrackError):
         text = str(exc)
     else:
@@ -74,6 +77,7 @@ def _reason(exc: BaseException) -> str:
 
 
 def _peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MB."""
     try:
         import resource
 
@@ -207,6 +211,7 @@ def execute_run(task: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _crashed(task: Mapping[str, Any], why: str) -> dict[str, Any]:
+    """The result of a run whose worker died."""
     return {
         "run_id": task["run"]["run_id"],
         "status": "error",
@@ -220,6 +225,7 @@ def _crashed(task: Mapping[str, Any], why: str) -> dict[str, Any]:
 
 
 def _limit_threads(threads: int | None) -> dict[str, str | None]:
+    """Cap the BLAS/OpenMP threads of the workers about to start; the previous values."""
     saved: dict[str, str | None] = {}
     if not threads:
         return saved
@@ -235,6 +241,7 @@ def _limit_threads(threads: int | None) -> dict[str, str | None]:
 
 
 def _restore(saved: Mapping[str, str | None]) -> None:
+    """Undo :func:`_limit_threads`."""
     for var, value in saved.items():
         if value is None:
             os.environ.pop(var, None)
@@ -243,6 +250,8 @@ def _restore(saved: Mapping[str, str | None]) -> None:
 
 
 def _execute_process(tasks: Sequence[dict[str, Any]], jobs: int) -> Iterator[dict[str, Any]]:
+    """Run the tasks in ``jobs`` spawned worker processes; a run whose worker died is retried
+    once in a fresh pool, then reported as crashed."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
@@ -282,6 +291,8 @@ def _execute_process(tasks: Sequence[dict[str, Any]], jobs: int) -> Iterator[dic
 def _execute_dask(
     tasks: Sequence[dict[str, Any]], jobs: int, scheduler: str | None, client: Any
 ) -> Iterator[dict[str, Any]]:
+    """Run the tasks on a Dask cluster: the given client, the scheduler at ``scheduler``, or a
+    local cluster of ``jobs`` worker processes (closed afterwards)."""
     try:
         import distributed
     except ImportError:
@@ -365,6 +376,7 @@ def execute(
 
 
 def _cpu_count() -> int:
+    """The cores this process may use."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not on Linux
