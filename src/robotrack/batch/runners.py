@@ -1,6 +1,9 @@
 """The stage runners a batch calls for each run: the API's stage functions, then their ``save``.
 
-A runner takes the recording (or, for the fit, the summary table) and the run's folder, calls
+:func:`track_runner` calls :func:`robotrack.backlit.track`, :func:`laser_runner`
+:func:`robotrack.grains.measure_grains` and :func:`fit_runner` :func:`robotrack.fitting.fit`
+(each imported when first called, so reading a manifest does not load the trackers). A runner
+takes the recording (or, for the fit, the summary table) and the run's folder, calls
 the stage, writes the stage's outputs into the folder and returns the run's summary row. The
 batch looks them up in :data:`DEFAULT_RUNNERS` (by kind: ``backlit``, ``laser``, ``fit``);
 ``run_batch(..., runners={...})`` replaces any of them with another callable of the same
@@ -23,7 +26,7 @@ def track_runner(
     recording: str | os.PathLike,
     out_dir: str | os.PathLike,
     *,
-    px_per_mm: float | None = None,
+    px_per_mm: float | str | None = None,
     fps: float | None = None,
     config: Mapping[str, Any] | None = None,
     background: str | os.PathLike | None = None,
@@ -37,8 +40,8 @@ def track_runner(
     recording : path-like
     out_dir : path-like
         The run's folder.
-    px_per_mm : float, optional
-        Image scale, px/mm (None: the config's, or the stage's default).
+    px_per_mm : float or "auto", optional
+        Image scale, px/mm (None: the config's; "auto": from the robot's length).
     fps : float, optional
         Frame rate, frames/s (None: the config's, else the file's).
     config : mapping, optional
@@ -52,21 +55,22 @@ def track_runner(
 
     Returns
     -------
-    dict or pandas.Series
-        The run's ``summary.csv`` row.
+    pandas.Series
+        The run's ``summary.csv`` row (:attr:`robotrack.backlit.TrackResult.summary`).
     """
-    from ..cli.track_cmd import run_track  # until robotrack.backlit.stage.track lands
+    from ..backlit.stage import track
 
-    return run_track(
+    result = track(
         recording,
-        out_dir,
         px_per_mm=px_per_mm,
         fps=fps,
         config=config,
         background=background,
-        figures=figures,
         f_nominal=f_nominal,
+        jobs=1,  # one stream per run: the batch's parallelism is its workers
     )
+    result.save(out_dir, figures=figures)
+    return result.summary
 
 
 def laser_runner(
@@ -103,22 +107,23 @@ def laser_runner(
 
     Returns
     -------
-    dict or pandas.Series
-        The run's ``summary.csv`` row.
+    pandas.Series
+        The run's ``summary.csv`` row (:attr:`robotrack.grains.GrainsResult.summary`).
     """
-    from ..cli.grains_cmd import run_grains  # until robotrack.grains.stage.measure_grains lands
+    from ..grains.stage import measure_grains
 
-    return run_grains(
+    result = measure_grains(
         recording,
-        out_dir,
         px_per_mm=px_per_mm,
+        fps=fps,
         roi=roi,
         reference=reference,
         plane_mm=plane_mm,
-        fps=fps,
+        jobs=1,  # one thread of detection per run: the batch's parallelism is its workers
         config=config,
-        figures=figures,
     )
+    result.save(out_dir, figures=figures)
+    return result.summary
 
 
 def fit_runner(
