@@ -45,7 +45,7 @@ def _load(recording: str) -> np.ndarray:
 def fake_track(
     recording, out_dir, *, px_per_mm=None, fps=None, config=None, background=None, figures=True
 ):
-    """A stand-in for run_track: metrics from the pixels, centerlines of a travelling wave."""
+    """A stand-in for the back-lit runner (track + save): metrics from the pixels, centerlines of a travelling wave."""
     frames = _load(recording)
     if os.environ.get("ROBOTRACK_TEST_INTERRUPT") == Path(out_dir).name:
         raise KeyboardInterrupt
@@ -116,7 +116,7 @@ def fake_grains(
     config=None,
     figures=True,
 ):
-    """A stand-in for run_grains."""
+    """A stand-in for the laser runner (measure_grains + save)."""
     frames = _load(recording)
     _count(out_dir, Path(out_dir).name)
     row = {
@@ -132,7 +132,7 @@ def fake_grains(
 
 
 def fake_fit(summary, out_dir, *, config=None, mu_k=None, figures=True):
-    """A stand-in for run_fit: one row per bed."""
+    """A stand-in for the fit runner: one row per bed."""
     df = summary if isinstance(summary, pd.DataFrame) else pd.read_csv(summary)
     fit = df.groupby("h_b_cm").agg(n_runs=("U_r_mm_s", "size")).reset_index()
     fit["phi"] = 0.5
