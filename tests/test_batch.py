@@ -45,7 +45,8 @@ def _load(recording: str) -> np.ndarray:
 def fake_track(
     recording, out_dir, *, px_per_mm=None, fps=None, config=None, background=None, figures=True
 ):
-    """A stand-in for the back-lit runner (track + save): metrics from the pixels, centerlines of a travelling wave."""
+    """A stand-in for the back-lit runner (track + save): metrics from the pixels,
+    centerlines of a travelling wave."""
     frames = _load(recording)
     if os.environ.get("ROBOTRACK_TEST_INTERRUPT") == Path(out_dir).name:
         raise KeyboardInterrupt
