@@ -283,7 +283,7 @@ def fit(
     # forces.csv's columns: the summary's, in its order, then the model's
     columns = list(raw.columns) + [c for c in model.FORCE_COLUMNS if c not in raw.columns]
     columns += [c for c in forces.columns if c not in columns]
-    inputs = [os.fspath(summary)] if from_file else []  # type: ignore[arg-type]
+    inputs = [where] if where is not None else []
     if isinstance(config, str | os.PathLike):
         inputs.append(os.fspath(config))
     return FitResult(
@@ -297,7 +297,7 @@ def fit(
             "mu_k_option": mu_opt,
             "mu_k": mu,
             "config": cfg,
-            "summary": "<DataFrame>" if not from_file else os.fspath(summary),  # type: ignore[arg-type]
+            "summary": where if from_file else "<DataFrame>",
         },
         inputs=tuple(inputs),
     )
@@ -353,7 +353,8 @@ def _clean(
         nonlocal df
         mask = mask.to_numpy(dtype=bool)
         if mask.any():
-            msg = f"skipped {int(mask.sum())} row(s), {why}: {_labels(raw, df.index[mask], from_file)}"
+            rows = _labels(raw, df.index[mask], from_file)
+            msg = f"skipped {int(mask.sum())} row(s), {why}: {rows}"
             notes.append(msg)
             warnings.append(msg)
             df = df[~mask]
