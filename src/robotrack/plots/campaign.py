@@ -1,6 +1,6 @@
 """Figures over a whole campaign: the paper's Fig. 3 and Fig. 4e, and shape overlays.
 
-Every function takes ``ax=None`` (a new figure when omitted) and returns the Axes; the
+Every function takes ``ax=None`` (a new column-wide figure when omitted) and returns the Axes; the
 batch lays them out and saves them.
 """
 
@@ -11,7 +11,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["plot_condition_metric", "plot_phi_planes", "plot_shape_overlay"]
+from ._style import journal_axes
+
+__all__ = [
+    "kymograph_name",
+    "plot_condition_kymograph",
+    "plot_condition_metric",
+    "plot_phi_planes",
+    "plot_shape_overlay",
+]
 
 _LABELS = {
     "A_r_mm": "tail amplitude $A_r$ (mm)",
@@ -38,6 +46,7 @@ def _bed(h_b: float) -> str:
     return "water" if float(h_b) == 0 else f"$h_b$ = {float(h_b):g} cm"
 
 
+@journal_axes(height_in=2.6)
 def plot_condition_metric(
     conditions: pd.DataFrame, metric: str, *, x: str = "B_mT", ax: Any = None
 ) -> Any:
@@ -102,6 +111,7 @@ def plot_condition_metric(
     return ax
 
 
+@journal_axes(height_in=2.6)
 def plot_phi_planes(summary: pd.DataFrame, *, ax: Any = None) -> Any:
     """The paper's Fig. 4e: φ/φ_o against bed depth for each laser plane.
 
@@ -148,6 +158,7 @@ def plot_phi_planes(summary: pd.DataFrame, *, ax: Any = None) -> Any:
     return ax
 
 
+@journal_axes(height_in=2.3)
 def plot_shape_overlay(
     centerlines: pd.DataFrame, *, f_Hz: float, n_shapes: int = 10, ax: Any = None
 ) -> Any:
@@ -200,3 +211,54 @@ def plot_shape_overlay(
     ax.set_xlabel("along body (mm)")
     ax.set_ylabel("lateral (mm)")
     return ax
+
+
+def _compact(value: float) -> str:
+    """1.0 -> '1', 0.5 -> '0p5', -2 -> 'm2' (as the batch's run ids)."""
+    value = float(value)
+    text = str(int(value)) if value.is_integer() else f"{value:.6g}"
+    return text.replace("-", "m").replace(".", "p")
+
+
+def kymograph_name(h_b_cm: float, f_Hz: float, B_mT: float) -> str:
+    """File stem of a condition's kymograph: ``kymograph_hb1_f6_B4`` (numbers as in run ids)."""
+    return f"kymograph_hb{_compact(h_b_cm)}_f{_compact(f_Hz)}_B{_compact(B_mT)}"
+
+
+def plot_condition_kymograph(
+    centerlines: pd.DataFrame,
+    *,
+    f_Hz: float,
+    v_phi_mm_s: float,
+    quantity: str = "curvature",
+    cycles: float | None = 4.0,
+    ax: Any = None,
+) -> Any:
+    """One condition's kymograph for the report: a run's curvature (or lateral displacement)
+    against arc length and time, with the wave's phase lines.
+
+    Parameters
+    ----------
+    centerlines : pandas.DataFrame
+        ``centerlines.csv`` of one run of the condition: frame, t_s (s), i (0 = head),
+        x_mm, y_mm.
+    f_Hz : float
+        The run's measured frequency, Hz (``f_Hz`` of its summary row).
+    v_phi_mm_s : float
+        The run's (or the condition's mean) phase velocity, mm/s: the slope of the lines.
+    quantity : {"curvature", "lateral"}
+        See :func:`robotrack.plots.kymograph.plot_kymograph`.
+    cycles : float or None
+        Cycles drawn, from the middle of the run (None: the whole run).
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+        As :func:`robotrack.plots.kymograph.plot_kymograph`.
+    """
+    from .kymograph import plot_kymograph
+
+    return plot_kymograph(
+        centerlines, quantity=quantity, v_phi_mm_s=v_phi_mm_s, f_hz=f_Hz, cycles=cycles, ax=ax
+    )
