@@ -19,7 +19,6 @@ import robotrack
 from robotrack import RobotrackError
 from robotrack.backlit import SUMMARY_COLUMNS, TrackResult, stage, track, tracking
 from robotrack.cli import main
-from robotrack.cli.track_cmd import run_track
 from robotrack.synth import render_robot, write_synth
 
 TABLES = ("summary.csv", "frames.csv", "centerlines.csv")
@@ -50,11 +49,9 @@ def test_api_and_cli_write_identical_tables(tiny, tmp_path):
         main(["track", str(path), "--out", str(tmp_path / "cli"), "--px-per-mm", "6",
               "--f-nominal", "8", "--no-figures", "-j", "1"])  # fmt: skip
     assert exc.value.code == 0
-    run_track(path, tmp_path / "shim", px_per_mm=6.0, f_nominal=8.0, figures=False)
     for name in TABLES:
         data = (api / name).read_bytes()
         assert data == (tmp_path / "cli" / name).read_bytes(), name
-        assert data == (tmp_path / "shim" / name).read_bytes(), name
     a, c = (json.loads((d / "run.json").read_text()) for d in (api, tmp_path / "cli"))
     for run in (a, c):
         run["parameters"]["tracking_info"].pop("timing_s")  # (wall-clock seconds)

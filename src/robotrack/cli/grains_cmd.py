@@ -6,70 +6,13 @@ Click only: the options are parsed, :func:`robotrack.grains.measure_grains` meas
 
 from __future__ import annotations
 
-import os
-from collections.abc import Sequence
-from typing import Any
-
 import click
 import numpy as np
 
 from ..errors import RobotrackError
 from ._options import figure_format_option
 
-__all__ = ["command", "run_grains"]
-
-
-def run_grains(
-    recording: Any,
-    out_dir: str | os.PathLike,
-    *,
-    px_per_mm: float | None,
-    roi: Sequence[float] | None = None,
-    follow: Sequence[float] | None = None,
-    follow_track: str | os.PathLike | None = None,
-    reference: str | os.PathLike | None = None,
-    reference_roi: Sequence[float] | None = None,
-    invert: bool = False,
-    plane_mm: float | None = None,
-    fps: float | None = None,
-    config: Any = None,
-    figures: bool = True,
-    min_radius_mm: float | None = None,
-    max_radius_mm: float | None = None,
-    map_cell_mm: float = 2.0,
-    method: str = "seeded",
-    robot: bool | None = None,
-    workers: int = 1,
-    reduction: int | str = "auto",
-) -> dict[str, Any]:
-    """``measure_grains(...).save(out_dir)``, returning the summary row as a dict: the
-    entry ``robotrack.batch`` names until it calls :func:`robotrack.grains.measure_grains`
-    itself (old keyword names: ``min_radius_mm`` is ``min_radius``, ``max_radius_mm``
-    ``max_radius``, ``map_cell_mm`` ``map_cell``, ``workers`` ``jobs``, default 1)."""
-    from ..grains import measure_grains
-
-    res = measure_grains(
-        recording,
-        px_per_mm=px_per_mm,
-        fps=fps,
-        roi=roi,
-        follow=follow,
-        follow_track=follow_track,
-        reference=reference,
-        reference_roi=reference_roi,
-        invert=invert,
-        plane_mm=plane_mm,
-        min_radius=min_radius_mm,
-        max_radius=max_radius_mm,
-        map_cell=map_cell_mm,
-        method=method,
-        robot=robot,
-        reduction=reduction,
-        jobs=workers,
-        config=config,
-    )
-    res.save(out_dir, figures=figures)
-    return res.summary.to_dict()
+__all__ = ["command"]
 
 
 def _reduction(text: str) -> int | str:

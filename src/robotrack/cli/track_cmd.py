@@ -10,39 +10,13 @@ Outputs in ``DIR``: ``summary.csv`` (one row), ``frames.csv`` (one row per frame
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Any
 
 import click
 
 from ._options import figure_format_option
 
-__all__ = ["command", "run_track"]
-
-
-def run_track(
-    recording: str | os.PathLike,
-    out_dir: str | os.PathLike,
-    *,
-    px_per_mm: float | str | None = None,
-    fps: float | None = None,
-    config: Any = None,
-    background: str | os.PathLike | None = None,
-    figures: bool = True,
-    f_nominal: float | None = None,
-) -> dict[str, Any]:
-    """``track(...).save(out_dir)`` in one streaming pass; the ``summary.csv`` row.
-
-    Kept for the batch runner until it calls :func:`robotrack.backlit.track` itself; new
-    code calls the API.
-    """
-    from ..backlit import track
-
-    res = track(recording, px_per_mm=px_per_mm, fps=fps, config=config, background=background,
-                f_nominal=f_nominal, jobs=1)  # fmt: skip
-    res.save(out_dir, figures=figures)
-    return res.summary.to_dict()
+__all__ = ["command"]
 
 
 @click.command(
