@@ -166,7 +166,9 @@ def test_checksum_cache(tmp_path, monkeypatch):
         calls.append(name)
         return real_new(name, *args, **kwargs)
 
-    monkeypatch.setattr(report.hashlib, "new", counting_new)
+    from robotrack.readers import checksum as checksum_mod
+
+    monkeypatch.setattr(checksum_mod.hashlib, "new", counting_new)
     assert report.checksum(a) == sha_abc and len(calls) == 1  # hashed, then cached
     assert len(list((cache / "checksums").iterdir())) == 1
     assert report.checksum(a) == sha_abc and len(calls) == 1  # from the cache

@@ -579,13 +579,13 @@ def track(
         roi_margin_mm=roi_margin_mm, n_background=n_background, jobs=jobs, executor=executor,
         allow_border=allow_border,
     )  # fmt: skip
-    from .. import report
+    from ..readers.checksum import checksum
 
     path = recording.path if isinstance(recording, Recording) else Path(recording)
     # the input's checksum (run.json) is computed in a thread while the frames are tracked:
     # hashing releases the GIL and mostly uses a core that the serial parts leave idle
     with ThreadPoolExecutor(max_workers=1) as hasher:
-        digest = hasher.submit(report.checksum, path)
+        digest = hasher.submit(checksum, path)
         try:
             with _opened(recording) as rec:
                 parts = _track_recording(rec, path, opts, background)

@@ -449,7 +449,7 @@ def _result(
 ) -> GrainsResult:
     """The :class:`GrainsResult` of a finished run (``tables``: the series, the phi map,
     the summary row and the warnings; ``o``: the options as given)."""
-    from ..report import fixed_columns
+    from .._columns import fixed_columns
 
     ref = o["reference"]
     parameters = {
