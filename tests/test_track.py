@@ -161,8 +161,8 @@ def test_cli_end_to_end(tiny_avi, tmp_path):
     assert summary.loc[0, "head_rule"] == "magnet" == run["results"]["head_rule"]
     assert run["parameters"]["tracking_info"]["head_rules"][0]["rule"] == "magnet"
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert figs == ["contact_sheet.png", "curtain.png", "cycle_shapes.png", "shapes.png",
-                    "tail_lateral.png"]  # fmt: skip
+    assert figs == ["contact_sheet.png", "curtain.png", "cycle_shapes.png", "kymograph.png",
+                    "shapes.png", "tail_lateral.png"]  # fmt: skip
 
 
 def test_track_auto_scale(tiny_avi):
