@@ -23,6 +23,7 @@ from click.testing import CliRunner
 
 from robotrack import RobotrackError, batch, load_config
 from robotrack.cli import cli
+from robotrack.plots import campaign
 from robotrack.report import write_csv, write_json
 
 # Aggregates (mean, std over trials) against pandas on the same rows: float round-off only.
@@ -418,16 +419,26 @@ def test_campaign_figures_and_report(tmp_path, rng, cfg):
     res = batch.run_batch(runs, out, config=cfg, executor="serial", runners=stages, figures=True)
     assert res.figure_errors == [] and res.fit_error == ""
     names = sorted(p.name for p in (out / "figures").iterdir())
-    assert names == [
-        "fig3_vs_B.png",
-        "fig3_vs_f.png",
-        "fig4e_phi_planes.png",
-        "fig5_reynolds.png",
-        "fig7_forces.png",
-        "fig8_speeds.png",
-        "shapes_hb0.png",
-        "shapes_hb1.png",
+    # one kymograph per back-lit condition whose frequency and phase velocity were measured
+    ok = res.summary[(res.summary["kind"] == "backlit") & (res.summary["status"] == "ok")]
+    conditions = ok.drop_duplicates(["h_b_cm", "f_Hz", "B_mT"])
+    kymographs = [
+        f"{campaign.kymograph_name(r.h_b_cm, r.f_Hz, r.B_mT)}.png" for r in conditions.itertuples()
     ]
+    assert len(kymographs) >= 2
+    assert names == sorted(
+        [
+            "fig3_vs_B.png",
+            "fig3_vs_f.png",
+            "fig4e_phi_planes.png",
+            "fig5_reynolds.png",
+            "fig7_forces.png",
+            "fig8_speeds.png",
+            "shapes_hb0.png",
+            "shapes_hb1.png",
+            *kymographs,
+        ]
+    )
     fit = pd.read_csv(out / "fit" / "fit.csv")
     assert sorted(fit["h_b_cm"]) == [0.0, 1.0]
     html_text = (out / "report.html").read_text()

@@ -23,6 +23,7 @@ import pandas as pd
 
 from ..config import resolve_config
 from ..errors import RobotrackError
+from ..plots._save import check_figure_formats
 from ..report import write_csv, write_sidecar
 from .aggregate import (
     CONDITION_COLUMNS,
@@ -110,6 +111,7 @@ def run_batch(
     client: Any = None,
     runners: Mapping[str, Callable[..., Any]] | None = None,
     manifest: str | os.PathLike | None = None,
+    figure_format: str | Sequence[str] = ("png",),
 ) -> BatchResult:
     """Run a campaign and write every table, figure and the report (``robotrack batch``).
 
@@ -153,6 +155,9 @@ def run_batch(
         (``backlit``, ``laser``, ``fit``).
     manifest : path-like, optional
         Where runs given as a sequence came from, recorded in ``run.json``.
+    figure_format : str or sequence of str
+        Formats of every figure, the runs' and the campaign's (``"png"``, ``"pdf"``,
+        ``"svg"``); the report shows PNGs, which are always drawn for it.
 
     Returns
     -------
@@ -179,6 +184,7 @@ def run_batch(
     cfg = resolve_config(config)
     mu_k = parse_mu_k(mu_k)
     _check_execution(executor, jobs, scheduler)
+    formats = check_figure_formats(figure_format)
     if isinstance(source, str | os.PathLike):
         runs = load_runs(source, config=cfg, pattern=pattern)
         manifest = source
@@ -189,7 +195,8 @@ def run_batch(
     jobs = jobs or _cpu_count()
     names = {**DEFAULT_RUNNERS, **(runners or {})}
     threads = max(1, _cpu_count() // jobs) if executor == "process" else None
-    tasks = make_tasks(runs, out, config=cfg, figures=figures, runners=names, threads=threads)
+    tasks = make_tasks(runs, out, config=cfg, figures=figures, runners=names, threads=threads,
+                       figure_format=formats)  # fmt: skip
     todo, skipped = plan(tasks, force=force)
     results = _run_tasks(todo, skipped, len(tasks), executor, jobs, scheduler, client, threads,
                          progress)  # fmt: skip
@@ -201,7 +208,7 @@ def run_batch(
     planes = aggregate_planes(summary)
     write_csv(planes, out / "planes.csv", columns=PLANES_COLUMNS)
     _log(log, "fitting the force model ...")
-    fit_error, fit_ran = _fit(summary, out, cfg, figures, names["fit"], log, mu_k)
+    fit_error, fit_ran = _fit(summary, out, cfg, figures, names["fit"], log, mu_k, formats)
     if fit_error:
         _log(log, f"fit failed: {fit_error}")
     figure_errors: list[str] = []
@@ -210,7 +217,9 @@ def run_batch(
         from .figures import campaign_figures
 
         _log(log, "drawing the campaign figures ...")
-        fig_files, figure_errors = campaign_figures(summary, conditions, out, fit_ran=fit_ran)
+        fig_files, figure_errors = campaign_figures(
+            summary, conditions, out, fit_ran=fit_ran, formats=formats
+        )
         for err in figure_errors:
             _log(log, f"figure not drawn: {err}")
     n_error = int((summary["status"] == "error").sum())
@@ -222,6 +231,7 @@ def run_batch(
         "scheduler": scheduler,
         "force": force,
         "figures": figures,
+        "figure_format": list(formats),
         "mu_k": mu_k,
         "config": cfg,
     }
@@ -300,6 +310,7 @@ def _fit(
     runner: Callable[..., Any],
     log: Callable[[str], None] | None = None,
     mu_k: float | str | None = None,
+    formats: tuple[str, ...] = ("png",),
 ) -> tuple[str, bool]:
     """Run the fit on the ok back-lit rows into ``out/fit``; returns (error, ran)."""
     rows = summary[(summary["kind"] == "backlit") & (summary["status"] == "ok")]
@@ -312,6 +323,8 @@ def _fit(
         kwargs: dict[str, Any] = {"config": config, "figures": figures}
         if mu_k is not None:
             kwargs["mu_k"] = mu_k
+        if formats != ("png",):
+            kwargs["figure_format"] = formats
         if "warn" in inspect.signature(runner).parameters:
             kwargs["warn"] = (lambda msg: log(f"fit: {msg}")) if log is not None else _ignore
         runner(rows.reset_index(drop=True), fit_dir, **kwargs)

@@ -91,8 +91,13 @@ def _call_runner(task: Mapping[str, Any], run: Run, run_dir: Path) -> Any:
     """Call the task's stage runner on the run (the keywords its kind takes); its row."""
     runner = task["runner"]
     cfg = task["config"]
+    formats = tuple(task.get("figure_format") or ("png",))
+    extra: dict[str, Any] = {}
+    if formats != ("png",) and _accepts(runner, "figure_format"):
+        extra["figure_format"] = formats
     if run.kind == "backlit":
-        extra = {"f_nominal": run.f_Hz} if _accepts(runner, "f_nominal") else {}
+        if _accepts(runner, "f_nominal"):
+            extra["f_nominal"] = run.f_Hz
         return runner(
             run.path,
             run_dir,
@@ -114,6 +119,7 @@ def _call_runner(task: Mapping[str, Any], run: Run, run_dir: Path) -> Any:
         fps=run.fps,
         config=cfg,
         figures=task["figures"],
+        **extra,
     )
 
 

@@ -1,7 +1,9 @@
-"""The campaign's figures: the paper's Fig. 3 and Fig. 4e, shapes per bed, and the fit's figures.
+"""The campaign's figures: the paper's Fig. 3 and Fig. 4e, shapes per bed, a kymograph per
+condition, and the fit's figures.
 
-:func:`campaign_figures` draws them from the campaign's tables into ``OUT/figures/`` (PNG,
-through :func:`robotrack.plots._save.save_figure`) and copies the fit's Figs. 5, 7 and 8 there;
+:func:`campaign_figures` draws them from the campaign's tables into ``OUT/figures/`` (PNG for
+the report, and the other formats asked for, through
+:func:`robotrack.plots._save.save_figure`) and copies the fit's Figs. 5, 7 and 8 there;
 a figure that cannot be drawn is reported, never stops the batch. No pyplot: each figure is a
 :class:`matplotlib.figure.Figure` of its own, so a notebook's backend is left alone.
 """
@@ -90,8 +92,52 @@ def _shapes_of_bed(out: Path, group: pd.DataFrame) -> list[tuple[Any, pd.DataFra
     return shapes
 
 
+def _close(fig: Any) -> None:
+    """Forget a figure drawn through pyplot (the journal-sized ones are), once written."""
+    import sys
+
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close(fig)
+
+
+def _kymograph(row: Any, cl: pd.DataFrame) -> Any:
+    """One condition's curvature kymograph (its first ok trial), with the wave's phase lines."""
+    from ..plots import campaign as cplots
+
+    ax = cplots.plot_condition_kymograph(
+        cl, f_Hz=float(row["f_measured_Hz"]), v_phi_mm_s=float(row["v_phi_mm_s"])
+    )
+    ax.set_title(
+        f"h_b = {row['h_b_cm']:g} cm, f = {row['f_Hz']:g} Hz, B = {row['B_mT']:g} mT", fontsize=8
+    )
+    return ax.figure
+
+
+def _kymographs_of_conditions(out: Path, backlit_ok: pd.DataFrame) -> list[tuple[str, Any, Any]]:
+    """``(stem, row, centerlines)`` of the first ok trial of each back-lit condition whose
+    frequency and phase velocity were measured."""
+    from ..plots import campaign as cplots
+
+    picks = backlit_ok.sort_values(["h_b_cm", "f_Hz", "B_mT", "trial"])
+    picks = picks.drop_duplicates(["h_b_cm", "f_Hz", "B_mT"])
+    found = []
+    for _, row in picks.iterrows():
+        measured = pd.to_numeric(row[["f_measured_Hz", "v_phi_mm_s"]], errors="coerce")
+        if not measured.notna().all() or not (measured > 0).all():
+            continue
+        cl = _read_centerlines(out, row["run_id"])
+        if cl is not None and len(cl):
+            found.append((cplots.kymograph_name(row["h_b_cm"], row["f_Hz"], row["B_mT"]), row, cl))
+    return found
+
+
 def campaign_figures(
-    summary: pd.DataFrame, conditions: pd.DataFrame, out: Path, *, fit_ran: bool
+    summary: pd.DataFrame,
+    conditions: pd.DataFrame,
+    out: Path,
+    *,
+    fit_ran: bool,
+    formats: tuple[str, ...] = ("png",),
 ) -> tuple[list[str], list[str]]:
     """Draw the campaign's figures into ``out/figures/`` (emptied first).
 
@@ -103,6 +149,8 @@ def campaign_figures(
         The batch's output folder (the runs' ``centerlines.csv`` are read from ``runs/``).
     fit_ran : bool
         Copy the fit's figures from ``out/fit/figures``.
+    formats : tuple of str
+        Formats besides the PNG the report shows (``"pdf"``, ``"svg"``).
 
     Returns
     -------
@@ -121,9 +169,15 @@ def campaign_figures(
     files: list[str] = []
     errors: list[str] = []
 
+    every = ("png", *(f for f in formats if f != "png"))
+
     def attempt(stem: str, draw: Callable[[], Any]) -> None:
         try:
-            save_figure(draw(), figdir, stem, formats=("png",), dpi=110, bbox_inches="tight")
+            fig = draw()
+            try:
+                save_figure(fig, figdir, stem, formats=every, dpi=110, bbox_inches="tight")
+            finally:
+                _close(fig)
             files.append(f"figures/{stem}.png")
         except Exception as exc:  # a figure never stops the batch
             errors.append(f"{stem}.png: {_reason(exc)}")
@@ -137,11 +191,14 @@ def campaign_figures(
         attempt("fig4e_phi_planes", lambda: _fig4e(laser_ok))
     fit_figs = out / "fit" / "figures"
     if fit_ran and fit_figs.is_dir():
-        for png in sorted(fit_figs.glob("*.png")):
-            atomic_write_bytes(figdir / png.name, png.read_bytes())
-            files.append(f"figures/{png.name}")
+        for fig in sorted(p for fmt in every for p in fit_figs.glob(f"*.{fmt}")):
+            atomic_write_bytes(figdir / fig.name, fig.read_bytes())
+            if fig.suffix == ".png":
+                files.append(f"figures/{fig.name}")
     for h_b, group in backlit_ok.groupby("h_b_cm", sort=True):
         shapes = _shapes_of_bed(out, group)
         if shapes:
             attempt(f"shapes_hb{_fmt(h_b)}", lambda s=shapes, h=h_b: _shapes_figure(s, h))
+    for stem, row, cl in _kymographs_of_conditions(out, backlit_ok):
+        attempt(stem, lambda r=row, c=cl: _kymograph(r, c))
     return files, errors

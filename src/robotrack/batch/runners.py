@@ -32,6 +32,7 @@ def track_runner(
     background: str | os.PathLike | None = None,
     figures: bool = True,
     f_nominal: float | None = None,
+    figure_format: Sequence[str] = ("png",),
 ) -> Any:
     """Track a back-lit run and write ``robotrack track``'s outputs into ``out_dir``.
 
@@ -52,6 +53,8 @@ def track_runner(
         Draw the run's figures.
     f_nominal : float, optional
         Drive frequency from the manifest, Hz.
+    figure_format : sequence of str
+        Formats of the figures (``"png"``, ``"pdf"``, ``"svg"``).
 
     Returns
     -------
@@ -69,7 +72,7 @@ def track_runner(
         f_nominal=f_nominal,
         jobs=1,  # one stream per run: the batch's parallelism is its workers
     )
-    result.save(out_dir, figures=figures)
+    result.save(out_dir, figures=figures, figure_format=figure_format)
     return result.summary
 
 
@@ -84,6 +87,7 @@ def laser_runner(
     fps: float | None = None,
     config: Mapping[str, Any] | None = None,
     figures: bool = True,
+    figure_format: Sequence[str] = ("png",),
 ) -> Any:
     """Measure the grains of a laser-sheet run and write ``robotrack grains``'s outputs.
 
@@ -104,6 +108,7 @@ def laser_runner(
         Frame rate, frames/s.
     config : mapping, optional
     figures : bool
+    figure_format : sequence of str
 
     Returns
     -------
@@ -122,7 +127,7 @@ def laser_runner(
         jobs=1,  # one thread of detection per run: the batch's parallelism is its workers
         config=config,
     )
-    result.save(out_dir, figures=figures)
+    result.save(out_dir, figures=figures, figure_format=figure_format)
     return result.summary
 
 
@@ -134,6 +139,7 @@ def fit_runner(
     mu_k: float | str | None = None,
     figures: bool = True,
     warn: Callable[[str], None] | None = None,
+    figure_format: Sequence[str] = ("png",),
 ) -> Any:
     """Fit the force model to the campaign's ok back-lit rows and write ``fit/``.
 
@@ -149,6 +155,7 @@ def fit_runner(
     figures : bool
     warn : callable, optional
         Receives each of the fit's warnings.
+    figure_format : sequence of str
 
     Returns
     -------
@@ -164,7 +171,7 @@ def fit_runner(
         raise
     for message in result.warnings if warn is not None else ():
         warn(message)
-    result.save(Path(out_dir), figures=figures)
+    result.save(Path(out_dir), figures=figures, figure_format=figure_format)
     return result
 
 

@@ -32,8 +32,11 @@ DONE_MARKER = "done.json"
 ERROR_MARKER = "error.json"
 
 
-def _run_parameters(run: Run, config: Mapping[str, Any], figures: bool) -> dict[str, Any]:
-    """Everything that affects a run's outputs (hashed by :func:`params_hash`)."""
+def _run_parameters(
+    run: Run, config: Mapping[str, Any], figures: bool, figure_format: tuple[str, ...] = ("png",)
+) -> dict[str, Any]:
+    """Everything that affects a run's outputs (hashed by :func:`params_hash`; the figure
+    formats only when not the default PNG, so that runs done before they existed resume)."""
     params: dict[str, Any] = {
         "kind": run.kind,
         "fps": run.fps,
@@ -46,6 +49,8 @@ def _run_parameters(run: Run, config: Mapping[str, Any], figures: bool) -> dict[
         params.update(roi_mm=run.roi_mm, plane_mm=run.plane_mm, reference=run.reference)
     else:
         params.update(background=run.reference, f_nominal_Hz=run.f_Hz)
+    if figures and tuple(figure_format) != ("png",):
+        params["figure_format"] = list(figure_format)
     return params
 
 
@@ -68,6 +73,7 @@ def make_tasks(
     figures: bool = True,
     runners: Mapping[str, Callable[..., Any]] | None = None,
     threads: int | None = None,
+    figure_format: tuple[str, ...] = ("png",),
 ) -> list[dict[str, Any]]:
     """One picklable task per run for :func:`execute_run`.
 
@@ -85,6 +91,8 @@ def make_tasks(
         :data:`~robotrack.batch.runners.DEFAULT_RUNNERS` (see that module for their signature).
     threads : int, optional
         Threads each worker's OpenCV may use (``None``: leave as is).
+    figure_format : tuple of str
+        Formats of the runs' figures (``"png"``, ``"pdf"``, ``"svg"``).
     """
     names = dict(DEFAULT_RUNNERS)
     names.update(runners or {})
@@ -94,7 +102,7 @@ def make_tasks(
     out = Path(out_dir)
     tasks = []
     for run in runs:
-        params = _run_parameters(run, config, figures)
+        params = _run_parameters(run, config, figures, figure_format)
         tasks.append(
             {
                 "run": asdict(run),
@@ -102,6 +110,7 @@ def make_tasks(
                 "runner": names[run.kind],
                 "config": dict(config),
                 "figures": bool(figures),
+                "figure_format": tuple(figure_format),
                 "params": params,
                 "params_hash": params_hash(params),
                 "threads": threads,

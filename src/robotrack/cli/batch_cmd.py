@@ -19,6 +19,7 @@ import click
 from ..batch import EXECUTORS, ManifestError, load_runs, run_batch
 from ..config import load_config
 from ..fitting import parse_mu_k
+from ._options import figure_format_option
 
 
 def _clock(seconds: float) -> str:
@@ -144,6 +145,7 @@ class _Progress:
     "(default: the config's model.mu_k).",
 )
 @click.option("--no-figures", is_flag=True, help="Skip all figures (tables and report only).")
+@figure_format_option()
 def command(
     source: Path,
     out_dir: Path,
@@ -156,6 +158,7 @@ def command(
     verbose: bool,
     mu_k: str | None,
     no_figures: bool,
+    figure_format: tuple[str, ...],
 ) -> None:
     config = load_config(config_path)
     mu_k = parse_mu_k(mu_k)  # a bad value is an error before any work starts
@@ -207,6 +210,7 @@ def command(
             scheduler=scheduler,
             force=force,
             figures=not no_figures,
+            figure_format=figure_format or ("png",),
             progress=progress,
             log=log,
             manifest=source,

@@ -17,6 +17,7 @@ import click
 import numpy as np
 
 from .. import fitting
+from ._options import figure_format_option
 
 __all__ = ["command"]
 
@@ -54,8 +55,14 @@ def _stderr(message: str) -> None:
     "(default: the config's model.mu_k).",
 )
 @click.option("--no-figures", is_flag=True, help="Do not draw the figures.")
+@figure_format_option()
 def command(
-    summary: Path, out_dir: Path, config_path: Path | None, mu_k: str | None, no_figures: bool
+    summary: Path,
+    out_dir: Path,
+    config_path: Path | None,
+    mu_k: str | None,
+    no_figures: bool,
+    figure_format: tuple[str, ...],
 ) -> None:
     try:
         result = fitting.fit(summary, config=config_path, mu_k=mu_k)
@@ -65,7 +72,7 @@ def command(
         raise
     for message in result.warnings:
         _stderr(message)
-    result.save(out_dir, figures=not no_figures)
+    result.save(out_dir, figures=not no_figures, figure_format=figure_format or ("png",))
     for _, row in result.fit.iterrows():
         if np.isfinite(row["phi"]):
             click.echo(
