@@ -19,9 +19,13 @@ the first argument unless the second is strictly smaller / larger (Python's rule
 
 import numpy as np
 
-from libc.math cimport INFINITY, floor, hypot, isfinite, sqrt
-from libc.stdint cimport int8_t, int16_t, int32_t, int64_t, uint8_t, uint16_t
-from libc.stdlib cimport free, malloc, realloc
+cimport numpy as cnp
+from libc.math cimport INFINITY, hypot, isfinite, sqrt
+from libc.stdint cimport int8_t, int16_t, int32_t, int64_t, uint8_t, uint16_t, uint64_t
+from libc.stdlib cimport calloc, free, malloc, realloc
+from libc.string cimport memcpy
+
+cnp.import_array()
 
 _NO_REGION = np.zeros((0, 0), np.uint8)
 _NO_MASK = np.zeros((0, 0), np.bool_)
@@ -61,6 +65,13 @@ cdef inline double _dmax(double a, double b) noexcept nogil:
     return b if b > a else a
 
 
+cdef inline int64_t _floor_i(double v) noexcept nogil:
+    """``math.floor(v)`` (an int) for a finite ``v`` in the int64 range: the truncation, less
+    one for a negative non-integer (libm's floor is a call on the baseline x86-64 target)."""
+    cdef int64_t t = <int64_t> v
+    return t - 1 if t > v else t
+
+
 cdef inline Py_ssize_t _imin(Py_ssize_t a, Py_ssize_t b) noexcept nogil:
     return b if b < a else a
 
@@ -76,6 +87,11 @@ cdef Py_ssize_t _strides(Py_ssize_t n, Py_ssize_t step) except -1:
     return (n + step - 1) // step if n > 0 else 0
 
 
+cdef inline void *_data(object a) noexcept:
+    """The data of a C-contiguous numpy array (which the caller holds)."""
+    return cnp.PyArray_DATA(<cnp.ndarray> a)
+
+
 def _bool_u8(a):
     """A C-contiguous uint8 view (bool arrays as they are; other dtypes: ``a != 0``)."""
     a = np.ascontiguousarray(a)
@@ -86,156 +102,105 @@ def _bool_u8(a):
     return (a != 0).view(np.uint8)
 
 
-cdef struct Pairs:
-    int64_t *i
-    int64_t *j
-    Py_ssize_t n
-    Py_ssize_t cap
-
-
-cdef int _pairs_push(Pairs *p, int64_t i, int64_t j) noexcept nogil:
-    """Append ``(i, j)``; -1 when out of memory."""
-    cdef Py_ssize_t cap
-    cdef int64_t *ni
-    cdef int64_t *nj
-    if p.n == p.cap:
-        cap = 2 * p.cap if p.cap > 0 else 256
-        ni = <int64_t *> realloc(p.i, cap * sizeof(int64_t))
-        if ni == NULL:
-            return -1
-        p.i = ni
-        nj = <int64_t *> realloc(p.j, cap * sizeof(int64_t))
-        if nj == NULL:
-            return -1
-        p.j = nj
-        p.cap = cap
-    p.i[p.n] = i
-    p.j[p.n] = j
-    p.n += 1
-    return 0
-
-
-cdef void _pairs_free(Pairs *p) noexcept nogil:
-    free(p.i)
-    free(p.j)
-    p.i = NULL
-    p.j = NULL
-    p.n = p.cap = 0
-
-
 cdef struct Grid:
     int64_t *cx      # each point's cell column and row
     int64_t *cy
-    Py_ssize_t ncx   # the grid's size
-    Py_ssize_t ncy
     int64_t *order   # the points in cell order (stable)
     int64_t *start   # cell c's run: order[start[c]:start[c + 1]]
+    Py_ssize_t ncx   # the grid's size
+    Py_ssize_t ncy
 
 
-cdef void _grid_free(Grid *g) noexcept nogil:
-    free(g.cx)
-    free(g.cy)
-    free(g.order)
-    free(g.start)
-    g.cx = g.cy = g.order = g.start = NULL
-
-
-cdef int _cell_grid(
+cdef tuple _cell_grid(
     const double *xs, const double *ys, Py_ssize_t n, double cell, double x0, double y0,
     Grid *g,
-) noexcept nogil:
+):
     """Points binned into square cells of side ``cell`` from ``(x0, y0)`` (``n >= 1``, at or
     right of / below the origin: truncation is then the floor). The order within a cell is
-    the points' own (a counting sort: numpy's stable argsort of the cell keys). -1 when out
-    of memory."""
-    cdef Py_ssize_t i, c, ncell
-    cdef int64_t key
-    cdef int64_t *pos
-    g.cx = <int64_t *> malloc(n * sizeof(int64_t))
-    g.cy = <int64_t *> malloc(n * sizeof(int64_t))
-    g.order = <int64_t *> malloc(n * sizeof(int64_t))
-    g.start = NULL
-    if g.cx == NULL or g.cy == NULL or g.order == NULL:
-        return -1
-    g.ncx = 0
-    g.ncy = 0
-    for i in range(n):
-        g.cx[i] = <int64_t> ((xs[i] - x0) / cell)
-        g.cy[i] = <int64_t> ((ys[i] - y0) / cell)
-        if i == 0 or g.cx[i] >= g.ncx:
-            g.ncx = g.cx[i] + 1
-        if i == 0 or g.cy[i] >= g.ncy:
-            g.ncy = g.cy[i] + 1
-    ncell = g.ncx * g.ncy
-    g.start = <int64_t *> malloc((ncell + 1) * sizeof(int64_t))
-    pos = <int64_t *> malloc((ncell + 1) * sizeof(int64_t))
-    if g.start == NULL or pos == NULL:
-        free(pos)
-        return -1
-    for c in range(ncell + 1):
-        g.start[c] = 0
-    for i in range(n):
-        g.start[g.cy[i] * g.ncx + g.cx[i] + 1] += 1
-    for c in range(ncell):
-        g.start[c + 1] += g.start[c]
-    for c in range(ncell + 1):
-        pos[c] = g.start[c]
-    for i in range(n):
-        key = g.cy[i] * g.ncx + g.cx[i]
-        g.order[pos[key]] = i
-        pos[key] += 1
-    free(pos)
+    the points' own (a counting sort: numpy's stable argsort of the cell keys). Fills ``g``
+    and returns the arrays it points into ``(cx, cy, ncx, ncy, order, start)``."""
+    cdef Py_ssize_t i, c, k, ncx = 0, ncy = 0
+    cx_a, cy_a, order_a = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    g.cx, g.cy = <int64_t *> _data(cx_a), <int64_t *> _data(cy_a)
+    g.order = <int64_t *> _data(order_a)
+    with nogil:
+        for i in range(n):
+            g.cx[i] = <int64_t> ((xs[i] - x0) / cell)
+            g.cy[i] = <int64_t> ((ys[i] - y0) / cell)
+            if i == 0 or g.cx[i] >= ncx:
+                ncx = g.cx[i] + 1
+            if i == 0 or g.cy[i] >= ncy:
+                ncy = g.cy[i] + 1
+    g.ncx, g.ncy = ncx, ncy
+    start_a, pos_a = np.zeros(ncx * ncy + 1, np.int64), np.empty(ncx * ncy + 1, np.int64)
+    g.start = <int64_t *> _data(start_a)
+    cdef int64_t *pos = <int64_t *> _data(pos_a)
+    with nogil:
+        for i in range(n):
+            g.start[g.cy[i] * ncx + g.cx[i] + 1] += 1
+        for c in range(ncx * ncy):
+            g.start[c + 1] += g.start[c]
+        for c in range(ncx * ncy + 1):
+            pos[c] = g.start[c]
+        for i in range(n):
+            k = g.cy[i] * ncx + g.cx[i]
+            g.order[pos[k]] = i
+            pos[k] += 1
+    return cx_a, cy_a, ncx, ncy, order_a, start_a
+
+
+cdef int _push(int64_t **buf, Py_ssize_t *cap, Py_ssize_t n, int64_t i, int64_t j) noexcept nogil:
+    """Append the pair ``(i, j)`` at ``n`` to a growing buffer of pairs; -1 out of memory."""
+    cdef int64_t *b
+    if n == cap[0]:
+        b = <int64_t *> realloc(buf[0], 4 * cap[0] * sizeof(int64_t))
+        if b == NULL:
+            return -1
+        buf[0] = b
+        cap[0] *= 2
+    buf[0][2 * n] = i
+    buf[0][2 * n + 1] = j
     return 0
 
 
-cdef int _near_pairs(
-    const double *xs, const double *ys, Py_ssize_t n, double cell, double reach, Pairs *out,
-) noexcept nogil:
-    """Pairs ``(i, j)``, ``i < j``, in the same or adjacent cells of a grid ``cell`` wide
-    and at most ``reach`` apart, ordered by ``i``, then cell by cell row by row, then ``j``
-    (appended to ``out``). -1 when out of memory."""
+cdef tuple _near_pairs(const double *xs, const double *ys, Py_ssize_t n, double cell, double reach):
+    """Pairs ``(i, j)`` (two int64 arrays), ``i < j``, in the same or adjacent cells of a grid
+    ``cell`` wide and at most ``reach`` apart, ordered by ``i``, then cell by cell row by row,
+    then ``j``."""
     cdef Grid g
-    cdef Py_ssize_t i, j, t, c, gx, gy
-    cdef double r2, dx, dy
+    cdef Py_ssize_t i, j, t, c, gx, gy, k = 0, cap = 256
+    cdef double r2 = reach * reach, dx, dy
+    cdef int rc = 0
     if n < 2:
-        return 0
-    r2 = reach * reach
-    if _cell_grid(xs, ys, n, _dmax(cell, 1.0), 0.0, 0.0, &g) < 0:
-        _grid_free(&g)
-        return -1
-    for i in range(n):
-        for gy in range(_imax(g.cy[i] - 1, 0), _imin(g.cy[i] + 2, g.ncy)):
-            for gx in range(_imax(g.cx[i] - 1, 0), _imin(g.cx[i] + 2, g.ncx)):
-                c = gy * g.ncx + gx
-                for t in range(g.start[c], g.start[c + 1]):
-                    j = g.order[t]
-                    if j <= i:
-                        continue
-                    dx = xs[i] - xs[j]
-                    dy = ys[i] - ys[j]
-                    if dx * dx + dy * dy <= r2:
-                        if _pairs_push(out, i, j) < 0:
-                            _grid_free(&g)
-                            return -1
-    _grid_free(&g)
-    return 0
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    grid = _cell_grid(xs, ys, n, _dmax(cell, 1.0), 0.0, 0.0, &g)
+    cdef int64_t *buf = <int64_t *> malloc(2 * cap * sizeof(int64_t))
+    if buf == NULL:
+        raise MemoryError()
+    with nogil:
+        for i in range(n):
+            for gy in range(_imax(g.cy[i] - 1, 0), _imin(g.cy[i] + 2, g.ncy)):
+                for gx in range(_imax(g.cx[i] - 1, 0), _imin(g.cx[i] + 2, g.ncx)):
+                    c = gy * g.ncx + gx
+                    for t in range(g.start[c], g.start[c + 1]):
+                        j = g.order[t]
+                        if j <= i:
+                            continue
+                        dx = xs[i] - xs[j]
+                        dy = ys[i] - ys[j]
+                        if dx * dx + dy * dy <= r2 and rc == 0:
+                            rc = _push(&buf, &cap, k, i, j)
+                            k += 1
+    if rc < 0:
+        free(buf)
+        raise MemoryError()
+    pairs = np.empty((k, 2), np.int64)
+    memcpy(_data(pairs), buf, 2 * k * sizeof(int64_t))
+    free(buf)
+    return pairs[:, 0].copy(), pairs[:, 1].copy()
 
 
-cdef object _pairs_arrays(Pairs *p):
-    """The pairs as two int64 arrays (and ``p`` freed)."""
-    cdef Py_ssize_t k
-    pi = np.empty(p.n, np.int64)
-    pj = np.empty(p.n, np.int64)
-    cdef int64_t[::1] a = pi
-    cdef int64_t[::1] b = pj
-    for k in range(p.n):
-        a[k] = p.i[k]
-        b[k] = p.j[k]
-    _pairs_free(p)
-    return pi, pj
-
-
-cdef object _flat_rows_cols(const int64_t[::1] flat, Py_ssize_t k, Py_ssize_t w):
+cdef object _flat_rows_cols(const int64_t *flat, Py_ssize_t k, Py_ssize_t w):
     """Rows and columns of the first ``k`` flat indices (row length ``w``)."""
     rows = np.empty(k, np.int64)
     cols = np.empty(k, np.int64)
@@ -252,8 +217,8 @@ cdef object _flat_rows_cols(const int64_t[::1] flat, Py_ssize_t k, Py_ssize_t w)
 cdef inline double _bilinear(
     const float *img, Py_ssize_t h, Py_ssize_t w, double x, double y,
 ) noexcept nogil:
-    cdef Py_ssize_t x0 = _imin(_imax(<Py_ssize_t> floor(x), 0), w - 1)
-    cdef Py_ssize_t y0 = _imin(_imax(<Py_ssize_t> floor(y), 0), h - 1)
+    cdef Py_ssize_t x0 = _imin(_imax(_floor_i(x), 0), w - 1)
+    cdef Py_ssize_t y0 = _imin(_imax(_floor_i(y), 0), h - 1)
     cdef Py_ssize_t x1 = _imin(x0 + 1, w - 1)
     cdef Py_ssize_t y1 = _imin(y0 + 1, h - 1)
     cdef double fx = x - x0
@@ -273,23 +238,26 @@ def _nb_peaks(
     its dilation ``dil`` (local maxima), and are set in ``region`` (a frame-sized mask with
     ``img`` its window at ``(y0, x0)``; an empty mask: everywhere). (Branch-free inner
     loops: every pixel is written, the count advanced only at peaks.)"""
-    cdef Py_ssize_t h = img.shape[0], w = img.shape[1], y, x, k = 0
+    cdef Py_ssize_t h = img.shape[0], w = img.shape[1], rw = region.shape[1], i, y, x, k = 0
+    cdef const float *a = &img[0, 0]
+    cdef const float *b = &dil[0, 0]
+    cdef const uint8_t *rr
     cdef float v
     flat = np.empty(h * w, np.int64)
-    cdef int64_t[::1] out = flat
+    cdef int64_t *out = <int64_t *> _data(flat)
     with nogil:
         if region.shape[0] == 0:
-            for y in range(h):
-                for x in range(w):
-                    v = img[y, x]
-                    out[k] = y * w + x
-                    k += (v >= thr) & (v >= dil[y, x])
+            for i in range(h * w):
+                v = a[i]
+                out[k] = i
+                k += (v >= thr) & (v >= b[i])
         else:
             for y in range(h):
+                rr = &region[0, 0] + (y + y0) * rw + x0
                 for x in range(w):
-                    v = img[y, x]
+                    v = a[y * w + x]
                     out[k] = y * w + x
-                    k += (v >= thr) & (v >= dil[y, x]) & (region[y + y0, x0 + x] != 0)
+                    k += (v >= thr) & (v >= b[y * w + x]) & (rr[x] != 0)
     return _flat_rows_cols(out, k, w)
 
 
@@ -303,94 +271,61 @@ def _nb_cell_grid(const double[::1] xs, const double[::1] ys, double cell, doubl
     column and row, the grid's size, the points in cell order (stable), and where each
     cell's run starts in that order (``start[c]:start[c + 1]``)."""
     cdef Grid g
-    cdef Py_ssize_t n = xs.shape[0], i
-    cdef int rc
-    if n == 0:
+    if xs.shape[0] == 0:
         raise ValueError("no points")
-    with nogil:
-        rc = _cell_grid(&xs[0], &ys[0], n, cell, x0, y0, &g)
-    if rc < 0:
-        _grid_free(&g)
-        raise MemoryError()
-    cx = np.empty(n, np.int64)
-    cy = np.empty(n, np.int64)
-    order = np.empty(n, np.int64)
-    start = np.empty(g.ncx * g.ncy + 1, np.int64)
-    cdef int64_t[::1] a = cx, b = cy, o = order, s = start
-    for i in range(n):
-        a[i] = g.cx[i]
-        b[i] = g.cy[i]
-        o[i] = g.order[i]
-    for i in range(g.ncx * g.ncy + 1):
-        s[i] = g.start[i]
-    ncx, ncy = g.ncx, g.ncy
-    _grid_free(&g)
-    return cx, cy, ncx, ncy, order, start
+    return _cell_grid(&xs[0], &ys[0], xs.shape[0], cell, x0, y0, &g)
 
 
 def _nb_near_pairs(const double[::1] xs, const double[::1] ys, double cell, double reach):
     """Pairs ``(i, j)``, ``i < j``, of points (``xs, ys``) in the same or adjacent cells of
     a grid of cells ``cell`` wide and at most ``reach`` apart, ordered by ``i`` (and for
     one ``i`` by cell, row by row)."""
-    cdef Pairs p = Pairs(NULL, NULL, 0, 0)
-    cdef Py_ssize_t n = xs.shape[0]
-    cdef int rc = 0
-    if n >= 2:
-        with nogil:
-            rc = _near_pairs(&xs[0], &ys[0], n, cell, reach, &p)
-    if rc < 0:
-        _pairs_free(&p)
-        raise MemoryError()
-    return _pairs_arrays(&p)
+    return _near_pairs(&xs[0], &ys[0], xs.shape[0], cell, reach)
 
 
 def _nb_merged_children(
-    const double[::1] xs, const double[::1] ys, const double[::1] vals, const float[:,
-    ::1] dist, double reach,
+    const double[::1] xs, const double[::1] ys, const double[::1] vals,
+    const float[:, ::1] dist, double reach,
 ):
     """Which distance peaks merge into a larger one (see :func:`_merge_peaks`): pairs closer
     than ``reach`` (:func:`_nb_near_pairs`), merged when closer than 0.9 of the larger
     value, or when within the sum of their values plus 2 px and the distance transform
     along the segment between them stays at 0.8 of the smaller value or more."""
     cdef Py_ssize_t n = xs.shape[0], h = dist.shape[0], w = dist.shape[1], p, q, i, j
-    cdef Pairs pr = Pairs(NULL, NULL, 0, 0)
     cdef double dx, dy, sep, vi, vj, dmax, dmin, saddle, f, v
     cdef bint merge
-    cdef int rc = 0
     child = np.zeros(n, np.bool_)
-    cdef uint8_t[::1] ch = child.view(np.uint8)
-    cdef const float *d = &dist[0, 0] if h > 0 and w > 0 else NULL
+    cdef uint8_t *ch = <uint8_t *> _data(child)
+    cdef const float *d = &dist[0, 0]
+    pi_a, pj_a = _near_pairs(&xs[0], &ys[0], n, reach, reach)
+    cdef const int64_t *pi = <int64_t *> _data(pi_a)
+    cdef const int64_t *pj = <int64_t *> _data(pj_a)
+    cdef Py_ssize_t npair = len(pi_a)
     with nogil:
-        if n >= 2:
-            rc = _near_pairs(&xs[0], &ys[0], n, reach, reach, &pr)
-        if rc == 0:
-            for p in range(pr.n):
-                i = pr.i[p]
-                j = pr.j[p]
-                dx = xs[i] - xs[j]
-                dy = ys[i] - ys[j]
-                sep = sqrt(dx * dx + dy * dy)
-                vi = vals[i]
-                vj = vals[j]
-                dmax = _dmax(vi, vj)
-                dmin = _dmin(vi, vj)
-                merge = sep < 0.9 * dmax
-                if not merge and sep < vi + vj + 2.0:
-                    saddle = INFINITY
-                    for q in range(1, 8):
-                        f = q / 8.0
-                        v = _bilinear(d, h, w, xs[i] - dx * f, ys[i] - dy * f)
-                        saddle = _dmin(saddle, v)
-                    merge = saddle >= 0.8 * dmin
-                if merge:
-                    # the smaller peak (the later one of equal peaks) is the child
-                    if vi < vj or (vi == vj and i > j):
-                        ch[i] = 1
-                    else:
-                        ch[j] = 1
-        _pairs_free(&pr)
-    if rc < 0:
-        raise MemoryError()
+        for p in range(npair):
+            i = pi[p]
+            j = pj[p]
+            dx = xs[i] - xs[j]
+            dy = ys[i] - ys[j]
+            sep = sqrt(dx * dx + dy * dy)
+            vi = vals[i]
+            vj = vals[j]
+            dmax = _dmax(vi, vj)
+            dmin = _dmin(vi, vj)
+            merge = sep < 0.9 * dmax
+            if not merge and sep < vi + vj + 2.0:
+                saddle = INFINITY
+                for q in range(1, 8):
+                    f = q / 8.0
+                    v = _bilinear(d, h, w, xs[i] - dx * f, ys[i] - dy * f)
+                    saddle = _dmin(saddle, v)
+                merge = saddle >= 0.8 * dmin
+            if merge:
+                # the smaller peak (the later one of equal peaks) is the child
+                if vi < vj or (vi == vj and i > j):
+                    ch[i] = 1
+                else:
+                    ch[j] = 1
     return child
 
 
@@ -400,44 +335,34 @@ def _nb_suppress(const double[::1] px, const double[::1] py, const double[::1] r
     cdef Py_ssize_t n = px.shape[0], i, j, t, c, gx, gy
     cdef double rmax, xmin, ymin
     cdef Grid g
-    cdef int rc = 0
     keep_arr = np.ones(n, np.bool_)
-    cdef uint8_t[::1] keep = keep_arr.view(np.uint8)
+    cdef uint8_t *keep = <uint8_t *> _data(keep_arr)
     if n == 0:
         return keep_arr
+    rmax, xmin, ymin = rr[0], px[0], py[0]
+    for i in range(1, n):  # (numpy's max and min: no NaN here)
+        rmax = _dmax(rmax, rr[i])
+        xmin = _dmin(xmin, px[i])
+        ymin = _dmin(ymin, py[i])
+    # (the order is stable: each cell's blobs strongest first)
+    grid = _cell_grid(&px[0], &py[0], n, _dmax(1.6 * rmax, 1.0), xmin, ymin, &g)
     with nogil:
-        rmax = rr[0]
-        xmin = px[0]
-        ymin = py[0]
-        for i in range(1, n):
-            if rr[i] > rmax:
-                rmax = rr[i]
-            if px[i] < xmin:
-                xmin = px[i]
-            if py[i] < ymin:
-                ymin = py[i]
-        # (the order is stable: each cell's blobs strongest first)
-        rc = _cell_grid(&px[0], &py[0], n, _dmax(1.6 * rmax, 1.0), xmin, ymin, &g)
-        if rc == 0:
-            for j in range(n):
-                for gy in range(_imax(g.cy[j] - 1, 0), _imin(g.cy[j] + 2, g.ncy)):
-                    for gx in range(_imax(g.cx[j] - 1, 0), _imin(g.cx[j] + 2, g.ncx)):
-                        c = gy * g.ncx + gx
-                        for t in range(g.start[c], g.start[c + 1]):
-                            i = g.order[t]
-                            if i >= j:
-                                break
-                            if keep[i]:
-                                if hypot(px[j] - px[i], py[j] - py[i]) < 0.8 * (rr[i] + rr[j]):
-                                    keep[j] = 0
-                                    break
-                        if not keep[j]:
+        for j in range(n):
+            for gy in range(_imax(g.cy[j] - 1, 0), _imin(g.cy[j] + 2, g.ncy)):
+                for gx in range(_imax(g.cx[j] - 1, 0), _imin(g.cx[j] + 2, g.ncx)):
+                    c = gy * g.ncx + gx
+                    for t in range(g.start[c], g.start[c + 1]):
+                        i = g.order[t]
+                        if i >= j:
                             break
+                        if keep[i]:
+                            if hypot(px[j] - px[i], py[j] - py[i]) < 0.8 * (rr[i] + rr[j]):
+                                keep[j] = 0
+                                break
                     if not keep[j]:
                         break
-        _grid_free(&g)
-    if rc < 0:
-        raise MemoryError()
+                if not keep[j]:
+                    break
     return keep_arr
 
 
@@ -450,28 +375,35 @@ def _nb_laplacian_max(
     ``idx`` of the scale that gave it (the first scale wins ties); in place. The response
     itself is written to ``resp`` too unless that is empty. (The four neighbours are summed
     in float32, the rest in float64, as numba typed it.)"""
-    cdef Py_ssize_t h = g.shape[0], w = g.shape[1], y, x, ya, yb, xa, xb
+    cdef Py_ssize_t h = g.shape[0], w = g.shape[1], y, x, xa, xb
     cdef bint keep = resp.shape[0] > 0
-    cdef float c, nsum
+    cdef const float *gp = &g[0, 0]
+    cdef const float *row
+    cdef const float *above
+    cdef const float *below
+    cdef float *bp = &best[0, 0]
+    cdef uint8_t *ip = &idx[0, 0]
+    cdef float *rp = &resp[0, 0] if keep else NULL
+    cdef float nsum
     cdef double r
     cdef uint8_t si = <uint8_t> s
     with nogil:
         for y in range(h):
-            ya = y - 1 if y > 0 else _imin(1, h - 1)
-            yb = y + 1 if y < h - 1 else _imax(h - 2, 0)
+            row = gp + y * w
+            above = gp + (y - 1 if y > 0 else _imin(1, h - 1)) * w
+            below = gp + (y + 1 if y < h - 1 else _imax(h - 2, 0)) * w
             for x in range(w):
                 xa = x - 1 if x > 0 else _imin(1, w - 1)
                 xb = x + 1 if x < w - 1 else _imax(w - 2, 0)
-                c = g[y, x]
-                nsum = g[ya, x] + g[yb, x]
-                nsum = nsum + g[y, xa]
-                nsum = nsum + g[y, xb]
-                r = (nsum - 4.0 * c) * scale
+                nsum = above[x] + below[x]
+                nsum = nsum + row[xa]
+                nsum = nsum + row[xb]
+                r = (nsum - 4.0 * row[x]) * scale
                 if keep:
-                    resp[y, x] = <float> r
-                if first or r > best[y, x]:
-                    best[y, x] = <float> r
-                    idx[y, x] = si
+                    rp[y * w + x] = <float> r
+                if first or r > bp[y * w + x]:
+                    bp[y * w + x] = <float> r
+                    ip[y * w + x] = si
 
 
 def _nb_nested_mask(
@@ -484,34 +416,52 @@ def _nb_nested_mask(
     responses ``lower`` and ``upper`` of the scales below and above (a maximum in scale),
     where the maximum over scales ``comb`` is under its dilation ``dil`` (not a peak of its
     own) and ``region`` is set. Arrays of one shape, C-contiguous. (Branch-free.)"""
-    cdef Py_ssize_t h = resp.shape[0], w = resp.shape[1], y, x
+    cdef Py_ssize_t npx = resp.shape[0] * resp.shape[1], f
+    cdef const float *r = &resp[0, 0]
+    cdef const float *rd = &rdil[0, 0]
+    cdef const float *lo = &lower[0, 0]
+    cdef const float *up = &upper[0, 0]
+    cdef const float *cb = &comb[0, 0]
+    cdef const float *dl = &dil[0, 0]
+    cdef const uint8_t *rg = &region[0, 0]
+    cdef uint8_t *o = &out[0, 0]
     cdef float v
-    cdef int a
     with nogil:
-        for y in range(h):
-            for x in range(w):
-                v = resp[y, x]
-                a = (v >= rdil[y, x]) & (v >= thr) & (v >= upper[y, x]) & (v >= lower[y, x])
-                out[y, x] = a & (comb[y, x] < dil[y, x]) & (region[y, x] != 0)
+        for f in range(npx):
+            v = r[f]
+            o[f] = ((v >= rd[f]) & (v >= thr) & (v >= up[f]) & (v >= lo[f])
+                    & (cb[f] < dl[f]) & (rg[f] != 0))
 
 
 def _nb_mask_pixels(const uint8_t[:, ::1] mask):
     """Rows and columns of the pixels set in ``mask`` (uint8, C-contiguous, mostly 0)."""
-    cdef Py_ssize_t h = mask.shape[0], w = mask.shape[1], y, x, k = 0
+    cdef Py_ssize_t npx = mask.shape[0] * mask.shape[1], f, b, k = 0
+    cdef const uint8_t *m = &mask[0, 0]
+    cdef uint64_t word
     with nogil:
-        for y in range(h):
-            for x in range(w):
-                k += mask[y, x] != 0
+        for f in range(0, npx - 7, 8):  # (eight pixels at a time: most words are 0)
+            memcpy(&word, m + f, 8)
+            if word != 0:
+                for b in range(f, f + 8):
+                    k += m[b] != 0
+        for f in range(npx - npx % 8, npx):
+            k += m[f] != 0
     flat = np.empty(k, np.int64)
-    cdef int64_t[::1] out = flat
+    cdef int64_t *out = <int64_t *> _data(flat)
     k = 0
     with nogil:
-        for y in range(h):
-            for x in range(w):
-                if mask[y, x] != 0:
-                    out[k] = y * w + x
-                    k += 1
-    return _flat_rows_cols(out, k, w)
+        for f in range(0, npx - 7, 8):
+            memcpy(&word, m + f, 8)
+            if word != 0:
+                for b in range(f, f + 8):
+                    if m[b] != 0:
+                        out[k] = b
+                        k += 1
+        for f in range(npx - npx % 8, npx):
+            if m[f] != 0:
+                out[k] = f
+                k += 1
+    return _flat_rows_cols(out, k, mask.shape[1])
 
 
 # --------------------------------------------------------------------------- core, texture
@@ -520,16 +470,15 @@ def _nb_core(const float[:, ::1] n, const float[:, ::1] dil, double thr, float f
     """uint8 mask of the pixels of ``n`` above ``thr`` and at least ``frac`` times ``dil``
     (the local maximum). (Branch-free; ``thr`` is taken to float32 and ``frac * dil`` is a
     float32 product, as numba typed it for the float32 ``frac`` the stage passes.)"""
-    cdef Py_ssize_t h = n.shape[0], w = n.shape[1], y, x
+    cdef Py_ssize_t npx = n.shape[0] * n.shape[1], f
     cdef float t = <float> thr
-    cdef float v
-    res = np.empty((h, w), np.uint8)
-    cdef uint8_t[:, ::1] out = res
+    cdef const float *a = &n[0, 0]
+    cdef const float *b = &dil[0, 0]
+    res = np.empty((n.shape[0], n.shape[1]), np.uint8)
+    cdef uint8_t *out = <uint8_t *> _data(res)
     with nogil:
-        for y in range(h):
-            for x in range(w):
-                v = n[y, x]
-                out[y, x] = (v > t) & (v >= frac * dil[y, x])
+        for f in range(npx):
+            out[f] = (a[f] > t) & (a[f] >= frac * b[f])
     return res
 
 
@@ -547,10 +496,9 @@ def _nb_fill_texture(
     ``(oy4, ox4)`` of one of their pixels. One flood fill per component (the deep pixels,
     most of the fluid, are never flooded); a fill never changes another component or the
     tests (which read ``n`` and ``deep_core`` only). Returns the number of holes filled."""
-    cdef Py_ssize_t h = core.shape[0], w = core.shape[1], npx = h * w
-    cdef Py_ssize_t i0, i, j, k, q, o, y, x, yy, xx, e, nb
+    cdef Py_ssize_t h = core.shape[0], w = core.shape[1], npx = h * w, no = oy4.shape[0]
+    cdef Py_ssize_t i0, i, j, k, q, o, y, x, yy, xx, e, nb, filled = 0
     cdef Py_ssize_t nbr[4]
-    cdef Py_ssize_t filled = 0
     cdef bint ok, thick
     cdef double hole_min, edge_max
     if npx == 0:
@@ -558,15 +506,16 @@ def _nb_fill_texture(
     cdef uint8_t *c = &core[0, 0]
     cdef const float *v = &n[0, 0]
     cdef const float *vd = &ndil[0, 0]
-    cdef uint8_t *seen = <uint8_t *> malloc(npx * sizeof(uint8_t))
+    cdef const uint8_t *deep = &deep_core[0, 0]
+    cdef const int64_t *dy4 = &oy4[0]
+    cdef const int64_t *dx4 = &ox4[0]
+    cdef uint8_t *seen = <uint8_t *> calloc(npx, sizeof(uint8_t))
     cdef int32_t *comp = <int32_t *> malloc(npx * sizeof(int32_t))
     if seen == NULL or comp == NULL:
         free(seen)
         free(comp)
         raise MemoryError()
     with nogil:
-        for i in range(npx):
-            seen[i] = 0
         for i0 in range(npx):
             if c[i0] != 0 or seen[i0] or v[i0] < t:
                 continue
@@ -612,10 +561,10 @@ def _nb_fill_texture(
                 i = comp[q]
                 y = i // w
                 x = i - y * w
-                for o in range(oy4.shape[0]):
-                    yy = y + oy4[o]
-                    xx = x + ox4[o]
-                    if 0 <= yy < h and 0 <= xx < w and deep_core[yy, xx]:
+                for o in range(no):
+                    yy = y + dy4[o]
+                    xx = x + dx4[o]
+                    if 0 <= yy < h and 0 <= xx < w and deep[yy * w + xx]:
                         thick = True
                         break
                 if thick:
@@ -641,14 +590,24 @@ def _nb_pair_diff_histogram(
     cdef Py_ssize_t h = sample.shape[0], w = sample.shape[1], y, x
     cdef Py_ssize_t dy = 1 if axis == 0 else 0
     cdef Py_ssize_t dx = 1 - dy
+    cdef Py_ssize_t s0 = sample.strides[0], s1 = sample.strides[1]
+    cdef Py_ssize_t l0 = level.strides[0], l1 = level.strides[1]
+    cdef Py_ssize_t ds = dy * s0 + dx * s1, dl = dy * l0 + dx * l1
+    cdef const char *sp = <const char *> &sample[0, 0]
+    cdef const char *lp = <const char *> &level[0, 0]
+    cdef const char *sa
+    cdef const char *la
     cdef int64_t d
     res = np.zeros(nbins, np.int64)
-    cdef int64_t[::1] hist = res
+    cdef int64_t *hist = <int64_t *> _data(res)
     with nogil:
         for y in range(h - dy):
             for x in range(w - dx):
-                if level[y, x] > above and level[y + dy, x + dx] > above:
-                    d = <int64_t> sample[y, x] - <int64_t> sample[y + dy, x + dx]
+                la = lp + y * l0 + x * l1
+                if (<const float *> la)[0] > above and (<const float *> (la + dl))[0] > above:
+                    sa = sp + y * s0 + x * s1
+                    d = <int64_t> (<const grey_t *> sa)[0]
+                    d -= <int64_t> (<const grey_t *> (sa + ds))[0]
                     hist[d if d >= 0 else -d] += 1
     return res
 
@@ -656,15 +615,17 @@ def _nb_pair_diff_histogram(
 def _nb_histogram(const real_t[:, :] img, double lo, double hi, Py_ssize_t bins):
     """Histogram of the finite values of ``img`` clipped to ``[lo, hi]``, ``bins`` equal
     bins (the last one closed, as ``numpy.histogram``)."""
-    cdef Py_ssize_t h = img.shape[0], w = img.shape[1], y, x, i
+    cdef Py_ssize_t h = img.shape[0], w = img.shape[1], s0 = img.strides[0]
+    cdef Py_ssize_t s1 = img.strides[1], y, x, i
+    cdef const char *p = <const char *> &img[0, 0]
     cdef double scale = bins / (hi - lo)
     cdef double v
     res = np.zeros(bins, np.int64)
-    cdef int64_t[::1] hist = res
+    cdef int64_t *hist = <int64_t *> _data(res)
     with nogil:
         for y in range(h):
             for x in range(w):
-                v = img[y, x]
+                v = (<const real_t *> (p + y * s0 + x * s1))[0]
                 if not isfinite(v):
                     continue
                 v = _dmin(_dmax(v, lo), hi)
@@ -678,6 +639,7 @@ def _box_means_t(
     const double[::1] d,
 ):
     cdef Py_ssize_t h = img.shape[0], w = img.shape[1], k, oy, ox, yy, xx, half
+    cdef const frame_t *p = &img[0, 0]
     cdef double s
     res = np.empty(xi.shape[0], np.float64)
     cdef double[::1] out = res
@@ -689,7 +651,7 @@ def _box_means_t(
                 yy = _imin(_imax(yi[k] + oy, 0), h - 1)
                 for ox in range(-half, half + 1):
                     xx = _imin(_imax(xi[k] + ox, 0), w - 1)
-                    s += img[yy, xx]
+                    s += p[yy * w + xx]
             out[k] = s / ((2 * half + 1) * (2 * half + 1))
     return res
 
@@ -721,10 +683,11 @@ def _nb_seed_labels(
     cdef Py_ssize_t h = ext.shape[0], w = ext.shape[1], k, y, x, m, span
     cdef int64_t cx, cy, dy, dx, d2
     cdef double rk, lim, lim2, rk2, rem, e
+    cdef const uint8_t *ep = &ext[0, 0]
     res = np.zeros((h, w), np.int32)
     best_arr = np.full((h, w), np.inf, np.float32)
-    cdef int32_t[:, ::1] lab = res
-    cdef float[:, ::1] best = best_arr
+    cdef int32_t *lab = <int32_t *> _data(res)
+    cdef float *best = <float *> _data(best_arr)
     with nogil:
         for k in range(xs.shape[0]):
             cx = xs[k]
@@ -741,14 +704,14 @@ def _nb_seed_labels(
                     continue
                 span = <Py_ssize_t> sqrt(rem)  # (the window's row: the pixels within lim)
                 for x in range(_imax(cx - span, 0), _imin(cx + span + 1, w)):
-                    if ext[y, x] == 0:
+                    if ep[y * w + x] == 0:
                         continue
                     dx = x - cx
                     d2 = dx * dx + dy * dy
                     e = 0.0 if d2 <= rk2 else sqrt(<double> d2) - rk
-                    if e < best[y, x]:
-                        best[y, x] = <float> e
-                        lab[y, x] = <int32_t> (k + 1)
+                    if e < best[y * w + x]:
+                        best[y * w + x] = <float> e
+                        lab[y * w + x] = <int32_t> (k + 1)
     return res
 
 
@@ -759,24 +722,29 @@ def _nb_label_extent(
     """Per label (0..len(kx); 0: unlabelled), the pixels where ``mask`` (uint8, 0 or 1) is
     set, and the largest distance (pixels) from the label's marker (``kx``, ``ky``; labels
     1..len(kx)) to one of them (0 without any)."""
-    cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x, k, nk = kx.shape[0] + 1
+    cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x, nk = kx.shape[0] + 1
+    cdef int32_t k
     cdef double dx, dy
+    cdef const int32_t *lp = &lab[0, 0]
+    cdef const uint8_t *mp = &mask[0, 0]
+    cdef const double *px = &kx[0]
+    cdef const double *py = &ky[0]
     cnt_arr = np.zeros(nk, np.int64)
     d2_arr = np.zeros(nk)
-    cdef int64_t[::1] cnt = cnt_arr
-    cdef double[::1] d2 = d2_arr
+    cdef int64_t *cnt = <int64_t *> _data(cnt_arr)
+    cdef double *d2 = <double *> _data(d2_arr)
     with nogil:
         for y in range(h):
             for x in range(w):
-                k = lab[y, x]
-                if mask[y, x]:
+                k = lp[y * w + x]
+                if mp[y * w + x]:
                     cnt[k] += 1
                     if k > 0:
-                        dx = x - kx[k - 1]
-                        dy = y - ky[k - 1]
+                        dx = x - px[k - 1]
+                        dy = y - py[k - 1]
                         d2[k] = _dmax(d2[k], dx * dx + dy * dy)
-        for k in range(nk):
-            d2[k] = sqrt(d2[k])
+        for x in range(nk):
+            d2[x] = sqrt(d2[x])
     return cnt_arr, d2_arr
 
 
@@ -784,29 +752,32 @@ def _nb_fused_region(const int32_t[:, ::1] lab, const uint8_t[:, ::1] core, fuse
     """The pixels of the regions flagged in ``fused_lut`` and the core pixels no label
     reaches (uint8 mask), with their bounding box ``(y0, y1, x0, x1)`` (end exclusive;
     empty: y0 >= y1)."""
-    cdef const uint8_t[::1] lut = _bool_u8(fused_lut)
+    lut_arr = _bool_u8(fused_lut)
+    cdef const uint8_t *lut = <const uint8_t *> _data(lut_arr)
     cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x, xa, xb
     cdef Py_ssize_t y0 = h, y1 = 0, x0 = w, x1 = 0
+    cdef const int32_t *lp = &lab[0, 0]
+    cdef const uint8_t *cp = &core[0, 0]
     cdef int32_t lv
     cdef uint8_t o, row
     res = np.zeros((h, w), np.uint8)
-    cdef uint8_t[:, ::1] out = res
+    cdef uint8_t *out = <uint8_t *> _data(res)
     with nogil:
         for y in range(h):
             row = 0
             for x in range(w):
-                lv = lab[y, x]
-                o = lut[lv] | ((lv == 0) & (core[y, x] != 0))
-                out[y, x] = o
+                lv = lp[y * w + x]
+                o = lut[lv] | ((lv == 0) & (cp[y * w + x] != 0))
+                out[y * w + x] = o
                 row |= o
             if row:
                 y0 = _imin(y0, y)
                 y1 = y + 1
                 xa = 0
-                while out[y, xa] == 0:
+                while out[y * w + xa] == 0:
                     xa += 1
                 xb = w - 1
-                while out[y, xb] == 0:
+                while out[y * w + xb] == 0:
                     xb -= 1
                 x0 = _imin(x0, xa)
                 x1 = _imax(x1, xb + 1)
@@ -822,14 +793,16 @@ def _nb_relabel_split(
     region's pixel goes to the nearest seed disc among the region's own blobs
     (``order[start[L]:start[L + 1]]``), within that blob's reach (label ``first + j`` for
     blob ``j``; 0 beyond); other pixels keep their labels."""
-    cdef const uint8_t[::1] sp = _bool_u8(split)
+    split_arr = _bool_u8(split)
+    cdef const uint8_t *sp = <const uint8_t *> _data(split_arr)
     cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x, t, j, bj
+    cdef int32_t *lp = &lab[0, 0]
     cdef int32_t lv
     cdef double bd, dx, dy, d
     with nogil:
         for y in range(h):
             for x in range(w):
-                lv = lab[y, x]
+                lv = lp[y * w + x]
                 if not sp[lv]:
                     continue
                 bd = INFINITY
@@ -844,7 +817,7 @@ def _nb_relabel_split(
                     if d < bd:
                         bd = d
                         bj = j
-                lab[y, x] = <int32_t> (first + bj) if bj >= 0 and bd <= breach[bj] else 0
+                lp[y * w + x] = <int32_t> (first + bj) if bj >= 0 and bd <= breach[bj] else 0
 
 
 def _nb_assign_free(
@@ -856,19 +829,21 @@ def _nb_assign_free(
     cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], k, y, x, m
     cdef int64_t key, dy, dx
     cdef double r
+    cdef int32_t *lp = &lab[0, 0]
+    cdef const uint8_t *ep = &ext[0, 0]
     with nogil:
         for k in range(xs.shape[0]):
             r = rad[k] + 0.4
-            key = <int64_t> floor(r * r)
+            key = _floor_i(r * r)
             m = <Py_ssize_t> sqrt(<double> key)
             for y in range(_imax(ys[k] - m, 0), _imin(ys[k] + m + 1, h)):
                 dy = y - ys[k]
                 for x in range(_imax(xs[k] - m, 0), _imin(xs[k] + m + 1, w)):
                     dx = x - xs[k]
-                    if dx * dx + dy * dy > key or not ext[y, x]:
+                    if dx * dx + dy * dy > key or not ep[y * w + x]:
                         continue
-                    if lab[y, x] == 0 or lab[y, x] >= first:
-                        lab[y, x] = <int32_t> (first + k)
+                    if lp[y * w + x] == 0 or lp[y * w + x] >= first:
+                        lp[y * w + x] = <int32_t> (first + k)
 
 
 # --------------------------------------------------------------------------- per-grain sums
@@ -881,20 +856,25 @@ def _nb_half_sums(
     unlabelled pixels never count), and their column and row sums; the label image of those
     pixels (0 elsewhere)."""
     cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x
+    cdef const int32_t *lp = &lab[0, 0]
+    cdef const float *v = &n[0, 0]
+    cdef const float *hv = &half_level[0]
     cdef int32_t lv
     cdef bint ok
     area_arr = np.zeros(nl1)
     sx_arr = np.zeros(nl1)
     sy_arr = np.zeros(nl1)
     hl_arr = np.empty((h, w), np.int32)
-    cdef double[::1] area = area_arr, sx = sx_arr, sy = sy_arr
-    cdef int32_t[:, ::1] hl = hl_arr
+    cdef double *area = <double *> _data(area_arr)
+    cdef double *sx = <double *> _data(sx_arr)
+    cdef double *sy = <double *> _data(sy_arr)
+    cdef int32_t *hl = <int32_t *> _data(hl_arr)
     with nogil:
         for y in range(h):
             for x in range(w):
-                lv = lab[y, x]
-                ok = n[y, x] >= half_level[lv]
-                hl[y, x] = lv if ok else 0
+                lv = lp[y * w + x]
+                ok = v[y * w + x] >= hv[lv]
+                hl[y * w + x] = lv if ok else 0
                 area[lv] += ok
                 sx[lv] += x if ok else 0
                 sy[lv] += y if ok else 0
@@ -911,20 +891,25 @@ def _nb_quartile_areas(
     quarter and three quarters of its level), counted on every ``step``-th row and scaled
     by ``step`` (an estimate: the edge widths they give are pooled over the grains). (The
     levels ``0.5 * hv`` and ``1.5 * hv`` in float64, as numba typed them.)"""
-    cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x, yy
-    cdef Py_ssize_t nrow = _strides(h, step)
+    cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x, yy, nrow = _strides(h, step)
+    cdef const int32_t *lp = &lab[0, 0]
+    cdef const float *nv = &n[0, 0]
+    cdef const float *hp = &half_level[0]
     cdef int32_t lv
     cdef float v, hv
     a25_arr = np.zeros(nl1)
     a75_arr = np.zeros(nl1)
-    cdef double[::1] a25 = a25_arr, a75 = a75_arr
+    cdef double *a25 = <double *> _data(a25_arr)
+    cdef double *a75 = <double *> _data(a75_arr)
     with nogil:
         for yy in range(nrow):
             y = yy * step
             for x in range(w):
-                lv = lab[y, x]
-                v = n[y, x]
-                hv = half_level[lv]
+                lv = lp[y * w + x]
+                if lv == 0:  # (label 0's counts are set to 0 below)
+                    continue
+                v = nv[y * w + x]
+                hv = hp[lv]
                 a25[lv] += v >= 0.5 * hv
                 a75[lv] += v >= 1.5 * hv
         if nl1 > 0:
@@ -934,24 +919,26 @@ def _nb_quartile_areas(
 
 def _nb_lut_mask(const int32_t[:, ::1] lab, lut):
     """``lut[lab]`` for a boolean look-up table (a boolean image)."""
-    cdef const uint8_t[::1] lt = _bool_u8(lut)
-    cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x
-    res = np.empty((h, w), np.bool_)
-    cdef uint8_t[:, ::1] out = res.view(np.uint8)
+    lut_arr = _bool_u8(lut)
+    cdef const uint8_t *lt = <const uint8_t *> _data(lut_arr)
+    cdef Py_ssize_t npx = lab.shape[0] * lab.shape[1], f
+    cdef const int32_t *lp = &lab[0, 0]
+    res = np.empty((lab.shape[0], lab.shape[1]), np.bool_)
+    cdef uint8_t *out = <uint8_t *> _data(res)
     with nogil:
-        for y in range(h):
-            for x in range(w):
-                out[y, x] = lt[lab[y, x]]
+        for f in range(npx):
+            out[f] = lt[lp[f]]
     return res
 
 
 def _nb_relabel(int32_t[:, ::1] lab, const int32_t[::1] lut):
     """``lab = lut[lab]`` in place (int32 labels)."""
-    cdef Py_ssize_t h = lab.shape[0], w = lab.shape[1], y, x
+    cdef Py_ssize_t npx = lab.shape[0] * lab.shape[1], f
+    cdef int32_t *lp = &lab[0, 0]
+    cdef const int32_t *lt = &lut[0]
     with nogil:
-        for y in range(h):
-            for x in range(w):
-                lab[y, x] = lut[lab[y, x]]
+        for f in range(npx):
+            lp[f] = lt[lp[f]]
 
 
 # --------------------------------------------------------------------------- pieces of grains
@@ -966,49 +953,46 @@ def _nb_piece_pairs(
     are: ``(Ai**2 + Aj**2 + 2 pi Ai Aj d**2 / A) / A**2``, exact for two discs) at most
     ``j_max``. Among the pairs in adjacent cells of a grid ``cell`` wide (the largest
     grain's radius: farther pairs cannot be)."""
-    cdef Pairs p = Pairs(NULL, NULL, 0, 0)
-    cdef Py_ssize_t n = xs.shape[0], q, k = 0
+    cdef Py_ssize_t q, k = 0
     cdef int64_t i, j
     cdef double ai, aj, au, dx, dy, jl
-    cdef int rc = 0
+    pi_a, pj_a = _near_pairs(&xs[0], &ys[0], xs.shape[0], cell, INFINITY)
+    cdef int64_t *pi = <int64_t *> _data(pi_a)
+    cdef int64_t *pj = <int64_t *> _data(pj_a)
+    cdef Py_ssize_t npair = len(pi_a)
     with nogil:
-        if n >= 2:
-            rc = _near_pairs(&xs[0], &ys[0], n, cell, INFINITY, &p)
-        if rc == 0:
-            for q in range(p.n):
-                i = p.i[q]
-                j = p.j[q]
-                ai = area[i]
-                aj = area[j]
-                au = ai + aj
-                if au < a_min:
-                    continue
-                dx = xs[i] - xs[j]
-                dy = ys[i] - ys[j]
-                jl = ai * ai + aj * aj + 2.0 * _PI * ai * aj * (dx * dx + dy * dy) / au
-                if jl <= j_max * au * au:
-                    p.i[k] = i
-                    p.j[k] = j
-                    k += 1
-            p.n = k
-    if rc < 0:
-        _pairs_free(&p)
-        raise MemoryError()
-    return _pairs_arrays(&p)
+        for q in range(npair):
+            i = pi[q]
+            j = pj[q]
+            ai = area[i]
+            aj = area[j]
+            au = ai + aj
+            if au < a_min:
+                continue
+            dx = xs[i] - xs[j]
+            dy = ys[i] - ys[j]
+            jl = ai * ai + aj * aj + 2.0 * _PI * ai * aj * (dx * dx + dy * dy) / au
+            if jl <= j_max * au * au:  # (kept pairs moved to the front, in order)
+                pi[k] = i
+                pj[k] = j
+                k += 1
+    return pi_a[:k].copy(), pj_a[:k].copy()
 
 
 def _nb_lut_moments(const int32_t[:, ::1] hl, const int64_t[::1] lut, Py_ssize_t m):
     """The sum of ``x**2 + y**2`` over the pixels of each label ``L`` of ``hl`` with
     ``lut[L] >= 0`` (at index ``lut[L]`` of ``m`` sums)."""
     cdef Py_ssize_t h = hl.shape[0], w = hl.shape[1], y, x
+    cdef const int32_t *lp = &hl[0, 0]
+    cdef const int64_t *lt = &lut[0]
     cdef int64_t k, yy
     res = np.zeros(m)
-    cdef double[::1] s2 = res
+    cdef double *s2 = <double *> _data(res)
     with nogil:
         for y in range(h):
             yy = y * y
             for x in range(w):
-                k = lut[hl[y, x]]
+                k = lt[lp[y * w + x]]
                 if k >= 0:
                     s2[k] += x * x + yy
     return res
@@ -1065,11 +1049,8 @@ def _nb_grow_pieces(
                         ua = ta + a[c]
                         ux = tx + x[c]
                         uy = ty + y[c]
-                        uj = (
-                            2.0 * _PI
-                            * (t2 + s2[c] - (ux * ux + uy * uy) / ua + ua / 6.0)
-                            / (ua * ua)
-                        )
+                        uj = (2.0 * _PI * (t2 + s2[c] - (ux * ux + uy * uy) / ua + ua / 6.0)
+                              / (ua * ua))
                         if uj < bj:
                             bj = uj
                             bc = c
@@ -1105,32 +1086,36 @@ def _nb_map_bins(
     empty mask: none) and of grains in each cell of a grid (``nx`` by ``ny`` cells of
     ``cell`` mm from ``(x0, y0)``) in a frame rotated by ``(c, s) = (cos, sin)`` about the
     origin ``(ox, oy)`` mm."""
-    cdef const uint8_t[:, ::1] gm = _bool_u8(grain_mask)
-    cdef const uint8_t[:, ::1] rm = _bool_u8(robot_mask)
-    cdef Py_ssize_t h = gm.shape[0], w = gm.shape[1], y, x, yy, xx, k
+    gm_arr, rm_arr = _bool_u8(grain_mask), _bool_u8(robot_mask)
+    cdef Py_ssize_t h = gm_arr.shape[0], w = gm_arr.shape[1], y, x, yy, xx, k
     cdef Py_ssize_t nrow = _strides(h, step), ncol = _strides(w, step)
+    cdef const uint8_t *gm = <const uint8_t *> _data(gm_arr)
+    cdef const uint8_t *rm = <const uint8_t *> _data(rm_arr)
+    cdef bint has_robot = rm_arr.shape[0] > 0
     cdef int64_t iu, iv
     cdef double dx, dy
-    cdef bint has_robot = rm.shape[0] > 0
     area_arr = np.zeros(nx * ny)
     gpx_arr = np.zeros(nx * ny)
-    cdef double[::1] area = area_arr, gpx = gpx_arr
+    cdef double *area = <double *> _data(area_arr)
+    cdef double *gpx = <double *> _data(gpx_arr)
     with nogil:
         for yy in range(nrow):
             y = yy * step
             dy = y / ppm - oy
             for xx in range(ncol):
                 x = xx * step
-                if has_robot and rm[y, x]:
+                if has_robot and rm[y * w + x]:
                     continue
                 dx = x / ppm - ox
-                iu = <int64_t> floor((dx * c + dy * s - x0) / cell)
-                iv = <int64_t> floor((-dx * s + dy * c - y0) / cell)
-                if iu < 0 or iu >= nx or iv < 0 or iv >= ny:
+                iu = _floor_i((dx * c + dy * s - x0) / cell)
+                if iu < 0 or iu >= nx:  # (iv only where iu is in the grid)
+                    continue
+                iv = _floor_i((-dx * s + dy * c - y0) / cell)
+                if iv < 0 or iv >= ny:
                     continue
                 k = iv * nx + iu
                 area[k] += 1.0
-                if gm[y, x]:
+                if gm[y * w + x]:
                     gpx[k] += 1.0
     return area_arr, gpx_arr
 
@@ -1142,21 +1127,19 @@ def _nb_map_cells(
     """The cell (``iv * nx + iu``; -1 outside the grid) of every ``step``-th pixel in each
     direction for a grid in image coordinates (the bins :func:`_nb_map_bins` gives them with
     no rotation and the origin at 0: the same arithmetic)."""
-    cdef Py_ssize_t h = shape[0], w = shape[1], y, x, yy, xx, j = 0
+    cdef Py_ssize_t h = shape[0], w = shape[1], yy, xx, j = 0
     cdef Py_ssize_t nrow = _strides(h, step), ncol = _strides(w, step)
     cdef int64_t iu, iv
     cdef double dx, dy
     res = np.full(nrow * ncol, -1, np.int64)
-    cdef int64_t[::1] out = res
+    cdef int64_t *out = <int64_t *> _data(res)
     with nogil:
         for yy in range(nrow):
-            y = yy * step
-            dy = y / ppm
+            dy = (yy * step) / ppm
             for xx in range(ncol):
-                x = xx * step
-                dx = x / ppm
-                iu = <int64_t> floor((dx - x0) / cell)
-                iv = <int64_t> floor((dy - y0) / cell)
+                dx = (xx * step) / ppm
+                iu = _floor_i((dx - x0) / cell)
+                iv = _floor_i((dy - y0) / cell)
                 if 0 <= iu < nx and 0 <= iv < ny:
                     out[j] = iv * nx + iu
                 j += 1
@@ -1165,19 +1148,19 @@ def _nb_map_cells(
 
 def _nb_count_cells(grain_mask, Py_ssize_t step, const int64_t[::1] cells, Py_ssize_t size):
     """Grain pixels (every ``step``-th in each direction) per cell of ``cells``."""
-    cdef const uint8_t[:, ::1] gm = _bool_u8(grain_mask)
-    cdef Py_ssize_t h = gm.shape[0], w = gm.shape[1], y, x, yy, xx, j = 0
+    gm_arr = _bool_u8(grain_mask)
+    cdef Py_ssize_t h = gm_arr.shape[0], w = gm_arr.shape[1], yy, xx, j = 0
     cdef Py_ssize_t nrow = _strides(h, step), ncol = _strides(w, step)
+    cdef const uint8_t *gm = <const uint8_t *> _data(gm_arr)
+    cdef const int64_t *cp = &cells[0]
     cdef int64_t k
     res = np.zeros(size)
-    cdef double[::1] gpx = res
+    cdef double *gpx = <double *> _data(res)
     with nogil:
         for yy in range(nrow):
-            y = yy * step
             for xx in range(ncol):
-                x = xx * step
-                k = cells[j]
-                if k >= 0 and gm[y, x]:
+                k = cp[j]
+                if k >= 0 and gm[yy * step * w + xx * step]:
                     gpx[k] += 1.0
                 j += 1
     return res
