@@ -39,12 +39,12 @@ os.environ.setdefault(
     "NUMBA_CACHE_DIR", str(Path(tempfile.gettempdir()) / "robotrack-bench-grain-kernels")
 )
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from robotrack import grains as G  # noqa: E402
-from robotrack import load_config  # noqa: E402
-from robotrack.grains import _kernels as CY  # noqa: E402
-from robotrack.synth.grains import render_grains  # noqa: E402
+from robotrack import grains as G
+from robotrack import load_config
+from robotrack.grains import _kernels as CY
+from robotrack.synth.grains import render_grains
 
 RMIN, RMAX = G.default_radii_mm(load_config())
 PPM = 10.0
@@ -258,11 +258,15 @@ def main() -> None:
     for r in rows:
         nbc = (f"{r['numba_frames_s']:.1f} | {r['numba_ms_frame']:.1f} | {r['ratio']:.3f}"
                if "ratio" in r else "- | - | -")  # fmt: skip
-        print(f"| {r['threads']} thread{'s' if r['threads'] > 1 else ''} | "
-              f"{r['cython_frames_s']:.1f} | {r['cython_ms_frame']:.1f} | {nbc} |")
+        print(
+            f"| {r['threads']} thread{'s' if r['threads'] > 1 else ''} | "
+            f"{r['cython_frames_s']:.1f} | {r['cython_ms_frame']:.1f} | {nbc} |"
+        )
     out["load_end"] = os.getloadavg()[0]
-    print(f"(median of {args.repeat} alternating rounds of {args.frames} frames; "
-          f"load {out['load_end']:.1f} at the end)")
+    print(
+        f"(median of {args.repeat} alternating rounds of {args.frames} frames; "
+        f"load {out['load_end']:.1f} at the end)"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
 
