@@ -8,13 +8,17 @@ window. Every loop runs without the GIL (frames are segmented by threads in para
 Not a public module: the stage's modules call them.
 
 Types: int32 labels, uint8 masks (numpy bool arrays are read and written through uint8 views),
-float32 images, int64 / float64 per-grain arrays. The frame's own grey levels (box means, the
-noise estimate) come in the frame's dtype (fused types). Arithmetic is that of the plain
-Python expressions as numba typed them (kept bit for bit, see docs/notes/grains_kernels.md):
-a float32 pixel times a Python float is float64, ``float32 * float32`` stays float32,
+float32 images, int64 / float64 per-grain arrays, all C-contiguous (as the stage passes
+them; the noise estimate's samples and the Otsu histogram's may be strided). The frame's own
+grey levels (box means, the noise estimate) come in the frame's dtype (fused types).
+
+Results are bit for bit those of the numba kernels these replaced (docs/notes/
+grains_kernels.md): the arithmetic is that of the plain Python expressions as numba typed
+them (a float32 pixel times a Python float is float64, ``float32 * float32`` stays float32),
 ``//`` and ``%`` only ever see non-negative operands (C division is then Python's),
-``int(x)`` truncates, ``math.floor`` is ``floor`` then a cast, and ``min`` / ``max`` keep
-the first argument unless the second is strictly smaller / larger (Python's rule).
+``int(x)`` truncates, ``math.floor(x)`` is :func:`_floor_i`, ``min`` / ``max`` keep the first
+argument unless the second is strictly smaller / larger (Python's rule), ``math.hypot`` is
+libm's ``hypot`` as in numba, and numpy's stable argsort of cell keys is a counting sort.
 """
 
 import numpy as np
