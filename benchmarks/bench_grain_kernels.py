@@ -213,7 +213,7 @@ def main() -> None:
     args = ap.parse_args()
     import cv2
 
-    from robotrack.cli.grains_cmd import _reuse_freed_memory
+    from robotrack.grains._parallel import _reuse_freed_memory
 
     cv2.setNumThreads(1)
     _reuse_freed_memory()  # (as the CLI: freed frame buffers kept for reuse)
