@@ -5,13 +5,14 @@ about 2000 grains a frame, the README's speed case): every kernel call ``segment
 and ``PhiMap.add`` make is recorded with its arguments. Then, in one process, alternating:
 
 1. each kernel on its captured calls (the sum of one frame's calls; the best of
-   ``--repeat`` rounds, in-place arguments copied fresh outside the timing): Cython against
-   the numba kernels of an older ``grains/_kernels.py`` given by ``--numba PATH`` (skipped
-   when absent: e.g. a copy of main's file from before the conversion);
+   ``--repeat`` rounds of this thread's CPU time, so that a shared machine's other work
+   does not count; in-place arguments copied fresh outside the timing): Cython against the
+   numba kernels of an older ``grains/_kernels.py`` given by ``--numba PATH`` (skipped when
+   absent: e.g. a copy of main's file from before the conversion);
 2. the whole ``segment_grains`` per frame with the Cython kernels and with the numba ones
    (the stage's modules' kernel names pointed at the numba module), one thread, and two
-   threads (a pool of two, as ``robotrack grains -j 2``), each the median of ``--repeat``
-   alternating rounds.
+   threads (a pool of two, as ``robotrack grains -j 2``): wall and CPU time per frame, each
+   the median of ``--repeat`` alternating rounds.
 
 Ratios are numba time / Cython time (above 1: Cython faster). Results are checked equal
 (kernel outputs bit-identical, detections equal) before any timing. One OpenCV thread.
@@ -134,16 +135,17 @@ def _same(a, b) -> bool:
 
 
 def _time_calls(mod, calls, name) -> float:
-    """Seconds of one frame's calls of kernel ``name`` with ``mod``'s kernel."""
+    """CPU seconds (this thread's: not the time the machine gives to others) of one frame's
+    calls of kernel ``name`` with ``mod``'s kernel."""
     fn = getattr(mod, name)
     total = 0.0
     for n, args in calls:
         if n != name:
             continue
         a = copy.deepcopy(args)  # (in-place kernels get fresh arguments, not timed)
-        t = time.perf_counter()
+        t = time.thread_time()
         fn(*a)
-        total += time.perf_counter() - t
+        total += time.thread_time() - t
     return total
 
 
@@ -171,35 +173,37 @@ def kernels_table(calls, nb, repeat: int) -> list[dict]:
     return rows
 
 
-def _frames_per_s(frames, n, threads: int) -> float:
-    """Frames per second of ``segment_grains`` over ``n`` frames with ``threads`` threads."""
+def _per_frame(frames, n, threads: int) -> tuple[float, float]:
+    """Wall and CPU (this process's, all threads) seconds per frame of ``segment_grains``
+    over ``n`` frames with ``threads`` threads."""
     work = [frames[i % len(frames)] for i in range(n)]
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     if threads == 1:
         for f in work:
             _seg(f)
     else:
         with ThreadPoolExecutor(threads) as pool:
             list(pool.map(_seg, work))
-    return n / (time.perf_counter() - t)
+    return (time.perf_counter() - t) / n, (time.process_time() - c) / n
 
 
 def frame_table(frames, nb, repeat: int, n: int) -> list[dict]:
     rows = []
     for threads in (1, 2):
-        fps = {"cython": [], "numba": []}
+        got: dict[str, list] = {"cython": [], "numba": []}
         for _ in range(repeat):
             for which in ("numba", "cython") if nb is not None else ("cython",):
                 _use(nb if which == "numba" else CY)
-                fps[which].append(_frames_per_s(frames, n, threads))
+                got[which].append(_per_frame(frames, n, threads))
         _use(CY)
-        row = {"threads": threads, "frames": n,
-               "cython_frames_s": statistics.median(fps["cython"]),
-               "cython_ms_frame": 1000 / statistics.median(fps["cython"])}  # fmt: skip
+        row: dict = {"threads": threads, "frames": n}
+        for which, runs in got.items():
+            if runs:
+                row[f"{which}_wall_ms"] = 1000 * statistics.median(r[0] for r in runs)
+                row[f"{which}_cpu_ms"] = 1000 * statistics.median(r[1] for r in runs)
         if nb is not None:
-            row["numba_frames_s"] = statistics.median(fps["numba"])
-            row["numba_ms_frame"] = 1000 / statistics.median(fps["numba"])
-            row["ratio"] = row["numba_ms_frame"] / row["cython_ms_frame"]
+            row["ratio_wall"] = row["numba_wall_ms"] / row["cython_wall_ms"]
+            row["ratio_cpu"] = row["numba_cpu_ms"] / row["cython_cpu_ms"]
         rows.append(row)
     return rows
 
@@ -252,20 +256,21 @@ def main() -> None:
         _seg(f)
     rows = frame_table(frames, nb, args.repeat, args.frames)
     out["segment_grains"] = rows
-    print("\n| segment_grains | Cython frames/s | Cython ms/frame | numba frames/s | "
-          "numba ms/frame | numba / Cython |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+    print("\n| segment_grains | Cython wall ms/frame | Cython CPU ms/frame | numba wall ms/frame "
+          "| numba CPU ms/frame | numba / Cython (wall) | numba / Cython (CPU) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        nbc = (f"{r['numba_frames_s']:.1f} | {r['numba_ms_frame']:.1f} | {r['ratio']:.3f}"
-               if "ratio" in r else "- | - | -")  # fmt: skip
+        nbc = (f"{r['numba_wall_ms']:.1f} | {r['numba_cpu_ms']:.1f} | {r['ratio_wall']:.3f} | "
+               f"{r['ratio_cpu']:.3f}" if "ratio_cpu" in r else "- | - | - | -")  # fmt: skip
         print(
             f"| {r['threads']} thread{'s' if r['threads'] > 1 else ''} | "
-            f"{r['cython_frames_s']:.1f} | {r['cython_ms_frame']:.1f} | {nbc} |"
+            f"{r['cython_wall_ms']:.1f} | {r['cython_cpu_ms']:.1f} | {nbc} |"
         )
     out["load_end"] = os.getloadavg()[0]
     print(
-        f"(median of {args.repeat} alternating rounds of {args.frames} frames; "
-        f"load {out['load_end']:.1f} at the end)"
+        f"(kernels: the best of {args.repeat} rounds of this thread's CPU time; frames: the "
+        f"median of {args.repeat} alternating rounds of {args.frames} frames, CPU = this "
+        f"process's, all threads; load {out['load_end']:.1f} at the end)"
     )
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
