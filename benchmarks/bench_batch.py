@@ -10,7 +10,9 @@ repository (``/tmp/robotrack_bench_batch`` by default; reused when present) as M
 Both batches run the real stages (``track`` on every recording, then ``fit``) with
 ``--force`` and without figures (``--figures`` to include them), through the same code path
 as the CLI. Peak memory is each worker process's peak resident set size
-(``resource.getrusage``), so it includes the imported libraries.
+(``resource.getrusage``), so it includes the imported libraries. The table is also written
+as JSON (``--json PATH``, default ``docs/validation/bench_batch.json``, read by the docs'
+validation page).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+from _results import Results, add_json_option
 
 GOAL_SPEEDUP = 1.8
 GOAL_MEMORY_MB = 500.0
@@ -90,6 +94,7 @@ def main() -> int:
     parser.add_argument("--ext", default=".avi", help="recording format (.avi, .tif, .cine ...)")
     parser.add_argument("--cache", type=Path, default=Path("/tmp/robotrack_bench_batch"))
     parser.add_argument("--figures", action="store_true", help="also draw every figure")
+    add_json_option(parser, "bench_batch")
     args = parser.parse_args()
     quick = (8, 512, 256, 200)
     full = (40, 1024, 512, 1000)
@@ -159,14 +164,30 @@ def main() -> int:
         )
     speedup = rows[1]["wall_s"] / rows[2]["wall_s"]
     peak = max(r["peak_mb"] for r in rows.values())
-    print(
+    lines = [
         f"speed-up -j 2 / -j 1: {speedup:.2f}x (goal >= {GOAL_SPEEDUP}x) "
-        f"{'MET' if speedup >= GOAL_SPEEDUP else 'NOT MET'}"
-    )
-    print(
+        f"{'MET' if speedup >= GOAL_SPEEDUP else 'NOT MET'}",
         f"peak memory per worker: {peak:.0f} MB (goal < {GOAL_MEMORY_MB:.0f} MB) "
-        f"{'MET' if peak < GOAL_MEMORY_MB else 'NOT MET'}"
+        f"{'MET' if peak < GOAL_MEMORY_MB else 'NOT MET'}",
+    ]
+    for line in lines:
+        print(line)
+    campaign = (
+        f"{len(runs)} recordings of {width}x{height} x {frames} frames ({args.ext}), "
+        f"figures {'on' if args.figures else 'off'}"
     )
+    results = Results("bench_batch", mode=("quick: " if args.quick else "") + campaign)
+    results.table(
+        "jobs",
+        f"robotrack batch, -j 1 and -j 2: {campaign}",
+        ["jobs", "wall s", "runs/min", "s/run", "CPU s/run", "peak MB/worker", "workers", "ok",
+         "errors"],
+        [[j, round(r["wall_s"], 1), round(r["runs_per_min"], 2), round(r["mean_run_s"], 1),
+          round(r["mean_cpu_s"], 1), round(r["peak_mb"]), r["workers"], r["ok"], r["error"]]
+         for j, r in rows.items()],
+        notes=lines,
+    )  # fmt: skip
+    results.write(args.json)
     return 0
 
 

@@ -10,6 +10,9 @@ Usage::
 
     .venv/bin/python benchmarks/bench_crosscheck.py [--robot] [--grains] [-j 2]
         [--work /tmp/xcheck_runs] [--md /tmp/xcheck_results.md] [--only NAME ...]
+        [--json docs/validation/bench_crosscheck.json]
+
+The tables are also written as JSON (``--json``; read by the docs' validation page).
 """
 
 from __future__ import annotations
@@ -29,7 +32,10 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "xcheck"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import render as xr
+
+from _results import Results, add_json_option
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = str(REPO / ".venv" / "bin" / "robotrack")
@@ -405,9 +411,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--md", default="/tmp/xcheck_results.md")
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--retable", action="store_true", help="recompute truth, rebuild tables only")
+    add_json_option(ap, "bench_crosscheck")
     a = ap.parse_args(argv)
     if not a.robot and not a.grains and not a.diag:
         a.robot = a.grains = True
+    parts = [name for name in ("robot", "diag", "grains") if getattr(a, name)]
+    results = Results("bench_crosscheck", mode=" ".join(parts) + (" (--only)" if a.only else ""))
+    with results.capture():
+        _main(a)
+    results.write(a.json)
+
+
+def _main(a: argparse.Namespace) -> None:
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     md = ["# robotrack cross-check (independent renderer, benchmarks/bench_crosscheck.py)", ""]
@@ -424,15 +439,17 @@ def main(argv: list[str] | None = None) -> None:
             with ProcessPoolExecutor(a.j) as ex:
                 rows = list(ex.map(run_robot_case, cases, [work] * len(cases)))
         (work / f"{part}_rows.json").write_text(json.dumps(rows, indent=1, default=float))
-        tab = robot_table(rows)
-        print(tab)
-        print()
-        notes = truth_notes(rows)
-        print(notes)
         title = {"robot": "Robot sweep", "diag": "Robot, one-factor variants of failing cases"}[
             part
         ]
         head = f"## {title} (`robotrack track`): truth / measured (error)"
+        tab = robot_table(rows)
+        print(head)
+        print(tab)
+        print()
+        notes = truth_notes(rows)
+        print(f"## {title}: truth details")
+        print(notes)
         (work / f"{part}.md").write_text(
             "\n".join([head, "", tab, "", "Truth details:", "", notes, ""])
         )
@@ -446,10 +463,10 @@ def main(argv: list[str] | None = None) -> None:
             )  # fmt: skip
         (work / "grain_rows.json").write_text(json.dumps(rows, indent=1, default=float))
         tab = grain_table(rows)
+        head = "## Grains (`robotrack grains --reference <phi=0.6 render>`)"
+        print(head)
         print(tab)
-        (work / "grains.md").write_text(
-            "\n".join(["## Grains (`robotrack grains --reference <phi=0.6 render>`)", "", tab, ""])
-        )
+        (work / "grains.md").write_text("\n".join([head, "", tab, ""]))
     for part in ("notes.md", "robot.md", "diag.md", "grains.md"):
         if (work / part).exists():
             md.append((work / part).read_text())

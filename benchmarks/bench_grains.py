@@ -26,8 +26,10 @@ Prints these tables:
    CLI sets it;
 7. the whole stage (``run_grains``) with one thread and with two worker threads.
 
-Run: ``.venv/bin/python benchmarks/bench_grains.py [SECTION ...]`` (needs the ``bench`` extra
-for trackpy; sections: accuracy, ours, xcheck, real, robust, speed, stage; default all).
+Run: ``.venv/bin/python benchmarks/bench_grains.py [SECTION ...] [--json PATH]`` (needs the
+``bench`` extra for trackpy; sections: accuracy, ours, xcheck, real, robust, speed, stage;
+default all). The tables are also written as JSON (default
+``docs/validation/bench_grains.json``, read by the docs' validation page).
 """
 
 from __future__ import annotations
@@ -659,9 +661,30 @@ SECTIONS = {
     "stage": stage_speed,
 }
 
-if __name__ == "__main__":
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the sections named (e.g. ``speed stage``; default: all, in this order), print
+    their tables and write them as JSON (``--json``)."""
+    import argparse
     import sys
 
-    # (sections by name, e.g. ``speed stage``; default: all, in this order)
-    for name in sys.argv[1:] or list(SECTIONS):
-        SECTIONS[name]()
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _results import Results, add_json_option
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sections", nargs="*", metavar="SECTION", help=", ".join(SECTIONS))
+    add_json_option(ap, "bench_grains")
+    args = ap.parse_args(argv)
+    unknown = [s for s in args.sections if s not in SECTIONS]
+    if unknown:
+        ap.error(f"unknown section(s) {', '.join(unknown)}; choose from {', '.join(SECTIONS)}")
+    sections = args.sections or list(SECTIONS)
+    results = Results("bench_grains", mode=" ".join(sections))
+    with results.capture():
+        for name in sections:
+            SECTIONS[name]()
+    results.write(args.json)
+
+
+if __name__ == "__main__":
+    main()

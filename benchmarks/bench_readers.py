@@ -12,6 +12,9 @@ Also reads every real .cine in ``../shared/realdata`` (if present) and, when pim
 installed, compares with pims on the same files. Usage::
 
     .venv/bin/python benchmarks/bench_readers.py [--frames 200] [--width 640] [--height 480]
+        [--json docs/validation/bench_readers.json]
+
+The tables are also written as JSON (``--json``; read by the docs' validation page).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _results import Results, add_json_option
 from robotrack.readers import open_recording
 from robotrack.readers.cine import LUT10_TO_12
 from robotrack.writers import write_recording
@@ -63,8 +67,11 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
+    add_json_option(ap, "bench_readers")
     args = ap.parse_args()
     n, h, w = args.frames, args.height, args.width
+    results = Results("bench_readers", mode=f"{n} frames of {w}x{h} px")
+    synthetic, real = [], []
     specs = [
         ("cine 8-bit", "r8.cine", np.uint8, 256, {}),
         ("cine 16-bit (12 used)", "r16.cine", np.uint16, 4096, {"bit_depth": 12}),
@@ -92,6 +99,14 @@ def main() -> None:
             with open_recording(path) as rec:
                 it, rnd, mbs = _time(rec, order)
             print(f"{label:<24}{it:>12.0f}{rnd:>14.0f}{mbs:>12.0f}{t_write:>10.2f}")
+            synthetic.append([label, round(it), round(rnd), round(mbs), round(t_write, 2)])
+    results.table(
+        "formats",
+        f"Decode speed per format ({n} frames of {w}x{h} px, written by write_recording)",
+        ["format", "iter frames/s", "random frames/s", "iter MB/s", "write s"],
+        synthetic,
+        notes=["iter: best of 3 sequential passes after a warm-up; random: shuffled rec[i]"],
+    )
 
     if REALDATA.is_dir():
         print("\nreal Phantom files (robotrack vs pims 'iter' fr/s where pims reads them)")
@@ -106,6 +121,7 @@ def main() -> None:
             with open_recording(path) as rec:
                 it, rnd, _ = _time(rec, np.arange(len(rec))[::-1])
                 line = f"{path.name:<24}{it:>12.0f}{rnd:>14.0f}"
+                real.append([path.name, round(it), round(rnd), ""])
             if have_pims:
                 import pims
 
@@ -113,10 +129,19 @@ def main() -> None:
                     seq = pims.Cine(str(path))
                     t_pims, _ = _best_pass(lambda seq=seq: (seq[i] for i in range(len(seq))))
                     line += f"   pims {len(seq) / t_pims:>8.0f}"
+                    real[-1][-1] = round(len(seq) / t_pims)
                     seq.close()
                 except Exception as exc:  # pims cannot read some files (packed_10)
                     line += f"   pims fails: {type(exc).__name__}"
+                    real[-1][-1] = f"fails: {type(exc).__name__}"
             print(line)
+        results.table(
+            "real_cine",
+            "Real Phantom files: robotrack against pims",
+            ["file", "iter frames/s", "random frames/s", "pims iter frames/s"],
+            real,
+        )
+    results.write(args.json)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,9 @@ Usage::
     python benchmarks/bench_track.py            # sweep + speed
     python benchmarks/bench_track.py --quick    # fewer sweep cases, 300-frame speed test
     python benchmarks/bench_track.py --no-speed
+
+The tables are also written as JSON (``--json PATH``, default
+``docs/validation/bench_track.json``, read by the docs' validation page).
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _results import Results, add_json_option
 
 BOUNDS = {"f_Hz": 0.02, "A_r_mm": 0.02, "v_phi_mm_s": 0.02, "U_r_mm_s": 0.02, "A_b_mm": 0.05}
 U_ZERO_ABS = 0.2  # mm/s
@@ -209,7 +215,7 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
     from robotrack.readers import open_recording
     from robotrack.synth import render_robot, write_synth
 
-    print(f"\nSpeed: 1024x512, {n_frames} frames, 8 px/mm, 100 fps, f = 10 Hz, U = 4 mm/s "
+    print(f"\n## Speed: 1024x512, {n_frames} frames, 8 px/mm, 100 fps, f = 10 Hz, U = 4 mm/s "
           f"(best of {repeat})")  # fmt: skip
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
@@ -354,21 +360,56 @@ def main() -> None:
         default=None,
         help="speed: keep the rendered recordings here (reused when present)",
     )
+    add_json_option(ap, "bench_track")
     args = ap.parse_args()
+    mode = "quick" if args.quick else "full"
+    mode += ", no sweep" if args.no_sweep else ""
+    mode += ", no speed" if args.no_speed else ""
+    results = Results("bench_track", mode=mode)
     if not args.no_sweep:
         idx = QUICK if args.quick else range(len(CASES))
         t0 = time.perf_counter()
         rows = sweep(list(idx), args.workers)
         ok = print_table(rows)
-        print(
+        line = (
             f"sweep: {len(rows)} cases in {time.perf_counter() - t0:.0f} s; all within bounds: {ok}"
         )
+        print(line)
+        _sweep_json(results, rows, line)
     if not args.no_speed:
-        speed(
-            args.speed_frames or (300 if args.quick else 1500),
-            repeat=args.repeat,
-            folder=args.speed_dir,
-        )
+        with results.capture():
+            speed(
+                args.speed_frames or (300 if args.quick else 1500),
+                repeat=args.repeat,
+                folder=args.speed_dir,
+            )
+    results.write(args.json)
+
+
+def _sweep_json(results, rows: list[dict], line: str) -> None:
+    """The sweep table as JSON: errors in per cent (U_r in mm/s for U = 0)."""
+    table = []
+    for r in rows:
+        e = r["errs"]
+        u = e["U_r_mm_s"] if r["U0"] else 100 * e["U_r_mm_s"]
+        table.append(
+            [r["name"], r["size"]]
+            + [round(100 * e[q], 3) for q in ("f_Hz", "A_r_mm", "A_b_mm", "v_phi_mm_s")]
+            + [round(u, 3), "mm/s" if r["U0"] else "%", round(r["rms_d_mean"], 4),
+               round(r["rms_d_max"], 4), r["flips"], r["failed"]]
+        )  # fmt: skip
+    results.table(
+        "sweep",
+        "Accuracy sweep: errors against the renderer's truth",
+        ["case", "size (w x h x frames)", "f err %", "A_r err %", "A_b err %", "v_phi err %",
+         "U_r err", "U_r unit", "CL RMS / d mean", "CL RMS / d worst", "flips", "failed"],
+        table,
+        notes=[
+            "bounds: 2 % for f, A_r, v_phi, U_r (0.2 mm/s when U = 0), 5 % for A_b, mean "
+            "centerline RMS <= 0.1 d, no flips",
+            line,
+        ],
+    )  # fmt: skip
 
 
 if __name__ == "__main__":
