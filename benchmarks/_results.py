@@ -70,16 +70,22 @@ def _memory_gb() -> float | None:
 
 
 def _commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(REPO), "describe", "--always", "--dirty", "--abbrev=10"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
+    """The checkout's commit, ``-dirty`` when the measured code (src/, benchmarks/) has
+    uncommitted changes."""
+
+    def git(*args: str) -> str:
+        try:
+            out = subprocess.run(
+                ["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=10
+            )
+        except (OSError, subprocess.SubprocessError):
+            return ""
+        return out.stdout.strip()
+
+    commit = git("rev-parse", "--short=10", "HEAD")
+    if commit and git("status", "--porcelain", "--", "src", "benchmarks", "setup.py"):
+        commit += "-dirty"
+    return commit or None
 
 
 def _versions() -> dict[str, str | None]:

@@ -96,6 +96,7 @@ def main() -> int:
     parser.add_argument("--figures", action="store_true", help="also draw every figure")
     add_json_option(parser, "bench_batch")
     args = parser.parse_args()
+    results = Results("bench_batch")
     quick = (8, 512, 256, 200)
     full = (40, 1024, 512, 1000)
     n_runs, width, height, frames = quick if args.quick else full
@@ -176,7 +177,7 @@ def main() -> int:
         f"{len(runs)} recordings of {width}x{height} x {frames} frames ({args.ext}), "
         f"figures {'on' if args.figures else 'off'}"
     )
-    results = Results("bench_batch", mode=("quick: " if args.quick else "") + campaign)
+    results.mode = ("quick: " if args.quick else "") + campaign
     results.table(
         "jobs",
         f"robotrack batch, -j 1 and -j 2: {campaign}",
