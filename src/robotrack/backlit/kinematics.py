@@ -30,7 +30,7 @@ paper's quantities in the frame moving with the robot):
   from the coefficients' scatter over blocks): a harmonic lost in the noise counts zero,
   since tracking noise in an unneeded harmonic can only widen the peak-to-peak.
 * ``A_b_mm``: RMS distance of a frame's points from their TLS line, averaged over frames.
-* ``wavelength_mm``: λ = 2π / |dφ/dx|, with φ the phase of each point's lateral
+* ``wavelength_mm``: ``λ = 2π / |dφ/dx|``, with φ the phase of each point's lateral
   displacement at f (unwrapped along the body) and x its mean axial position (along the
   axis, not the arc), a straight-line fit over **all** points with equal weights (end
   points half: trapezoid rule, independent of the number of points), except
