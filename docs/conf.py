@@ -37,7 +37,7 @@ extensions = [
 ]
 
 root_doc = "index"
-exclude_patterns = ["_build", "readme_parts", "notes/README*", "**/.ipynb_checkpoints"]
+exclude_patterns = ["_build", "notes/README*", "**/.ipynb_checkpoints"]
 templates_path = ["_templates"]
 html_static_path = ["_static"]
 default_role = "literal"  # `name` in these pages is code, as in the README
