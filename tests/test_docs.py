@@ -158,7 +158,7 @@ def test_every_option_of_every_command_is_on_its_page():
             if not isinstance(param, click.Option) or param.hidden:
                 continue
             for flag in param.opts + param.secondary_opts:
-                if not re.search(rf"``{re.escape(flag)}(``|[ =\[|/,])", text):
+                if not re.search(rf"(``|/){re.escape(flag)}(``|[ =\[|/,])", text):
                     missing.append(f"{' '.join(path)} {flag}")
     assert not missing, f"options missing from docs/guide: {missing}"
 
@@ -227,6 +227,7 @@ def test_docs_build_without_warnings(tmp_path):
     for command in ("info", "synth", "track", "grains", "fit", "batch"):
         assert (html / "guide" / f"{command}.html").exists(), command
     validation = (html / "validation.html").read_text()
-    assert validation.count('class="bench-table') >= 5  # generated from the JSON files
-    assert "Not measured yet" not in validation
+    assert validation.count('class="bench-table') >= 10  # generated from the JSON files
+    for script in BENCH_SCRIPTS:
+        assert f"benchmarks/{script}.py" in validation
     assert (html / "api" / "generated" / "robotrack.open.html").exists()

@@ -37,7 +37,32 @@ def load(script: str) -> dict[str, Any] | None:
     path = VALIDATION / f"{script}.json"
     if not path.exists():
         return None
-    return json.loads(path.read_text())
+    data = json.loads(path.read_text())
+    return data if "tables" in data else _from_results(script, data)
+
+
+def _from_results(script: str, data: dict[str, Any]) -> dict[str, Any]:
+    """A file of the form ``{"results": {row: {column: value}}, "date", "machine"}`` (as
+    ``bench_first_run.py`` writes) as one table, a row per key of ``results``."""
+    results = data.get("results", {})
+    columns: list[str] = []
+    for row in results.values():
+        columns += [c for c in row if c not in columns]
+    rows = [[name] + [row.get(c) for c in columns] for name, row in results.items()]
+    machine = data.get("machine", {})
+    date = str(data.get("date", "?")).split("+")[0]
+    return {
+        "script": script,
+        "argv": [],
+        "mode": "",
+        "date": date if date.endswith("Z") else date + "Z",
+        "elapsed_s": 0.0,
+        "commit": None,
+        "machine": {"cpu": machine.get("platform", "?"), "cpu_count": machine.get("cpus")},
+        "versions": {"python": machine.get("python")},
+        "tables": [{"key": "results", "title": "", "columns": ["", *columns], "rows": rows,
+                    "notes": []}],
+    }  # fmt: skip
 
 
 def _text(value: Any) -> str:
@@ -100,7 +125,7 @@ def meta_text(data: dict[str, Any]) -> str:
     cmd = " ".join(["python", f"benchmarks/{data['script']}.py", *data.get("argv", [])])
     parts = [
         f"Measured {data['date'].replace('T', ' ').replace('Z', ' UTC')}",
-        f"with `{cmd}` ({data['elapsed_s']:.0f} s)",
+        f"with `{cmd}`" + (f" ({data['elapsed_s']:.0f} s)" if data.get("elapsed_s") else ""),
         f"on {m.get('cpu', '?')}, {m.get('cores_available', '?')} of "
         f"{m.get('cpu_count', '?')} cores available",
     ]
@@ -108,8 +133,11 @@ def meta_text(data: dict[str, Any]) -> str:
         parts[-1] += f", {m['memory_gb']:g} GB"
     if load:
         parts.append(f"load average {load[0]:.1f} at the end (the machine is shared)")
-    parts.append(f"robotrack {v.get('robotrack', '?')}, commit {data.get('commit') or '?'}")
-    parts.append(f"Python {v.get('python', '?')}, NumPy {v.get('numpy', '?')}")
+    if v.get("robotrack"):
+        parts.append(f"robotrack {v['robotrack']}, commit {data.get('commit') or '?'}")
+    parts.append(
+        f"Python {v.get('python', '?')}" + (f", NumPy {v['numpy']}" if "numpy" in v else "")
+    )
     if data.get("mode"):
         parts.append(f"mode: {data['mode']}")
     return "; ".join(parts) + "."
