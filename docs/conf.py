@@ -59,6 +59,8 @@ html_theme = "pydata_sphinx_theme"
 html_title = f"robotrack {release}"
 html_theme_options = {
     "navigation_depth": 2,
+    "collapse_navigation": True,
+    "show_nav_level": 1,
     "show_toc_level": 2,
     "navbar_align": "left",
     "secondary_sidebar_items": ["page-toc"],
