@@ -1,8 +1,8 @@
 """A batch: a small campaign from a manifest to tables and report.html.
 
 Run: ``python docs/examples/batch_campaign.py [OUT_DIR]`` (default: a new temporary
-folder). Writes a manifest of four bundled back-lit runs (two trials in water and two in
-the bed at 6 Hz), runs :func:`robotrack.run_batch` on it into ``OUT_DIR/campaign``, prints
+folder). Writes a manifest of two bundled back-lit runs (two trials in water at 6 Hz, one
+an MJPG ``.avi``, the other an ``.mp4``), runs :func:`robotrack.run_batch` on it into ``OUT_DIR/campaign``, prints
 the trial averages, and runs it again to show that finished runs are reused.
 """
 
@@ -21,7 +21,8 @@ SAMPLES = Path(__file__).resolve().parents[2] / "sample_videos"
 
 def main(out_dir: Path) -> None:
     manifest = pd.read_csv(SAMPLES / "manifest.csv")
-    runs = manifest[(manifest["kind"] == "backlit") & (manifest["f_Hz"] == 6.0)].copy()
+    trials = (manifest["kind"] == "backlit") & (manifest["f_Hz"] == 6.0) & (manifest["h_b_cm"] == 0)
+    runs = manifest[trials].copy()
     runs["path"] = [str(SAMPLES / p) for p in runs["path"]]  # absolute: the manifest moves
     path = out_dir / "manifest.csv"
     runs.to_csv(path, index=False)
