@@ -20,7 +20,7 @@ import apipages  # noqa: E402
 
 import robotrack  # noqa: E402
 
-apipages.write_pages()  # docs/api/<module>.rst from each module's __all__
+API_PAGES = apipages.write_pages()  # docs/api/<module>.rst from each module's __all__
 
 project = "robotrack"
 author = "the robotrack developers"
@@ -44,7 +44,8 @@ default_role = "literal"  # `name` in these pages is code, as in the README
 nitpicky = False
 
 # -- API reference -------------------------------------------------------------------------
-autosummary_generate = True
+# the API pages by name: autosummary reads them even when they are new in an incremental build
+autosummary_generate = [f"api/{module}.rst" for module in API_PAGES]
 autosummary_imported_members = False
 autodoc_default_options = {"members": False}
 autodoc_typehints = "none"  # numpydoc's Parameters sections say the types and units

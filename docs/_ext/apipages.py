@@ -19,13 +19,14 @@ __all__ = ["MODULES", "public_names", "write_pages"]
 
 API = Path(__file__).resolve().parents[1] / "api"
 
-#: (module, one line on what it holds), in the order of the reference's index.
+#: (module, one line on what it holds), in the order of the reference's index. Packages
+#: that re-export their modules' names (grains, batch) are listed as packages only, so no
+#: name gets two pages.
 MODULES = [
     ("robotrack", "the top-level API: open a recording, run a stage, load the configuration"),
     ("robotrack.readers", "recordings in: a lazy, pims-like Recording for every format"),
     ("robotrack.writers", "recordings out"),
     ("robotrack.backlit", "the back-lit stage: background, segmentation, centerlines, kinematics"),
-    ("robotrack.backlit.stage", "track(): a whole back-lit run"),
     ("robotrack.backlit.background", "back-light estimate, flicker gain, darkness"),
     ("robotrack.backlit.segment", "the robot's silhouette in a darkness image"),
     ("robotrack.backlit.skeleton", "a silhouette's head-to-tail centerline"),
@@ -33,30 +34,10 @@ MODULES = [
     ("robotrack.backlit.kinematics", "f, A_r, A_b, v_phi, U_r from the centerlines"),
     ("robotrack.backlit.overlay", "the labelled video of a tracked run"),
     ("robotrack.grains", "the laser-sheet stage: grains, boxes, phi maps, the burrow"),
-    ("robotrack.grains.stage", "locate_grains(), measure_grains()"),
-    ("robotrack.grains.segmentation", "one frame's grains"),
-    ("robotrack.grains.illumination", "the illumination correction"),
-    ("robotrack.grains.markers", "markers of the grains"),
-    ("robotrack.grains.splitting", "touching grains split"),
-    ("robotrack.grains.blobs", "the scale-space search for fused small grains"),
-    ("robotrack.grains.measurement", "each grain measured"),
-    ("robotrack.grains.quality", "the frames' noise and blur"),
-    ("robotrack.grains.robot", "the robot's silhouette in a laser frame"),
-    ("robotrack.grains.boxes", "boxes: counts and medium area"),
-    ("robotrack.grains.maps", "the phi map"),
-    ("robotrack.grains.recovery", "the burrow's closing"),
-    ("robotrack.grains.tables", "the stage's tables"),
     ("robotrack.flow", "grain velocities and the flow around the robot"),
     ("robotrack.model", "the force model (Lighthill thrust, drags, Krieger-Dougherty)"),
     ("robotrack.fitting", "fit(): one phi per bed depth"),
     ("robotrack.batch", "a whole campaign: manifest, plan, executors, aggregation"),
-    ("robotrack.batch.manifest", "the manifest read and checked"),
-    ("robotrack.batch.tasks", "one task per run"),
-    ("robotrack.batch.runners", "the stage a task runs"),
-    ("robotrack.batch.executors", "where the tasks run"),
-    ("robotrack.batch.aggregate", "the campaign's tables"),
-    ("robotrack.batch.figures", "the campaign's figures"),
-    ("robotrack.batch.campaign", "the campaign end to end"),
     ("robotrack.plots", "figures, one module per stage"),
     ("robotrack.plots.track", "back-lit figures"),
     ("robotrack.plots.grains", "laser-sheet figures"),
