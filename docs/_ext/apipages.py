@@ -84,17 +84,24 @@ def _page(module: str, blurb: str, names: list[str]) -> str:
 def write_pages(folder: Path = API) -> list[str]:
     """Write one page per importable module; returns the modules written."""
     folder.mkdir(parents=True, exist_ok=True)
-    written = []
+    written, stubs = [], set()
     for module, blurb in MODULES:
         names = public_names(module)
         path = folder / f"{module}.rst"
         if names is None:
             path.unlink(missing_ok=True)
             continue
+        stubs |= {f"{module}.{n}.rst" for n in names}
         text = _page(module, blurb, names)
         if not path.exists() or path.read_text() != text:
             path.write_text(text)
         written.append(module)
+    for stale in folder.glob("robotrack*.rst"):  # modules no longer listed or importable
+        if stale.stem not in written:
+            stale.unlink()
+    for stale in (folder / "generated").glob("*.rst"):  # autosummary's stubs of names gone
+        if stale.name not in stubs:
+            stale.unlink()
     listing = ["", ".. toctree::", "   :maxdepth: 1", ""]
     listing += [f"   {m}" for m in written]
     (folder / "_modules.rst.inc").write_text("\n".join(listing) + "\n")
