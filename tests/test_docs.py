@@ -231,3 +231,15 @@ def test_docs_build_without_warnings(tmp_path):
     for script in BENCH_SCRIPTS:
         assert f"benchmarks/{script}.py" in validation
     assert (html / "api" / "generated" / "robotrack.open.html").exists()
+
+
+# -- the README ----------------------------------------------------------------------------------
+def test_readme_is_short_and_keeps_the_two_command_blocks():
+    lines = (REPO / "README.md").read_text().splitlines()
+    assert len(lines) <= 300
+    for marker in ("<!-- main-command -->", "<!-- test-command -->"):
+        i = lines.index(marker)  # .ci/run takes the line after the marker's fence
+        assert lines[i + 1] == "```bash" and lines[i + 3] == "```", marker
+        assert lines[i + 2].startswith("python3 -m venv .venv && "), marker
+    assert (REPO / "docs" / "_static" / "robotrack_sample.png").stat().st_size < 200_000
+    assert "(docs/_static/robotrack_sample.png)" in "\n".join(lines)
