@@ -33,6 +33,7 @@ MODULES = [
     ("robotrack.backlit.tracking", "the streaming per-frame pass"),
     ("robotrack.backlit.kinematics", "f, A_r, A_b, v_phi, U_r from the centerlines"),
     ("robotrack.backlit.overlay", "the labelled video of a tracked run"),
+    ("robotrack.backlit.shape", "centerline shapes: the body frame and the curvature"),
     ("robotrack.grains", "the laser-sheet stage: grains, boxes, phi maps, the burrow"),
     ("robotrack.flow", "grain velocities and the flow around the robot"),
     ("robotrack.model", "the force model (Lighthill thrust, drags, Krieger-Dougherty)"),
@@ -40,6 +41,7 @@ MODULES = [
     ("robotrack.batch", "a whole campaign: manifest, plan, executors, aggregation"),
     ("robotrack.plots", "figures, one module per stage"),
     ("robotrack.plots.track", "back-lit figures"),
+    ("robotrack.plots.kymograph", "kymographs of curvature and lateral displacement"),
     ("robotrack.plots.grains", "laser-sheet figures"),
     ("robotrack.plots.model", "force-model figures"),
     ("robotrack.plots.campaign", "campaign figures"),
@@ -69,15 +71,43 @@ def _resolves(mod: Any, name: str) -> bool:
     return True
 
 
+def _top_level_classes(module: str, names: list[str]) -> set[str]:
+    """Classes of ``module`` that the top level exports too: documented at the top level,
+    their second page is not indexed (one class, one canonical name)."""
+    if module == "robotrack":
+        return set()
+    import robotrack
+
+    mod = importlib.import_module(module)
+    top = public_names("robotrack") or []
+    return {
+        n
+        for n in names
+        if n in top
+        and isinstance(getattr(mod, n), type)
+        and getattr(robotrack, n) is getattr(mod, n)
+    }
+
+
+def _table(names: list[str], template: str | None = None) -> list[str]:
+    lines = [".. autosummary::", "   :toctree: generated", "   :nosignatures:"]
+    if template:
+        lines.append(f"   :template: {template}")
+    return [*lines, "", *(f"   {n}" for n in sorted(names, key=str.lower)), ""]
+
+
 def _page(module: str, blurb: str, names: list[str]) -> str:
     title = f"``{module}``"
     lines = [title, "=" * len(title), "", f"{blurb[0].upper()}{blurb[1:]}.", ""]
     lines += [f".. automodule:: {module}", "   :no-members:", ""]
     if names:
-        lines += [f".. currentmodule:: {module}", "", ".. autosummary::"]
-        lines += ["   :toctree: generated", "   :nosignatures:", ""]
-        lines += [f"   {n}" for n in sorted(names, key=str.lower)]
-        lines.append("")
+        twice = _top_level_classes(module, names)
+        lines += [f".. currentmodule:: {module}", ""]
+        once = [n for n in names if n not in twice]
+        if once:
+            lines += _table(once)
+        if twice:
+            lines += _table(sorted(twice), "autosummary/noindex.rst")
     return "\n".join(lines)
 
 
