@@ -18,6 +18,11 @@ sections of spheres cut by the sheet) and every grain is carried by a known velo
   burrow the body leaves refills behind it. Grains overlapping the silhouette are out of
   the sheet (not drawn, not in the truth) until it has passed.
 
+The bed is not re-packed as it deforms: where a flow (or the jitter) makes two grains
+overlap by more than :data:`OVERLAP_HIDDEN` of the smaller radius, the smaller one has left
+the sheet (as grains of a 3-D bed pass above and below each other) and is neither drawn nor
+in the truth until the overlap ends.
+
 Each grain also jitters: its offset from the advected position follows
 ``o[k+1] = a o[k] + jitter_mm * N(0, 1)`` per component and frame (``a = 1 - 1 /
 jitter_memory_frames``: random kicks, held near the flow as a grain is held in its cage, so
@@ -52,12 +57,16 @@ from .grains import (
     _striation_field,
 )
 
-__all__ = ["FLOWS", "TRUTH_COLUMNS", "flow_velocity", "render_flow", "truth_table"]
+__all__ = ["FLOWS", "TRUTH_COLUMNS", "flow_velocity", "render_flow", "score_tracks", "truth_table"]
 
 #: The flows :func:`render_flow` renders.
 FLOWS = ("translation", "rotation", "vortex", "shear", "burrow")
 #: Columns of each frame's ``truth["frames"][i]["grains"]`` array.
 TRUTH_COLUMNS = ("id", "x_mm", "y_mm", "r_mm", "u_mm_s", "v_mm_s")
+
+#: Overlap depth (fraction of the smaller radius) from which the smaller of two overlapping
+#: grains is out of the sheet.
+OVERLAP_HIDDEN = 0.25
 
 #: Peak of ``(1 - exp(-s^2)) / s`` (the Lamb-Oseen profile in units of the core radius).
 _LO_PEAK_S = 1.1209
@@ -124,6 +133,23 @@ def _advect(kind: str, p: dict[str, Any], xy0: np.ndarray, t: float, prev: np.nd
     return xy
 
 
+def _hide_overlaps(xy: np.ndarray, r: np.ndarray, vis: np.ndarray) -> None:
+    """Clear ``vis`` of the smaller grain of every pair overlapping by more than
+    :data:`OVERLAP_HIDDEN` of its radius (deepest overlaps first)."""
+    from scipy.spatial import cKDTree
+
+    idx = np.flatnonzero(vis)
+    if len(idx) < 2:
+        return
+    pairs = cKDTree(xy[idx]).query_pairs(2.0 * float(r[idx].max()), output_type="ndarray")
+    i, j = idx[pairs[:, 0]], idx[pairs[:, 1]]
+    depth = (r[i] + r[j] - np.hypot(*(xy[i] - xy[j]).T)) / np.minimum(r[i], r[j])
+    deep = depth > OVERLAP_HIDDEN
+    for a, b in zip(i[deep][np.argsort(-depth[deep])], j[deep][np.argsort(-depth[deep])]):
+        if vis[a] and vis[b]:
+            vis[b if r[b] <= r[a] else a] = False
+
+
 def flow_velocity(
     truth: dict[str, Any], x_mm: np.ndarray, y_mm: np.ndarray, t_s: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -160,6 +186,92 @@ def truth_table(truth: dict[str, Any]) -> pd.DataFrame:
     out = pd.concat(parts, ignore_index=True)
     out["id"] = out["id"].astype(np.int64)
     return out.rename(columns={"id": "particle"})
+
+
+def _match_frame(xy: np.ndarray, grains: np.ndarray) -> np.ndarray:
+    """True id of each detection (its centre inside the nearest true disc), else -1."""
+    from scipy.spatial import cKDTree
+
+    out = np.full(len(xy), -1, np.int64)
+    if len(xy) == 0 or len(grains) == 0:
+        return out
+    d, j = cKDTree(grains[:, 1:3]).query(xy)
+    ok = d < grains[j, 3]
+    out[ok] = grains[j[ok], 0].astype(np.int64)
+    return out
+
+
+def score_tracks(tracks: pd.DataFrame, truth: dict[str, Any]) -> dict[str, float]:
+    """Linking scores of ``tracks`` against a :func:`render_flow` truth.
+
+    A detection is the true grain whose disc holds its centre (the nearest). A link is two
+    rows of one ``particle`` in successive frames; it is correct when both ends are the same
+    true grain. A true step is a grain whose centre is inside the frame in two successive
+    frames; it is recovered when a correct link joins them.
+
+    Parameters
+    ----------
+    tracks : pandas.DataFrame
+        ``frame``, ``particle``, ``x_mm``, ``y_mm`` (e.g. ``FlowResult.tracks``).
+    truth : dict
+        ``render_flow(...).truth``.
+
+    Returns
+    -------
+    dict
+        ``n_links``, ``link_correct_fraction``, ``n_true_steps``,
+        ``steps_recovered_fraction``, ``detections_matched_fraction`` and
+        ``localisation_rms_mm`` (per component, detections of grains wholly inside the
+        frame).
+    """
+    p = truth["parameters"]
+    w_mm, h_mm = p["width"] / p["px_per_mm"], p["height"] / p["px_per_mm"]
+    frames = truth["frames"]
+    t = tracks.sort_values(["frame", "particle"]).reset_index(drop=True)
+    tid = np.full(len(t), -1, np.int64)
+    err = []
+    for k, idx in t.groupby("frame").indices.items():
+        g = np.asarray(frames[int(k)]["grains"], float).reshape(-1, len(TRUTH_COLUMNS))
+        xy = t[["x_mm", "y_mm"]].to_numpy()[idx]
+        m = _match_frame(xy, g)
+        tid[idx] = m
+        pos = {int(i): row for i, row in zip(g[:, 0], g)}
+        for (x, y), i in zip(xy, m):
+            row = pos.get(int(i))
+            if (
+                row is not None
+                and row[3] < row[1] < w_mm - row[3]
+                and row[3] < row[2] < h_mm - row[3]
+            ):
+                err.append((x - row[1], y - row[2]))
+    t = t.assign(tid=tid).sort_values(["particle", "frame"])
+    same = (t["particle"].to_numpy()[1:] == t["particle"].to_numpy()[:-1]) & (
+        t["frame"].to_numpy()[1:] == t["frame"].to_numpy()[:-1] + 1
+    )
+    a = t["tid"].to_numpy()[:-1][same]
+    b = t["tid"].to_numpy()[1:][same]
+    k0 = t["frame"].to_numpy()[:-1][same]
+    good = (a == b) & (a >= 0)
+    linked = set(zip(k0[good].tolist(), a[good].tolist()))
+    n_true = n_rec = 0
+    for k in range(len(frames) - 1):
+        ids = []
+        for f in (frames[k], frames[k + 1]):
+            g = np.asarray(f["grains"], float).reshape(-1, len(TRUTH_COLUMNS))
+            inside = (g[:, 1] >= 0) & (g[:, 1] < w_mm) & (g[:, 2] >= 0) & (g[:, 2] < h_mm)
+            ids.append(g[inside, 0].astype(np.int64))
+        both = np.intersect1d(*ids)
+        n_true += len(both)
+        n_rec += sum((k, int(i)) in linked for i in both)
+    e = np.asarray(err, float).reshape(-1, 2)
+    return {
+        "n_links": int(same.sum()),
+        "link_correct_fraction": float(good.mean()) if same.any() else float("nan"),
+        "n_true_steps": int(n_true),
+        "steps_recovered_fraction": n_rec / n_true if n_true else float("nan"),
+        "detections_matched_fraction": float((tid >= 0).mean()) if len(tid) else float("nan"),
+        "localisation_rms_mm": float(np.sqrt(np.mean(e**2))) if len(e) else float("nan"),
+    }
 
 
 def _flow_params(
@@ -371,6 +483,7 @@ fluid_level, blur, noise, level, bit_depth
                 "head_mm": np.round(pts[0], 4).tolist(),
                 "heading_deg": 0.0,
             }
+        _hide_overlaps(xy, r, vis)
         idx = np.flatnonzero(vis)
         u, v = _field(flow, p, base[idx, 0], base[idx, 1], t)
         grains = np.column_stack([idx.astype(float), xy[idx], r[idx], u, v])
