@@ -31,7 +31,15 @@ from scipy.spatial import cKDTree
 
 from ..errors import RobotrackError
 
-__all__ = ["LINK_METHODS", "NEIGHBOURS", "TRACK_COLUMNS", "GrainLinker", "link_grains"]
+__all__ = [
+    "LINK_METHODS",
+    "NEIGHBOURS",
+    "TRACK_COLUMNS",
+    "GrainLinker",
+    "TrackStream",
+    "link_grains",
+    "make_linker",
+]
 
 #: Linking methods of :func:`link_grains`.
 LINK_METHODS = ("predictive", "trackpy")
@@ -255,6 +263,36 @@ def make_linker(
     return GrainLinker(max_step_mm=max_step_mm, radius_tolerance=radius_tolerance)
 
 
+class TrackStream:
+    """A linker of ``method`` whose particle ids stay unique across its restarts: a frame
+    with no detections (or :meth:`restart`) ends every track.
+
+    Parameters are those of :func:`make_linker`.
+    """
+
+    def __init__(self, method: str, *, max_step_mm: float, radius_tolerance: float = 0.5):
+        self._kw = {"max_step_mm": max_step_mm, "radius_tolerance": radius_tolerance}
+        self.method = method
+        self._linker = make_linker(method, **self._kw)
+        self._offset = 0
+
+    @property
+    def n_particles(self) -> int:
+        return self._offset + self._linker.n_particles
+
+    def restart(self) -> None:
+        self._offset += self._linker.n_particles
+        self._linker = make_linker(self.method, **self._kw)
+
+    def add(self, xy_mm: np.ndarray, r_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`GrainLinker.add`."""
+        if len(xy_mm) == 0:
+            self.restart()
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        pid, prev = self._linker.add(xy_mm, r_mm)
+        return pid + self._offset, prev
+
+
 def link_grains(
     detections: pd.DataFrame,
     *,
@@ -297,20 +335,17 @@ def link_grains(
         if det.empty:
             raise RobotrackError("no detections to link")
         max_step_mm = float(np.median(det["r_mm"]))
-    linker = make_linker(method, max_step_mm=max_step_mm, radius_tolerance=radius_tolerance)
+    stream = TrackStream(method, max_step_mm=max_step_mm, radius_tolerance=radius_tolerance)
     pid = np.full(len(det), -1, np.int64)
     frames = det["frame"].to_numpy()
     xy = det[["x_mm", "y_mm"]].to_numpy(float)
     r = det["r_mm"].to_numpy(float)
     last = None
-    offset = 0
-    bounds = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1], True])
+    bounds = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1], True])[: len(det) + 1]
     for a, b in zip(bounds[:-1], bounds[1:]):
         if last is not None and frames[a] != last + 1:  # a missing frame: tracks end
-            offset += linker.n_particles
-            linker = make_linker(method, max_step_mm=max_step_mm, radius_tolerance=radius_tolerance)
-        p, _ = linker.add(xy[a:b], r[a:b])
-        pid[a:b] = p + offset
+            stream.restart()
+        pid[a:b], _ = stream.add(xy[a:b], r[a:b])
         last = frames[a]
     out = det.copy()
     out["particle"] = pid

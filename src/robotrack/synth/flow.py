@@ -57,7 +57,15 @@ from .grains import (
     _striation_field,
 )
 
-__all__ = ["FLOWS", "TRUTH_COLUMNS", "flow_velocity", "render_flow", "score_tracks", "truth_table"]
+__all__ = [
+    "FLOWS",
+    "TRUTH_COLUMNS",
+    "flow_velocity",
+    "render_flow",
+    "robot_track",
+    "score_tracks",
+    "truth_table",
+]
 
 #: The flows :func:`render_flow` renders.
 FLOWS = ("translation", "rotation", "vortex", "shear", "burrow")
@@ -206,8 +214,9 @@ def score_tracks(tracks: pd.DataFrame, truth: dict[str, Any]) -> dict[str, float
 
     A detection is the true grain whose disc holds its centre (the nearest). A link is two
     rows of one ``particle`` in successive frames; it is correct when both ends are the same
-    true grain. A true step is a grain whose centre is inside the frame in two successive
-    frames; it is recovered when a correct link joins them.
+    true grain. A true step is a grain wholly inside the frame (its disc) in two successive
+    frames; it is recovered when a correct link joins them (a grain cut by the frame's
+    edge is not measured: its centroid is that of the part seen).
 
     Parameters
     ----------
@@ -258,7 +267,8 @@ def score_tracks(tracks: pd.DataFrame, truth: dict[str, Any]) -> dict[str, float
         ids = []
         for f in (frames[k], frames[k + 1]):
             g = np.asarray(f["grains"], float).reshape(-1, len(TRUTH_COLUMNS))
-            inside = (g[:, 1] >= 0) & (g[:, 1] < w_mm) & (g[:, 2] >= 0) & (g[:, 2] < h_mm)
+            x, y, r = g[:, 1], g[:, 2], g[:, 3]
+            inside = (x >= r) & (x <= w_mm - r) & (y >= r) & (y <= h_mm - r)
             ids.append(g[inside, 0].astype(np.int64))
         both = np.intersect1d(*ids)
         n_true += len(both)
@@ -272,6 +282,20 @@ def score_tracks(tracks: pd.DataFrame, truth: dict[str, Any]) -> dict[str, float
         "detections_matched_fraction": float((tid >= 0).mean()) if len(tid) else float("nan"),
         "localisation_rms_mm": float(np.sqrt(np.mean(e**2))) if len(e) else float("nan"),
     }
+
+
+def robot_track(truth: dict[str, Any]) -> pd.DataFrame:
+    """The burrow's robot as a back-lit track would give it (``frames.csv`` of ``robotrack
+    track``: ``frame``, ``t_s``, ``head_x_mm``, ``head_y_mm``, ``tail_x_mm``,
+    ``tail_y_mm``), for ``--follow-track``."""
+    rows = []
+    for f in truth["frames"]:
+        rob = f.get("robot")
+        if rob:
+            (hx, hy), (tx, ty) = rob["centerline_mm"][0], rob["centerline_mm"][-1]
+            rows.append((f["frame"], f["t_s"], hx, hy, tx, ty))
+    cols = ["frame", "t_s", "head_x_mm", "head_y_mm", "tail_x_mm", "tail_y_mm"]
+    return pd.DataFrame(rows, columns=cols)
 
 
 def _flow_params(
@@ -303,7 +327,7 @@ def _flow_params(
         rob = _merge(_ROBOT_DEFAULTS, robot or True)
         rob["speed_mm_s"] = speed
         if rob["head_x_mm"] is None:
-            rob["head_x_mm"] = 0.35 * w_mm
+            rob["head_x_mm"] = 0.6 * w_mm
         if rob["head_y_mm"] is None:
             rob["head_y_mm"] = 0.5 * h_mm
         p["robot"] = rob
@@ -389,7 +413,7 @@ def render_flow(
         Radius of the cylinder whose potential flow the robot's head drives (burrow), mm.
     robot : dict, optional
         Burrow: overrides of the robot of :func:`robotrack.synth.grains.render_grains`
-        (``head_x_mm`` default 35 % of the width, ``head_y_mm``, ``f_Hz``, ...).
+        (``head_x_mm`` default 60 % of the width, ``head_y_mm``, ``f_Hz``, ...).
     jitter_mm : float
         Standard deviation of each grain's random step per frame and component, mm.
     jitter_memory_frames : float
