@@ -187,45 +187,55 @@ def linkers() -> list[dict]:
 def _speed_recording(folder: Path) -> Path:
     from robotrack.synth import write_synth
 
-    path = folder / "flow_768x384_400.avi"
+    path = folder / "rotation_768x384_400.cine"
     if not path.exists():
-        r = render_flow(flow="vortex", n_frames=400, phi=0.4, width=768, height=384, seed=3)
+        r = render_flow(flow="rotation", n_frames=400, phi=0.45, width=768, height=384, seed=3)
         write_synth(r, path)
     return path
 
 
-def _where_time_goes(path: Path) -> dict:
-    """One run's steps timed in this process (one thread; CPU time per frame)."""
+def _where_time_goes(path: Path, cores: int) -> dict:
+    """The run's parts timed in this process: start-up (a ``robotrack --version``
+    process), pass 1 (reading, detection in ``cores`` threads, linking, spooling) and the
+    map's passes (``measure_flow``), the tables and the figures (``save``); and one thread's
+    CPU per frame for detection and for linking with spooling."""
     from robotrack import open as rt_open
     from robotrack.flow import stage as S
-    from robotrack.grains import segment_grains
 
+    exe = Path(sys.executable).with_name("robotrack")
+    t = time.perf_counter()
+    subprocess.run([str(exe), "--version"], capture_output=True, check=True)
+    out = {"startup_s": time.perf_counter() - t}
+    with rt_open(path) as rec:
+        t = time.perf_counter()
+        res = measure_flow(rec, px_per_mm=PPM, jobs=cores)
+        out["measure_flow_s"] = time.perf_counter() - t
+        with tempfile.TemporaryDirectory() as tmp:
+            t = time.perf_counter()
+            res.save(tmp, figures=False)
+            out["save_tables_s"] = time.perf_counter() - t
+            t = time.perf_counter()
+            res.draw_figures(Path(tmp) / "figures")
+            out["figures_s"] = time.perf_counter() - t
+        frames = [np.asarray(rec[i]) for i in range(40)]
+        t = time.process_time()
+        _ = [np.asarray(rec[i]) for i in range(40)]
+        out["read_ms"] = (time.process_time() - t) / 40 * 1e3
     cfg = load_config()
     rmin, rmax = D.detection_radii_mm(cfg)
     kw = {"min_radius_mm": rmin, "max_radius_mm": rmax}
-    out = {}
-    with rt_open(path) as rec:
-        frames = [rec[i] for i in range(40)]
-        t = time.process_time()
-        _ = [rec[i] for i in range(40)]
-        out["read_ms"] = (time.process_time() - t) / 40 * 1e3
     t = time.process_time()
     dets = [D._work(i, f, ppm=PPM, seg_kw=kw, roi=None, robot_kw=None, small_ppm=4.0)
             for i, f in enumerate(frames)]  # fmt: skip
     out["detect_ms"] = (time.process_time() - t) / 40 * 1e3
-    t = time.process_time()
-    _ = [segment_grains(f, px_per_mm=PPM, **kw) for f in frames]
-    out["segment_grains_ms"] = (time.process_time() - t) / 40 * 1e3
     with tempfile.TemporaryDirectory() as tmp:
         run = S._Run(tmp, 40, method="predictive", max_step_mm=None, r_max_mm=rmax)
         t = time.process_time()
         for d in dets:
             run.link(d.index, d.xy, d.r)
-        out["link_and_spool_ms"] = (time.process_time() - t) / 40 * 1e3
-        t = time.process_time()
-        for d in dets:
             S._accumulate_images(run, d, 4.0, 50.0, False)
-        out["time_average_ms"] = (time.process_time() - t) / 40 * 1e3
+        out["link_spool_ms"] = (time.process_time() - t) / 40 * 1e3
+        run.finish()
     return out
 
 
@@ -245,20 +255,28 @@ def speed() -> dict:
     if proc.returncode:
         raise SystemExit(proc.stderr)
     summary = pd.read_csv(out_dir / "summary.csv").iloc[0]
-    steps = _where_time_goes(path)
+    steps = _where_time_goes(path, cores)
+    n = int(summary["n_frames"])
     res = {
-        "frames": int(summary["n_frames"]),
-        "grains_per_frame": float(summary["n_detections"]) / float(summary["n_frames"]),
+        "frames": n,
+        "grains_per_frame": float(summary["n_detections"]) / n,
         "cores": cores,
+        "load_average_1min": os.getloadavg()[0],
         "wall_s": wall,
-        "frames_per_s": float(summary["n_frames"]) / wall,
+        "frames_per_s": n / wall,
         **steps,
     }
-    print(f"\n## Speed: robotrack flow, {res['frames']} frames of 768 x 384, "
-          f"{res['grains_per_frame']:.0f} grains a frame, defaults (-j {cores})")  # fmt: skip
+    print(f"\n## Speed: robotrack flow, {n} frames of 768 x 384 (.cine), "
+          f"{res['grains_per_frame']:.0f} grains a frame, defaults (-j {cores}); load average "
+          f"{res['load_average_1min']:.1f}")  # fmt: skip
     print(f"whole process: {wall:.1f} s wall, {res['frames_per_s']:.1f} frames/s (bound >= 50)")
-    print("one frame, one thread, CPU ms: " + ", ".join(
-        f"{k[:-3]} {v:.1f}" for k, v in steps.items()))  # fmt: skip
+    print(f"  start-up {steps['startup_s']:.2f} s; measure_flow {steps['measure_flow_s']:.2f} s "
+          f"({n / steps['measure_flow_s']:.1f} frames/s); tables {steps['save_tables_s']:.2f} s; "
+          f"figures {steps['figures_s']:.2f} s")  # fmt: skip
+    print(
+        f"  one thread, CPU per frame: reading {steps['read_ms']:.1f} ms, detection "
+        f"{steps['detect_ms']:.1f} ms, linking and spooling {steps['link_spool_ms']:.1f} ms"
+    )
     return res
 
 

@@ -24,6 +24,7 @@ _COMMANDS = {
     "synth": "Render a synthetic recording (robot or grains) with its ground truth.",
     "track": "Track the robot in a back-lit recording: centerlines and kinematics.",
     "grains": "Detect grains in laser-sheet frames: counts, area fraction and phi/phi_o.",
+    "flow": "Link grains between laser-sheet frames: the medium's flow and its temperature.",
     "fit": "Fit the Lighthill force model: one phi per bed depth, forces, Re.",
     "batch": "Run a whole campaign from a manifest to tables, figures and report.html.",
 }

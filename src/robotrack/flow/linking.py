@@ -90,13 +90,15 @@ def _median_steps(
     d, j = cKDTree(xy_known).query(xy, k=k, distance_upper_bound=radius)
     d, j = d.reshape(len(xy), k), j.reshape(len(xy), k)
     ok = np.isfinite(d)
-    has = ok.any(axis=1)
-    if not has.any():
-        return out
-    jj = np.where(ok, j, 0)[has]
+    count = ok.sum(axis=1)
+    has = count > 0
+    jj = np.where(ok, j, 0)
+    lo = np.maximum(count - 1, 0) // 2  # the middle one(s) of the valid, sorted first
+    hi = count // 2
     for c in range(2):
-        v = np.where(ok[has], steps[jj, c], np.nan)
-        out[has, c] = np.nanmedian(v, axis=1)
+        v = np.sort(np.where(ok, steps[jj, c], np.inf), axis=1)
+        m = 0.5 * (np.take_along_axis(v, lo[:, None], 1) + np.take_along_axis(v, hi[:, None], 1))
+        out[has, c] = m[has, 0]
     return out
 
 

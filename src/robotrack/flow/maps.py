@@ -234,17 +234,9 @@ def _samples(block: np.ndarray, mframe: MapFrame, fps: float):
     return f, block[:, 1], x, y, u, v, ok
 
 
-def mean_flow(
-    links: Spool,
-    mframe: MapFrame,
-    grid: Grid,
-    fps: float,
-    regions: dict[str, tuple[float, float, float, float]] | None = None,
-) -> dict[str, np.ndarray]:
-    """Pass 1: per-cell sample counts and sums; the lab-frame mean velocity of the samples
-    in each of ``regions`` (name -> box ``x0, y0, x1, y1`` in map coordinates, mm)."""
+def mean_flow(links: Spool, mframe: MapFrame, grid: Grid, fps: float) -> dict[str, np.ndarray]:
+    """Pass 1: per-cell sample counts and sums of the velocities and their squares."""
     acc = {k: np.zeros(grid.size) for k in ("n", "su", "sv", "suu", "svv")}
-    reg = {name: np.zeros(3) for name in regions or {}}
     for _, _, block in links.blocks():
         _, _, x, y, u, v, ok = _samples(block, mframe, fps)
         idx = np.where(ok, grid.index(x, y), -1)
@@ -253,12 +245,6 @@ def mean_flow(
         acc["sv"] += grid.count(idx, v)
         acc["suu"] += grid.count(idx, u * u)
         acc["svv"] += grid.count(idx, v * v)
-        if regions:
-            lu, lv = mframe.lab_velocities(u, v)
-            for name, (x0, y0, x1, y1) in regions.items():
-                inside = ok & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
-                reg[name] += [inside.sum(), lu[inside].sum(), lv[inside].sum()]
-    acc["regions"] = reg
     return acc
 
 

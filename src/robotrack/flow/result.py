@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,7 +142,7 @@ class FlowResult:
     map_frame: MapFrame | None = None
     _tracks: Spool | None = field(default=None, repr=False)
     _links: Spool | None = field(default=None, repr=False)
-    _tmp: tempfile.TemporaryDirectory | None = field(default=None, repr=False)
+    _tmp: Any = field(default=None, repr=False)
     _inputs: tuple[str, ...] = field(default=(), repr=False)
 
     @property

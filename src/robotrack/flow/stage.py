@@ -13,7 +13,9 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import shutil
 import tempfile
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -134,6 +136,18 @@ def _check_options(*, px_per_mm, roi, follow, follow_track, cell_mm, max_step_mm
     if int(jobs) < 1:
         raise RobotrackError(f"--jobs must be >= 1, got {jobs}")
     return float(px_per_mm), int(jobs or 1)
+
+
+class _TempFolder:
+    """A temporary folder for the spools, removed when this object is collected (or at
+    exit), silently."""
+
+    def __init__(self) -> None:
+        self.path = tempfile.mkdtemp(prefix="robotrack-flow-")
+        self._finalizer = weakref.finalize(self, shutil.rmtree, self.path, True)
+
+    def cleanup(self) -> None:
+        self._finalizer()
 
 
 class _Run:
@@ -423,8 +437,9 @@ def measure_flow(
         roi_box = (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
     reach = float(cfg["robot"]["length_mm"]) + _BEHIND_MM + 4.0
     small_ppm = D.small_scale(ppm)
-    tmp = tempfile.TemporaryDirectory(prefix="robotrack-flow-")
+    tmp = _TempFolder()
     with contextlib.ExitStack() as stack:
+        stack.callback(lambda: None if getattr(tmp, "keep", False) else tmp.cleanup())
         frames, fps_used, rec_path, close = _open(recording, fps)
         if close is not None:
             stack.callback(close)
@@ -441,7 +456,9 @@ def measure_flow(
             raise RobotrackError("the frame rate is unknown: give --fps", path=rec_path)
         fps_used = float(fps_used)
         comoving = bool(follow) or track is not None
-        run = _Run(tmp.name, n_frames, method=method, max_step_mm=max_step_mm, r_max_mm=rmax)
+        run = _Run(tmp.path, n_frames, method=method, max_step_mm=max_step_mm, r_max_mm=rmax)
+        stack.callback(run.tracks.close)
+        stack.callback(run.links.close)
         shape = None
         stream = D.detect_stream(
             frames,
@@ -466,7 +483,7 @@ def measure_flow(
             _accumulate_images(run, det, small_ppm, reach, comoving)
             run.link(i, det.xy, det.r)
         run.finish()
-    return _build(
+        result = _build(
         run, cfg, tmp, ppm=ppm, fps=fps_used, shape=shape, roi_box=roi_box,
         comoving=comoving, from_track=track is not None, cell_mm=cell_mm, reference=reference,
         seg_kw=seg_kw, rmax=rmax, jobs=jobs, fluidised_mm_s=float(fluidised_mm_s),
@@ -477,7 +494,9 @@ def measure_flow(
                  "reference": os.fspath(reference) if isinstance(reference, str | os.PathLike)
                  else (None if reference is None else "frames"),
                  "invert": bool(invert), "method": method, "jobs": jobs},
-    )  # fmt: skip
+        )  # fmt: skip
+        tmp.keep = True  # the result's spools live in it until the result is collected
+    return result
 
 
 def _link_summary(run: _Run) -> dict[str, float]:
@@ -550,11 +569,7 @@ def _build(run: _Run, cfg, tmp, *, ppm, fps, shape, roi_box, comoving, cell_mm, 
     frame_box = (-0.5 / ppm, -0.5 / ppm, (w - 0.5) / ppm, (h - 0.5) / ppm)
     region = roi_box or frame_box
     grid = M.Grid.covering(*(_window(cfg) if comoving else region), cell)
-    regions = None
-    if comoving:
-        length, dm = float(cfg["robot"]["length_mm"]), float(cfg["robot"]["magnet_diameter_mm"])
-        regions = {"head": (0.0, -dm, dm, dm), "tail": (-(length + 2 * dm), -dm, -length, dm)}
-    acc = M.mean_flow(run.links, mframe, grid, fps, regions)
+    acc = M.mean_flow(run.links, mframe, grid, fps)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_u, mean_v = acc["su"] / acc["n"], acc["sv"] / acc["n"]
         spread = (
@@ -576,6 +591,7 @@ def _build(run: _Run, cfg, tmp, *, ppm, fps, shape, roi_box, comoving, cell_mm, 
         table, acc, temp, links, fps=fps, ppm=ppm, n_frames=len(run.heads), cell=cell,
         min_samples=min_samples, fluidised_mm_s=fluidised_mm_s, mframe=mframe,
         robot_found=robot_found, ref=ref, max_step=run.max_step_mm, med_r=med_r,
+        robot=cfg["robot"],
     )  # fmt: skip
     n_ok = int((table["n"] >= min_samples).sum())
     if n_ok == 0:
@@ -623,7 +639,7 @@ def _build(run: _Run, cfg, tmp, *, ppm, fps, shape, roi_box, comoving, cell_mm, 
 
 
 def _summary(table, acc, temp, links, *, fps, ppm, n_frames, cell, min_samples, fluidised_mm_s,
-             mframe, robot_found, ref, max_step, med_r) -> dict[str, Any]:  # fmt: skip
+             mframe, robot_found, ref, max_step, med_r, robot) -> dict[str, Any]:  # fmt: skip
     ok = (table["n"] >= min_samples).to_numpy()
     n = table["n"].to_numpy(float)
     lab = table["lab_speed_mm_s"].to_numpy(float)
@@ -663,7 +679,13 @@ def _summary(table, acc, temp, links, *, fps, ppm, n_frames, cell, min_samples, 
         "px_per_mm": ppm,
         "fps": fps,
     }
-    for name, (count, su, sv) in acc.get("regions", {}).items():
-        if count > 0:
-            out[f"flow_speed_{name}_mm_s"] = float(math.hypot(su / count, sv / count))
+    if mframe.comoving:
+        x, y = table["x_mm"].to_numpy(), table["y_mm"].to_numpy()
+        length, dm = float(robot["length_mm"]), float(robot["magnet_diameter_mm"])
+        zones = {
+            "head": ok & (x >= 0) & (np.hypot(x, y) <= 2 * dm),
+            "tail": ok & (x >= -(length + 2 * dm)) & (x <= -length) & (np.abs(y) <= dm),
+        }
+        for name, m in zones.items():
+            out[f"flow_speed_{name}_mm_s"] = wmean(lab, m)
     return out
