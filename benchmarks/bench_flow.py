@@ -210,6 +210,8 @@ def _where_time_goes(path: Path, cores: int) -> dict:
         t = time.perf_counter()
         res = measure_flow(rec, px_per_mm=PPM, jobs=cores)
         out["measure_flow_s"] = time.perf_counter() - t
+        out["pass1_s"] = res._timings["pass1_s"]
+        out["map_passes_s"] = res._timings["maps_s"]
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
             res.save(tmp, figures=False)
@@ -271,7 +273,8 @@ def speed() -> dict:
           f"{res['load_average_1min']:.1f}")  # fmt: skip
     print(f"whole process: {wall:.1f} s wall, {res['frames_per_s']:.1f} frames/s (bound >= 50)")
     print(f"  start-up {steps['startup_s']:.2f} s; measure_flow {steps['measure_flow_s']:.2f} s "
-          f"({n / steps['measure_flow_s']:.1f} frames/s); tables {steps['save_tables_s']:.2f} s; "
+          f"({n / steps['measure_flow_s']:.1f} frames/s: detection, linking and spooling "
+          f"{steps['pass1_s']:.2f} s, the map's passes {steps['map_passes_s']:.2f} s); tables {steps['save_tables_s']:.2f} s; "
           f"figures {steps['figures_s']:.2f} s")  # fmt: skip
     print(
         f"  one thread, CPU per frame: reading {steps['read_ms']:.1f} ms, detection "

@@ -42,6 +42,7 @@ SUMMARY_COLUMNS = [
     "n_detections",
     "n_links",
     "T_naive_mm2_s2",
+    "T_outlier_fraction",
     "localisation_noise_mm",
     "fluidised_fraction",
     "fluidised_threshold_mm_s",
@@ -144,6 +145,7 @@ class FlowResult:
     _links: Spool | None = field(default=None, repr=False)
     _tmp: Any = field(default=None, repr=False)
     _inputs: tuple[str, ...] = field(default=(), repr=False)
+    _timings: dict[str, float] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def fps(self) -> float:

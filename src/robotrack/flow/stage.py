@@ -15,6 +15,7 @@ import math
 import os
 import shutil
 import tempfile
+import time
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
@@ -438,6 +439,7 @@ def measure_flow(
     reach = float(cfg["robot"]["length_mm"]) + _BEHIND_MM + 4.0
     small_ppm = D.small_scale(ppm)
     tmp = _TempFolder()
+    t_start = time.perf_counter()
     with contextlib.ExitStack() as stack:
         stack.callback(lambda: None if getattr(tmp, "keep", False) else tmp.cleanup())
         frames, fps_used, rec_path, close = _open(recording, fps)
@@ -483,6 +485,7 @@ def measure_flow(
             _accumulate_images(run, det, small_ppm, reach, comoving)
             run.link(i, det.xy, det.r)
         run.finish()
+        t_pass1 = time.perf_counter()
         result = _build(
         run, cfg, tmp, ppm=ppm, fps=fps_used, shape=shape, roi_box=roi_box,
         comoving=comoving, from_track=track is not None, cell_mm=cell_mm, reference=reference,
@@ -496,6 +499,7 @@ def measure_flow(
                  "invert": bool(invert), "method": method, "jobs": jobs},
         )  # fmt: skip
         tmp.keep = True  # the result's spools live in it until the result is collected
+    result._timings.update(pass1_s=t_pass1 - t_start, maps_s=time.perf_counter() - t_pass1)
     return result
 
 
@@ -666,6 +670,9 @@ def _summary(table, acc, temp, links, *, fps, ppm, n_frames, cell, min_samples, 
         "n_detections": links["n_detections"],
         "n_links": links["n_links"],
         "T_naive_mm2_s2": wmean(tn, has_t),
+        "T_outlier_fraction": float(temp["outliers"]) / (pairs + float(temp["outliers"]))
+        if pairs
+        else math.nan,
         "localisation_noise_mm": noise,
         "fluidised_fraction": float(table["fluidised"].sum()) / ok.sum() if ok.any() else math.nan,
         "fluidised_threshold_mm_s": fluidised_mm_s,
