@@ -133,8 +133,10 @@ def _check_options(*, px_per_mm, roi, follow, follow_track, cell_mm, max_step_mm
             f"unknown linking method {method!r} (choose from {', '.join(LINK_METHODS)})"
         )
     if jobs is None:
-        jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    if int(jobs) < 1:
+        from ..grains._parallel import available_cores
+
+        jobs = available_cores()
+    if isinstance(jobs, bool) or not isinstance(jobs, int | np.integer) or int(jobs) < 1:
         raise RobotrackError(f"--jobs must be >= 1, got {jobs}")
     return float(px_per_mm), int(jobs or 1)
 
@@ -421,7 +423,10 @@ def measure_flow(
         more than ``max_step_mm`` a frame), a track that does not match the recording,
         frames of different sizes, a bad option.
     """
+    from ..grains._parallel import _reuse_freed_memory
+
     cfg = resolve_config(config)
+    _reuse_freed_memory()  # the grains stage's allocator setting: frame buffers reused
     ppm, jobs = _check_options(
         px_per_mm=px_per_mm, roi=roi, follow=follow, follow_track=follow_track, cell_mm=cell_mm,
         max_step_mm=max_step_mm, method=method, jobs=jobs, fluidised_mm_s=fluidised_mm_s,
