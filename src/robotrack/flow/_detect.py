@@ -31,10 +31,11 @@ OCCUPANCY_BIN_MM = 0.25
 
 
 def detection_radii_mm(config: dict[str, Any]) -> tuple[float, float]:
-    """Smallest and largest section radius searched for, mm: the grains stage's rule
-    (a quarter of the smallest bead's diameter, 0.65 of the largest)."""
-    med = config["medium"]
-    return 0.25 * float(med["grain_diameter_min_mm"]), 0.65 * float(med["grain_diameter_max_mm"])
+    """Smallest and largest section radius searched for, mm: the grains stage's
+    (:func:`robotrack.grains.default_radii_mm`)."""
+    from ..grains import default_radii_mm
+
+    return default_radii_mm(config)
 
 
 def robot_options(config: dict[str, Any]) -> dict[str, Any]:
