@@ -31,8 +31,9 @@ block by block (memory does not grow with the recording):
    -11 %), and a localisation error that persists over frames (a grain's neighbours
    biasing its split the same way) is not removed.
 
-In the robot's co-moving frame (``follow``) positions are taken relative to each frame's
-head and rotated by the run's mean heading (``x_mm`` along it, forward; ``y_mm`` across),
+In the robot's co-moving frame (``follow``) positions are taken relative to the head's
+path (smoothed over half a second, :data:`robotrack.flow.stage.PATH_HALF_WINDOW_S`) and
+rotated by the run's mean heading (``x_mm`` along it, forward; ``y_mm`` across),
 velocities relative to the robot's mean velocity (a least-squares line through the head
 positions) and rotated alike.
 """

@@ -340,6 +340,38 @@ def _clean_heads(heads: np.ndarray, fps: float) -> np.ndarray:
     return out
 
 
+#: Half width of the window the head's path is smoothed over (a local straight line), s:
+#: the co-moving frame follows the robot's mean motion, not the stroke's oscillation of the
+#: head (1.5 periods at 6 Hz) nor the detection's noise.
+PATH_HALF_WINDOW_S = 0.25
+
+
+def _smooth_path(heads: np.ndarray, fps: float) -> np.ndarray:
+    """The heads' path (x, y mm per frame) smoothed by a local least-squares line over
+    +-:data:`PATH_HALF_WINDOW_S` (at least 2 frames); NaN where fewer than 3 heads."""
+    w = max(2, int(round(PATH_HALF_WINDOW_S * fps)))
+    ok = np.isfinite(heads[:, 0]).astype(float)
+    n = len(heads)
+    t = np.arange(n, dtype=float)
+    lo, hi = np.clip(np.arange(n) - w, 0, n), np.clip(np.arange(n) + w + 1, 0, n)
+
+    def win(v):  # sums over each frame's window
+        c = np.concatenate([[0.0], np.cumsum(v)])
+        return c[hi] - c[lo]
+
+    s0, s1, s2 = win(ok), win(ok * t), win(ok * t * t)
+    out = np.full((len(heads), 2), np.nan)
+    den = s0 * s2 - s1 * s1
+    good = (s0 >= 3) & (den > 0)
+    for c in range(2):
+        x = np.where(ok > 0, heads[:, c], 0.0)
+        sx, stx = win(x), win(x * t)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            slope = (s0 * stx - s1 * sx) / den
+            out[:, c] = np.where(good, (sx - slope * s1) / s0 + slope * t, np.nan)
+    return out
+
+
 def _robot_motion(heads: np.ndarray, fps: float) -> tuple[float, tuple[float, float]]:
     """Mean heading (rad) and mean velocity (mm/s, least squares) of the heads found."""
     ok = np.isfinite(heads[:, 0])
@@ -569,7 +601,7 @@ def _build(run: _Run, cfg, tmp, *, ppm, fps, shape, roi_box, comoving, cell_mm, 
                 "co-moving map holds those frames only"
             )
         heading, velocity = _robot_motion(run.heads, fps)
-        mframe = M.MapFrame(run.heads[:, :2], heading, velocity)
+        mframe = M.MapFrame(_smooth_path(run.heads, fps), heading, velocity)
     else:
         mframe = M.MapFrame()
     med_r = run.median_radius_mm()

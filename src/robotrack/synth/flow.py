@@ -353,6 +353,59 @@ def _domain(kind: str, p: dict[str, Any], w_mm: float, h_mm: float, dur: float, 
     return -m, -m, w_mm + m, h_mm + m
 
 
+def _illumination(rng, height, width, striations, sheet_falloff, px_per_mm) -> np.ndarray:
+    """The sheet's fall-off along +x and across, times the striations (as render_grains)."""
+    strat = _striation_field(rng, height, width, striations, px_per_mm)
+    cols = np.arange(width, dtype=np.float32)[None, :]
+    rows = np.arange(height, dtype=np.float32)[:, None]
+    sheet = np.exp(np.log(max(1.0 - sheet_falloff, 1e-3)) * cols / max(width - 1, 1))
+    sheet = sheet * (1.0 - 0.15 * ((rows - height / 2) / (height / 2)) ** 2)
+    return (sheet * strat).astype(np.float32)
+
+
+def _simulate(flow, p, discs, rng, *, n_frames, fps, w_mm, h_mm, px_per_mm, jitter_mm, a):
+    """Every frame's truth, the visible grains' indices and their positions (mm)."""
+    n = len(discs)
+    offset = rng.normal(0.0, jitter_mm / math.sqrt(max(1.0 - a * a, 1e-12)), (n, 2))
+    xy0 = discs[:, :2].copy()
+    base = xy0.copy()
+    half_px = 0.5 / px_per_mm
+    r = discs[:, 2]
+    frames_truth: list[dict[str, Any]] = []
+    visible: list[np.ndarray] = []
+    positions: list[np.ndarray] = []
+    for i in range(n_frames):
+        t = i / fps
+        if i:
+            base = _advect(flow, p, xy0, t, base, 1.0 / fps)
+            offset = a * offset + rng.normal(0.0, jitter_mm, (n, 2))
+        xy = base + offset
+        vis = (
+            (xy[:, 0] + r > -half_px)
+            & (xy[:, 0] - r < w_mm - half_px)
+            & (xy[:, 1] + r > -half_px)
+            & (xy[:, 1] - r < h_mm - half_px)
+        )
+        rob = None
+        if flow == "burrow":
+            pts, half = _robot_centerline(p["robot"], t)
+            vis &= _robot_distance(xy[:, 0], xy[:, 1], pts, half) > r
+            rob = {
+                "centerline_mm": np.round(pts, 4).tolist(),
+                "half_width_mm": np.round(half, 4).tolist(),
+                "head_mm": np.round(pts[0], 4).tolist(),
+                "heading_deg": 0.0,
+            }
+        _hide_overlaps(xy, r, vis)
+        idx = np.flatnonzero(vis)
+        u, v = _field(flow, p, base[idx, 0], base[idx, 1], t)
+        grains = np.column_stack([idx.astype(float), xy[idx], r[idx], u, v])
+        frames_truth.append({"frame": i, "t_s": t, "grains": grains, "robot": rob})
+        visible.append(idx)
+        positions.append(xy[idx])
+    return frames_truth, visible, positions
+
+
 def render_flow(
     *,
     flow: str = "translation",
@@ -469,51 +522,12 @@ fluid_level, blur, noise, level, bit_depth
     n = len(discs)
     brightness = 1.0 - brightness_spread * rng.random(n)
     phase = rng.uniform(0, 2 * np.pi, (n, 2))
-    strat = _striation_field(rng, height, width, striations, px_per_mm)
-    cols = np.arange(width, dtype=np.float32)[None, :]
-    rows = np.arange(height, dtype=np.float32)[:, None]
-    sheet = np.exp(np.log(max(1.0 - sheet_falloff, 1e-3)) * cols / max(width - 1, 1))
-    sheet = sheet * (1.0 - 0.15 * ((rows - height / 2) / (height / 2)) ** 2)
-    illum = (sheet * strat).astype(np.float32)
-
+    illum = _illumination(rng, height, width, striations, sheet_falloff, px_per_mm)
     a = 1.0 - 1.0 / float(jitter_memory_frames)
-    offset = rng.normal(0.0, jitter_mm / math.sqrt(max(1.0 - a * a, 1e-12)), (n, 2))
-    xy0 = discs[:, :2].copy()
-    base = xy0.copy()
-    half_px = 0.5 / px_per_mm
-    frames_truth: list[dict[str, Any]] = []
-    visible: list[np.ndarray] = []
-    positions: list[np.ndarray] = []
-    for i in range(n_frames):
-        t = i / fps
-        if i:
-            base = _advect(flow, p, xy0, t, base, 1.0 / fps)
-            offset = a * offset + rng.normal(0.0, jitter_mm, (n, 2))
-        xy = base + offset
-        r = discs[:, 2]
-        vis = (
-            (xy[:, 0] + r > -half_px)
-            & (xy[:, 0] - r < w_mm - half_px)
-            & (xy[:, 1] + r > -half_px)
-            & (xy[:, 1] - r < h_mm - half_px)
-        )
-        rob = None
-        if flow == "burrow":
-            pts, half = _robot_centerline(p["robot"], t)
-            vis &= _robot_distance(xy[:, 0], xy[:, 1], pts, half) > r
-            rob = {
-                "centerline_mm": np.round(pts, 4).tolist(),
-                "half_width_mm": np.round(half, 4).tolist(),
-                "head_mm": np.round(pts[0], 4).tolist(),
-                "heading_deg": 0.0,
-            }
-        _hide_overlaps(xy, r, vis)
-        idx = np.flatnonzero(vis)
-        u, v = _field(flow, p, base[idx, 0], base[idx, 1], t)
-        grains = np.column_stack([idx.astype(float), xy[idx], r[idx], u, v])
-        frames_truth.append({"frame": i, "t_s": t, "grains": grains, "robot": rob})
-        visible.append(idx)
-        positions.append(xy[idx])
+    frames_truth, visible, positions = _simulate(
+        flow, p, discs, rng, n_frames=n_frames, fps=fps, w_mm=w_mm, h_mm=h_mm,
+        px_per_mm=px_per_mm, jitter_mm=jitter_mm, a=a,
+    )  # fmt: skip
 
     params = {
         "flow": flow,
