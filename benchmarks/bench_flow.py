@@ -101,6 +101,7 @@ def case(flow: str, phi: float, *, follow=None, n_frames=40, seed=11, **kw) -> d
         "loc_px": s["localisation_rms_mm"] * PPM,
         "noise_px": float(res.summary["localisation_noise_mm"]) * PPM,
         "robot_found": float(res.summary["robot_found_fraction"]),
+        "T_outliers": float(res.summary["T_outlier_fraction"]),
     }
 
 
@@ -116,14 +117,15 @@ def accuracy() -> list[dict]:
           f"{BOUNDS['recovered']:.0%}, map RMS <= {BOUNDS['map_rms']:.0%} of the top speed, "
           f"|T error| <= {BOUNDS['T']:.0%}")  # fmt: skip
     print(f"{'flow':26s} {'phi':>5s} {'correct':>8s} {'recov':>7s} {'map rms':>8s} {'cells':>5s} "
-          f"{'T':>6s} {'T err':>7s} {'naive':>7s} {'loc px':>6s} {'noise':>6s}")  # fmt: skip
+          f"{'T':>6s} {'T err':>7s} {'naive':>7s} {'loc px':>6s} {'noise':>6s} {'out':>5s}")  # fmt: skip
     for r in rows:
         flag = "" if (r["correct"] >= BOUNDS["correct"] and r["recovered"] >= BOUNDS["recovered"]
                       and r["map_rms"] <= BOUNDS["map_rms"] and abs(r["T_err"]) <= BOUNDS["T"]) \
             else "  <- out of bounds"  # fmt: skip
         print(f"{r['flow']:26s} {r['phi']:5.2f} {r['correct']:8.4f} {r['recovered']:7.4f} "
               f"{r['map_rms']:8.3f} {r['cells']:5d} {r['T']:6.2f} {r['T_err']:+7.0%} "
-              f"{r['T_naive_err']:+7.0%} {r['loc_px']:6.2f} {r['noise_px']:6.2f}{flag}"
+              f"{r['T_naive_err']:+7.0%} {r['loc_px']:6.2f} {r['noise_px']:6.2f} "
+              f"{r['T_outliers']:5.1%}{flag}"
               + (f" (robot found in {r['robot_found']:.0%} of the frames)"
                  if r["flow"].endswith("--follow") else ""))  # fmt: skip
     return rows

@@ -206,12 +206,11 @@ class MapFrame:
 
 
 #: Pairs with a residual beyond this many standard deviations of their cell's velocities
-#: are left out of the temperature: a wrong link (a jump to a neighbour), a detection's jump
-#: when touching grains are split differently for a frame or two, are not fluctuations of
-#: the medium, and each adds tens to hundreds of times a fluctuation's square. On the
-#: renders this drops 3-5 % of the pairs (0.2 % of pairs of the true positions: Gaussian
-#: fluctuations lose under 1 % of their variance) and brings the temperature of the
-#: rotation from +62 % to +23 %, the translation's from +10 % to -1 % (against the truth).
+#: (the deviation itself computed over the residuals within that many plain deviations)
+#: are left out of the temperature: a wrong link (a jump to a neighbour) is not a
+#: fluctuation of the medium, and adds tens to hundreds of times a fluctuation's square.
+#: On the renders this drops 3-5 % of the pairs (0.2 % of the true positions' pairs:
+#: Gaussian fluctuations lose under 1 % of their variance).
 OUTLIER_SPREAD = 3.5
 
 #: Columns of the links spool: the link's first frame, the particle, its midpoint and step,
@@ -220,8 +219,9 @@ LINK_COLUMNS = ["frame", "particle", "x_mm", "y_mm", "dx_mm", "dy_mm", "dr"]
 
 #: Links whose section radius changes by more than this fraction of the larger are left
 #: out of the temperature: the detection changed (touching grains fused or split, a grain
-#: leaving the sheet), and its centroid jumped with it. Correct links change by 3 % (median)
-#: and under 15 % for 95 % of them on the renders.
+#: leaving the sheet), and its centroid jumped with it. Links change by 1.4 % (median),
+#: under 6 % for 95 % of them on the renders; with this test (and the clip above) the
+#: rotation's temperature went from +47 % of the truth to +20 %.
 STEADY_RADIUS = 0.15
 #: Columns of the tracks spool.
 TRACK_SPOOL_COLUMNS = ["frame", "particle", "x_mm", "y_mm", "r_mm"]
