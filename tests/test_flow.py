@@ -136,6 +136,16 @@ def test_temperature_noise_correction(translation):
     assert 0 < res.summary["localisation_noise_mm"] * PPM < 0.5  # px
 
 
+def test_roi_limits_the_grains_and_the_map(translation):
+    r, frames = translation
+    res = measure_flow(frames[:6], px_per_mm=PPM, fps=FPS, roi=(15.0, 12.0, 5.0, 2.0), jobs=1)
+    tr = res.tracks
+    assert tr["x_mm"].between(5.0, 15.0).all() and tr["y_mm"].between(2.0, 12.0).all()
+    fm = res.flow_map
+    assert fm["x_mm"].between(4.0, 16.0).all() and fm["y_mm"].between(1.0, 13.0).all()
+    assert res.parameters["roi_mm"] == [5.0, 2.0, 15.0, 12.0]
+
+
 @pytest.mark.parametrize("flow", ["rotation", "shear"])
 def test_measure_flow_gradients(flow):
     r = render_flow(flow=flow, n_frames=25, width=256, height=160, seed=5)

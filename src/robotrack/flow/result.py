@@ -235,11 +235,8 @@ class FlowResult:
 
     def draw_figures(self, folder: str | os.PathLike, formats: Iterable[str] = ("png",)) -> None:
         """The mean flow as arrows on the time-averaged image, the speed map and the
-        temperature map (:data:`FIGURES`) into ``folder``."""
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        temperature map (:data:`FIGURES`) into ``folder`` (``formats``: png, pdf, svg)."""
+        from matplotlib.figure import Figure
 
         from ..plots import flow as P
         from ..plots._save import save_figure
@@ -263,10 +260,8 @@ class FlowResult:
             ),
         }
         for stem in FIGURES:
-            fig, ax = plt.subplots(figsize=(6.4, 4.0))
-            try:
-                draw[stem](ax)
-                fig.tight_layout()
-                save_figure(fig, folder, stem, formats=formats)
-            finally:
-                plt.close(fig)
+            # (a Figure without pyplot: a notebook's backend is left alone)
+            fig = Figure(figsize=(6.4, 4.0))
+            draw[stem](fig.subplots())
+            fig.tight_layout()
+            save_figure(fig, folder, stem, formats=formats)
