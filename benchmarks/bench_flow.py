@@ -243,7 +243,22 @@ def _where_time_goes(path: Path, cores: int) -> dict:
     return out
 
 
+def _peak_rss_mb(args: list[str]) -> float:
+    """Peak resident memory (MB) of a ``robotrack`` process run with ``args``."""
+    exe = Path(sys.executable).with_name("robotrack")
+    code = (
+        "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, "
+        "capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(exe), *args], capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    return int(out.stdout.strip()) / 1024.0
+
+
 def speed() -> dict:
+    from robotrack import open as rt_open
+    from robotrack.writers import write_recording
+
     folder = Path(tempfile.gettempdir()) / "robotrack-bench-flow"
     folder.mkdir(exist_ok=True)
     path = _speed_recording(folder)
@@ -258,6 +273,16 @@ def speed() -> dict:
     wall = time.perf_counter() - t
     if proc.returncode:
         raise SystemExit(proc.stderr)
+    short = folder / "rotation_768x384_100.cine"
+    if not short.exists():
+        with rt_open(path) as rec:
+            write_recording(short, (rec[i] for i in range(100)), fps=FPS, bit_depth=8,
+                            n_frames=100)  # fmt: skip
+    mem = {
+        f"peak_rss_{n}_frames_mb": _peak_rss_mb(["flow", str(p), "--out", str(folder / f"m{n}"),
+                                                 "--px-per-mm", str(PPM), "--no-figures"])
+        for n, p in ((100, short), (400, path))
+    }  # fmt: skip
     summary = pd.read_csv(out_dir / "summary.csv").iloc[0]
     steps = _where_time_goes(path, cores)
     n = int(summary["n_frames"])
@@ -269,6 +294,7 @@ def speed() -> dict:
         "wall_s": wall,
         "frames_per_s": n / wall,
         **steps,
+        **mem,
     }
     print(f"\n## Speed: robotrack flow, {n} frames of 768 x 384 (.cine), "
           f"{res['grains_per_frame']:.0f} grains a frame, defaults (-j {cores}); load average "

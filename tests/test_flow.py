@@ -144,6 +144,8 @@ def test_roi_limits_the_grains_and_the_map(translation):
     fm = res.flow_map
     assert fm["x_mm"].between(4.0, 16.0).all() and fm["y_mm"].between(1.0, 13.0).all()
     assert res.parameters["roi_mm"] == [5.0, 2.0, 15.0, 12.0]
+    with pytest.raises(RobotrackError, match="outside the frame"):
+        measure_flow(frames[:3], px_per_mm=PPM, fps=FPS, roi=(5.0, 2.0, 40.0, 12.0))
 
 
 @pytest.mark.parametrize("flow", ["rotation", "shear"])

@@ -111,6 +111,19 @@ def _track_heads(track: pd.DataFrame, n_frames: int, shape, ppm: float, path) ->
     return heads
 
 
+def _check_roi(roi_box, shape, ppm: float, path) -> None:
+    """The ROI (x0, y0, x1, y1 mm, sorted) must lie in the frame, as the grains stage's box."""
+    h, w = shape
+    lo, tol = -0.5 / ppm, 1e-6
+    x0, y0, x1, y1 = roi_box
+    if x0 < lo - tol or y0 < lo - tol or x1 > (w - 0.5) / ppm + tol or y1 > (h - 0.5) / ppm + tol:
+        raise RobotrackError(
+            f"--roi {x0:g} {y0:g} {x1:g} {y1:g} mm is outside the frame (x {lo:g}.."
+            f"{(w - 0.5) / ppm:g} mm, y {lo:g}..{(h - 0.5) / ppm:g} mm at {ppm:g} px/mm)",
+            path=path,
+        )
+
+
 def _check_options(*, px_per_mm, roi, follow, follow_track, cell_mm, max_step_mm, method, jobs,
                    fluidised_mm_s, min_samples, cfg) -> tuple[float, int]:  # fmt: skip
     if px_per_mm is None:
@@ -513,6 +526,8 @@ def measure_flow(
             i = det.index
             if shape is None:
                 shape = det.shape
+                if roi_box is not None:
+                    _check_roi(roi_box, shape, ppm, rec_path)
                 if track is not None:
                     run.heads = _track_heads(track, n_frames, shape, ppm, track_path)
             if det.head is not None:
