@@ -9,13 +9,16 @@ in blocks of frames (memory stays that of a block), and written as CSV by the re
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
+import weakref
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["Spool"]
+__all__ = ["Spool", "TempFolder"]
 
 #: Frames read back at once.
 _BLOCK_FRAMES = 64
@@ -101,3 +104,15 @@ class Spool:
                         )
                     out.write(text)
             return out.commit()
+
+
+class TempFolder:
+    """A temporary folder for the spools, removed when this object is collected (or at
+    exit), silently."""
+
+    def __init__(self) -> None:
+        self.path = tempfile.mkdtemp(prefix="robotrack-flow-")
+        self._finalizer = weakref.finalize(self, shutil.rmtree, self.path, True)
+
+    def cleanup(self) -> None:
+        self._finalizer()

@@ -13,10 +13,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import shutil
-import tempfile
 import time
-import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -28,7 +25,7 @@ from ..config import resolve_config
 from ..errors import RobotrackError
 from . import _detect as D
 from . import maps as M
-from ._spool import Spool
+from ._spool import Spool, TempFolder
 from .linking import LINK_METHODS, TrackStream
 from .result import FlowResult
 
@@ -152,18 +149,6 @@ def _check_options(*, px_per_mm, roi, follow, follow_track, cell_mm, max_step_mm
     if isinstance(jobs, bool) or not isinstance(jobs, int | np.integer) or int(jobs) < 1:
         raise RobotrackError(f"--jobs must be >= 1, got {jobs}")
     return float(px_per_mm), int(jobs or 1)
-
-
-class _TempFolder:
-    """A temporary folder for the spools, removed when this object is collected (or at
-    exit), silently."""
-
-    def __init__(self) -> None:
-        self.path = tempfile.mkdtemp(prefix="robotrack-flow-")
-        self._finalizer = weakref.finalize(self, shutil.rmtree, self.path, True)
-
-    def cleanup(self) -> None:
-        self._finalizer()
 
 
 class _Run:
@@ -488,7 +473,7 @@ def measure_flow(
         roi_box = (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
     reach = float(cfg["robot"]["length_mm"]) + _BEHIND_MM + 4.0
     small_ppm = D.small_scale(ppm)
-    tmp = _TempFolder()
+    tmp = TempFolder()
     t_start = time.perf_counter()
     with contextlib.ExitStack() as stack:
         stack.callback(lambda: None if getattr(tmp, "keep", False) else tmp.cleanup())
