@@ -158,6 +158,8 @@ def _trackpy_plain(det, step, predict):
 
 
 def linkers() -> list[dict]:
+    import trackpy  # noqa: F401  (imported before the timings)
+
     rows = []
     print("\n## Linkers on the same detections (384 x 256, 25 frames)")
     print(f"{'flow':12s} {'phi':>5s} {'px/fr':>5s} {'linker':28s} {'correct':>8s} {'recov':>7s} "
@@ -302,12 +304,14 @@ def speed() -> dict:
     print(f"whole process: {wall:.1f} s wall, {res['frames_per_s']:.1f} frames/s (bound >= 50)")
     print(f"  start-up {steps['startup_s']:.2f} s; measure_flow {steps['measure_flow_s']:.2f} s "
           f"({n / steps['measure_flow_s']:.1f} frames/s: detection, linking and spooling "
-          f"{steps['pass1_s']:.2f} s, the map's passes {steps['map_passes_s']:.2f} s); tables {steps['save_tables_s']:.2f} s; "
-          f"figures {steps['figures_s']:.2f} s")  # fmt: skip
+          f"{steps['pass1_s']:.2f} s, the map's passes {steps['map_passes_s']:.2f} s); "
+          f"tables {steps['save_tables_s']:.2f} s; figures {steps['figures_s']:.2f} s")  # fmt: skip
     print(
         f"  one thread, CPU per frame: reading {steps['read_ms']:.1f} ms, detection "
         f"{steps['detect_ms']:.1f} ms, linking and spooling {steps['link_spool_ms']:.1f} ms"
     )
+    print(f"  peak memory (no figures): {mem['peak_rss_100_frames_mb']:.0f} MB for 100 frames, "
+          f"{mem['peak_rss_400_frames_mb']:.0f} MB for 400")  # fmt: skip
     return res
 
 

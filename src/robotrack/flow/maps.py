@@ -209,7 +209,7 @@ class MapFrame:
 #: (the deviation itself computed over the residuals within that many plain deviations)
 #: are left out of the temperature: a wrong link (a jump to a neighbour) is not a
 #: fluctuation of the medium, and adds tens to hundreds of times a fluctuation's square.
-#: On the renders this drops 3-5 % of the pairs (0.2 % of the true positions' pairs:
+#: On the renders this drops 1-3 % of the pairs (0.2 % of the true positions' pairs:
 #: Gaussian fluctuations lose under 1 % of their variance).
 OUTLIER_SPREAD = 3.5
 
