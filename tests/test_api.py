@@ -20,6 +20,7 @@ def test_names_are_the_stages_own():
     from robotrack.backlit.stage import TrackResult, track
     from robotrack.batch import BatchResult, run_batch
     from robotrack.fitting import FitResult, fit
+    from robotrack.flow import FlowResult, link_grains, measure_flow
     from robotrack.grains.stage import GrainsResult, locate_grains, measure_grains
 
     assert (rt.track, rt.TrackResult) == (track, TrackResult)
@@ -27,6 +28,11 @@ def test_names_are_the_stages_own():
         locate_grains,
         measure_grains,
         GrainsResult,
+    )
+    assert (rt.link_grains, rt.measure_flow, rt.FlowResult) == (
+        link_grains,
+        measure_flow,
+        FlowResult,
     )
     assert (rt.fit, rt.FitResult, rt.run_batch, rt.BatchResult) == (
         fit,

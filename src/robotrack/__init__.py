@@ -12,11 +12,12 @@ The whole API a notebook needs::
     res = rt.track("run.cine", px_per_mm=8.0)          # back-lit: centerlines, kinematics
     d = rt.locate_grains(frame, px_per_mm=12.0)        # one laser-sheet frame -> grains
     g = rt.measure_grains("laser.avi", px_per_mm=12.0, roi=(30, 15, 70, 35))
+    fl = rt.measure_flow("laser.avi", px_per_mm=10.0)  # grains linked -> the medium's flow
     f = rt.fit("summary.csv", mu_k="onset")            # the force model, one phi per bed
     b = rt.run_batch("manifest.csv", "out/")           # a whole campaign
 
 Each result holds its tables as pandas DataFrames and writes them with ``save(folder)``;
-the command line (``robotrack track|grains|fit|batch``) calls exactly these functions.
+the command line (``robotrack track|grains|flow|fit|batch``) calls exactly these functions.
 Names are imported on first use, so ``import robotrack`` stays fast.
 """
 
@@ -42,6 +43,9 @@ _LAZY = {
     "locate_grains": "robotrack.grains.stage",
     "measure_grains": "robotrack.grains.stage",
     "GrainsResult": "robotrack.grains.stage",
+    "link_grains": "robotrack.flow",
+    "measure_flow": "robotrack.flow",
+    "FlowResult": "robotrack.flow",
     "fit": "robotrack.fitting",
     "FitResult": "robotrack.fitting",
     "run_batch": "robotrack.batch",
@@ -51,13 +55,16 @@ _LAZY = {
 __all__ = [
     "BatchResult",
     "FitResult",
+    "FlowResult",
     "GrainsResult",
     "RobotrackError",
     "TrackResult",
     "__version__",
     "fit",
+    "link_grains",
     "load_config",
     "locate_grains",
+    "measure_flow",
     "measure_grains",
     "open",
     "run_batch",
@@ -68,6 +75,7 @@ if TYPE_CHECKING:  # for type checkers and editors: the same names, eagerly
     from .backlit.stage import TrackResult, track
     from .batch import BatchResult, run_batch
     from .fitting import FitResult, fit
+    from .flow import FlowResult, link_grains, measure_flow
     from .grains.stage import GrainsResult, locate_grains, measure_grains
 
 
