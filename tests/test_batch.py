@@ -573,7 +573,8 @@ def test_real_stages_end_to_end(tmp_path):
                      f"{'' if blank else 100},5,,")  # fmt: skip
     settled = dict(n_frames=4, px_per_mm=8.0, width=200, height=104, robot=False, burrow=False)
     synth.write_synth(synth.render_grains(**settled, seed=5), rec / "reference.tif")
-    synth.write_synth(synth.render_grains(**settled, phi=0.5, seed=6), rec / "laser.tif")
+    laser_clip = {**settled, "n_frames": 12}  # (enough links for the flow map's cells)
+    synth.write_synth(synth.render_grains(**laser_clip, phi=0.5, seed=6), rec / "laser.tif")
     lines.append("rec/laser.tif,laser,1,5,4,1,0,100,8,2 2 20 10,rec/reference.tif")
     good = (rec / "hb0cm_f5Hz_B4mT_t1.avi").read_bytes()
     (rec / "truncated.avi").write_bytes(good[: len(good) // 50])
@@ -599,6 +600,17 @@ def test_real_stages_end_to_end(tmp_path):
     laser = summary.loc["rec/laser.tif"]
     assert laser["status"] == "ok", laser["error"]
     assert 0 < laser["phi_over_phi_o_mean"] < 1.2
+    # the medium's flow: a settled bed (no robot in the sheet: the lab frame) barely moves
+    flow_dir = out / "runs" / laser["run_id"] / "flow"
+    assert {"tracks.csv", "velocities.csv", "flow_map.csv", "summary.csv"} <= {
+        p.name for p in flow_dir.iterdir()
+    }
+    assert laser["flow_linked_fraction"] > 0.95 and laser["flow_speed_mean_mm_s"] < 0.5
+    assert json.loads((flow_dir / "run.json").read_text())["parameters"]["map_frame"] == "lab"
+    planes = pd.read_csv(out / "planes.csv")
+    assert planes.loc[0, "flow_linked_fraction_mean"] == pytest.approx(
+        laser["flow_linked_fraction"]
+    )
     cond = pd.read_csv(out / "conditions.csv")
     assert cond["n_trials"].tolist() == [2] and cond["n_failed"].tolist() == [1]
     assert (out / "fit" / "fit.csv").is_file() and (out / "report.html").is_file()

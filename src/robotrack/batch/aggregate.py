@@ -22,6 +22,7 @@ from .manifest import Run
 __all__ = [
     "CONDITION_COLUMNS",
     "CONDITION_METRICS",
+    "FLOW_METRICS",
     "PLANES_COLUMNS",
     "SUMMARY_COLUMNS",
     "TRACK_METRICS",
@@ -34,6 +35,17 @@ __all__ = [
 TRACK_METRICS = tuple("f_measured_Hz" if m == "f_Hz" else m for m in METRICS)
 _RUN_COLUMNS = ("n_frames", "n_tracked", "fps", "px_per_mm")
 _GRAINS_COLUMNS = ("phi_over_phi_o_mean", "area_fraction_mean")
+#: The medium's flow of a laser run (:func:`robotrack.flow.measure_flow`, written to the run's
+#: ``flow/``), carried into ``summary.csv`` and averaged in ``planes.csv``: mm/s, mm²/s², mm².
+FLOW_METRICS = (
+    "flow_linked_fraction",
+    "flow_speed_mean_mm_s",
+    "flow_speed_max_mm_s",
+    "flow_T_mm2_s2",
+    "flow_fluidised_area_mm2",
+    "flow_speed_head_mm_s",
+    "flow_speed_tail_mm_s",
+)
 #: ``summary.csv``: one row per manifest row, in manifest order.
 SUMMARY_COLUMNS = (
     ("run_id", "path", "kind", "h_b_cm", "f_Hz", "B_mT", "trial", "plane_mm", "status", "error")
@@ -41,6 +53,7 @@ SUMMARY_COLUMNS = (
     + TRACK_METRICS
     + tuple(f"{m}_err" for m in TRACK_METRICS)
     + _GRAINS_COLUMNS
+    + FLOW_METRICS
 )
 #: Metrics averaged over trials in ``conditions.csv``.
 CONDITION_METRICS = (
@@ -68,7 +81,7 @@ PLANES_COLUMNS = (
     "phi_over_phi_o_std",
     "area_fraction_mean",
     "area_fraction_std",
-)
+) + tuple(f"{m}_{s}" for m in FLOW_METRICS for s in ("mean", "std"))
 
 
 def summary_table(runs: Sequence[Run], results: Mapping[str, Mapping[str, Any]]) -> pd.DataFrame:
@@ -168,7 +181,9 @@ def aggregate_planes(summary: pd.DataFrame) -> pd.DataFrame:
     -------
     pandas.DataFrame
         :data:`PLANES_COLUMNS`: the mean over trials of each run's mean φ/φ_o and area
-        fraction (dimensionless), with the sample standard deviation over trials; runs whose
+        fraction (dimensionless) and of the medium's flow (:data:`FLOW_METRICS`: linked
+        fraction, mean, largest, head and tail speeds in mm/s, granular temperature in
+        mm²/s², fluidised area in mm²), with the sample standard deviation over trials; runs whose
         ``plane_mm`` is blank form their own group, with ``plane_mm`` empty (sorted last).
     """
     df = _agg(
@@ -180,7 +195,7 @@ def aggregate_planes(summary: pd.DataFrame) -> pd.DataFrame:
         ),
         "laser",
         ["h_b_cm", "f_Hz", "B_mT", "plane_mm"],
-        ("phi_over_phi_o", "area_fraction"),
+        ("phi_over_phi_o", "area_fraction", *FLOW_METRICS),
         PLANES_COLUMNS,
     )
     return df

@@ -27,6 +27,7 @@ from ..plots._save import check_figure_formats
 from ..report import write_csv, write_sidecar
 from .aggregate import (
     CONDITION_COLUMNS,
+    FLOW_METRICS,
     PLANES_COLUMNS,
     SUMMARY_COLUMNS,
     aggregate_conditions,
@@ -112,6 +113,7 @@ def run_batch(
     runners: Mapping[str, Callable[..., Any]] | None = None,
     manifest: str | os.PathLike | None = None,
     figure_format: str | Sequence[str] = ("png",),
+    flow: bool = True,
 ) -> BatchResult:
     """Run a campaign and write every table, figure and the report (``robotrack batch``).
 
@@ -158,6 +160,10 @@ def run_batch(
     figure_format : str or sequence of str
         Formats of every figure, the runs' and the campaign's (``"png"``, ``"pdf"``,
         ``"svg"``); the report shows PNGs, which are always drawn for it.
+    flow : bool
+        Laser runs also link their grains and map the medium's flow (``runs/<id>/flow/``,
+        the ``flow_*`` columns of ``summary.csv`` and ``planes.csv``, a flow figure per
+        condition in the report).
 
     Returns
     -------
@@ -196,7 +202,7 @@ def run_batch(
     names = {**DEFAULT_RUNNERS, **(runners or {})}
     threads = max(1, _cpu_count() // jobs) if executor == "process" else None
     tasks = make_tasks(runs, out, config=cfg, figures=figures, runners=names, threads=threads,
-                       figure_format=formats)  # fmt: skip
+                       figure_format=formats, flow=flow)  # fmt: skip
     todo, skipped = plan(tasks, force=force)
     results = _run_tasks(todo, skipped, len(tasks), executor, jobs, scheduler, client, threads,
                          progress)  # fmt: skip
@@ -232,6 +238,7 @@ def run_batch(
         "force": force,
         "figures": figures,
         "figure_format": list(formats),
+        "flow": bool(flow),
         "mu_k": mu_k,
         "config": cfg,
     }
@@ -314,6 +321,7 @@ def _fit(
 ) -> tuple[str, bool]:
     """Run the fit on the ok back-lit rows into ``out/fit``; returns (error, ran)."""
     rows = summary[(summary["kind"] == "backlit") & (summary["status"] == "ok")]
+    rows = rows.drop(columns=list(FLOW_METRICS))  # (laser runs' columns: empty here)
     fit_dir = out / "fit"
     if rows.empty:
         return "", False

@@ -109,6 +109,8 @@ def _call_runner(task: Mapping[str, Any], run: Run, run_dir: Path) -> Any:
             **extra,
         )
     px = run.px_per_mm if run.px_per_mm is not None else cfg["camera"].get("px_per_mm")
+    if not task.get("flow", True) and _accepts(runner, "flow"):
+        extra["flow"] = False
     return runner(
         run.path,
         run_dir,

@@ -201,4 +201,29 @@ def campaign_figures(
             attempt(f"shapes_hb{_fmt(h_b)}", lambda s=shapes, h=h_b: _shapes_figure(s, h))
     for stem, row, cl in _kymographs_of_conditions(out, backlit_ok):
         attempt(stem, lambda r=row, c=cl: _kymograph(r, c))
+    files += _flow_figures(out, laser_ok, figdir, every)
     return files, errors
+
+
+def _flow_figures(out: Path, laser_ok: pd.DataFrame, figdir: Path, formats) -> list[str]:
+    """Each laser condition's mean flow (its first ok trial's ``flow/figures/flow_mean``),
+    copied as ``figures/flow_hb<h>_f<f>_B<B>_z<plane>``; the PNGs' paths."""
+    from ..report import atomic_write_bytes
+
+    files = []
+    picks = laser_ok.sort_values(["h_b_cm", "f_Hz", "B_mT", "plane_mm", "trial"])
+    picks = picks.drop_duplicates(["h_b_cm", "f_Hz", "B_mT", "plane_mm"])
+    for _, row in picks.iterrows():
+        plane = row["plane_mm"]
+        stem = (
+            f"flow_hb{_fmt(row['h_b_cm'])}_f{_fmt(row['f_Hz'])}_B{_fmt(row['B_mT'])}"
+            f"_z{_fmt(0.0 if pd.isna(plane) else plane)}"
+        )
+        src = out / "runs" / row["run_id"] / "flow" / "figures"
+        for fmt in formats:
+            fig = src / f"flow_mean.{fmt}"
+            if fig.is_file():
+                atomic_write_bytes(figdir / f"{stem}.{fmt}", fig.read_bytes())
+                if fmt == "png":
+                    files.append(f"figures/{stem}.png")
+    return files

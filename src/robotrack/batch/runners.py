@@ -1,7 +1,8 @@
 """The stage runners a batch calls for each run: the API's stage functions, then their ``save``.
 
 :func:`track_runner` calls :func:`robotrack.backlit.track`, :func:`laser_runner`
-:func:`robotrack.grains.measure_grains` and :func:`fit_runner` :func:`robotrack.fitting.fit`
+:func:`robotrack.grains.measure_grains` and :func:`robotrack.flow.measure_flow` (the medium's
+flow, into the run's ``flow/``) and :func:`fit_runner` :func:`robotrack.fitting.fit`
 (each imported when first called, so reading a manifest does not load the trackers). A runner
 takes the recording (or, for the fit, the summary table) and the run's folder, calls
 the stage, writes the stage's outputs into the folder and returns the run's summary row. The
@@ -88,6 +89,7 @@ def laser_runner(
     config: Mapping[str, Any] | None = None,
     figures: bool = True,
     figure_format: Sequence[str] = ("png",),
+    flow: bool = True,
 ) -> Any:
     """Measure the grains of a laser-sheet run and write ``robotrack grains``'s outputs.
 
@@ -109,11 +111,19 @@ def laser_runner(
     config : mapping, optional
     figures : bool
     figure_format : sequence of str
+    flow : bool
+        Also link the grains and map the medium's flow into ``out_dir/flow`` (what
+        ``robotrack flow`` writes; in the robot's frame when the sheet is in the robot's
+        plane, ``plane_mm`` 0 or blank, and the robot is found in it, else in the lab frame).
+        A flow that cannot be measured (too few grains
+        linked, ...) leaves its columns empty and says why in ``flow/error.json``; the
+        grains' outputs stand.
 
     Returns
     -------
     pandas.Series
-        The run's ``summary.csv`` row (:attr:`robotrack.grains.GrainsResult.summary`).
+        The run's ``summary.csv`` row (:attr:`robotrack.grains.GrainsResult.summary`), with
+        the flow's columns (:data:`robotrack.flow.PLANE_COLUMNS`) when measured.
     """
     from ..grains.stage import measure_grains
 
@@ -128,7 +138,50 @@ def laser_runner(
         config=config,
     )
     result.save(out_dir, figures=figures, figure_format=figure_format)
-    return result.summary
+    row = result.summary
+    if flow:
+        row = pd.concat([row, _flow(recording, Path(out_dir) / "flow", px_per_mm=px_per_mm,
+                                    fps=fps, reference=reference, plane_mm=plane_mm,
+                                    config=config, figures=figures,
+                                    figure_format=figure_format)])  # fmt: skip
+    return row
+
+
+def _flow(
+    recording: str | os.PathLike,
+    folder: Path,
+    *,
+    px_per_mm: float | None,
+    fps: float | None,
+    reference: str | os.PathLike | None,
+    plane_mm: float | None,
+    config: Mapping[str, Any] | None,
+    figures: bool,
+    figure_format: Sequence[str],
+) -> pd.Series:
+    """The flow of a laser run written into ``folder``; its columns for the batch's tables
+    (empty, with ``folder/error.json`` saying why, when it cannot be measured)."""
+    from ..errors import RobotrackError
+    from ..flow import PLANE_COLUMNS, flow_summary_columns, measure_flow
+
+    kwargs = dict(px_per_mm=px_per_mm, fps=fps, reference=reference, config=config,
+                  jobs=1)  # (one thread per run: the batch's parallelism is its workers)  # fmt: skip
+    in_sheet = plane_mm is None or float(plane_mm) == 0.0  # the robot is in the sheet's plane
+    try:
+        try:
+            res = measure_flow(recording, follow=in_sheet, **kwargs)
+        except RobotrackError:
+            if not in_sheet:
+                raise
+            res = measure_flow(recording, follow=False, **kwargs)  # no robot seen: lab frame
+    except RobotrackError as exc:
+        from ..report import write_json
+
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json({"error": str(exc)}, folder / "error.json")
+        return pd.Series({c: float("nan") for c in PLANE_COLUMNS if c != "flow_map_frame"})
+    res.save(folder, figures=figures, figure_format=figure_format)
+    return pd.Series(flow_summary_columns(res))
 
 
 def fit_runner(

@@ -33,7 +33,11 @@ ERROR_MARKER = "error.json"
 
 
 def _run_parameters(
-    run: Run, config: Mapping[str, Any], figures: bool, figure_format: tuple[str, ...] = ("png",)
+    run: Run,
+    config: Mapping[str, Any],
+    figures: bool,
+    figure_format: tuple[str, ...] = ("png",),
+    flow: bool = True,
 ) -> dict[str, Any]:
     """Everything that affects a run's outputs (hashed by :func:`params_hash`; the figure
     formats only when not the default PNG, so that runs done before they existed resume)."""
@@ -46,7 +50,8 @@ def _run_parameters(
         "robotrack_version": __version__,
     }
     if run.kind == "laser":
-        params.update(roi_mm=run.roi_mm, plane_mm=run.plane_mm, reference=run.reference)
+        params.update(roi_mm=run.roi_mm, plane_mm=run.plane_mm, reference=run.reference,
+                      flow=bool(flow))  # fmt: skip
     else:
         params.update(background=run.reference, f_nominal_Hz=run.f_Hz)
     if figures and tuple(figure_format) != ("png",):
@@ -74,6 +79,7 @@ def make_tasks(
     runners: Mapping[str, Callable[..., Any]] | None = None,
     threads: int | None = None,
     figure_format: tuple[str, ...] = ("png",),
+    flow: bool = True,
 ) -> list[dict[str, Any]]:
     """One picklable task per run for :func:`execute_run`.
 
@@ -93,6 +99,8 @@ def make_tasks(
         Threads each worker's OpenCV may use (``None``: leave as is).
     figure_format : tuple of str
         Formats of the runs' figures (``"png"``, ``"pdf"``, ``"svg"``).
+    flow : bool
+        Whether laser runs also measure the medium's flow.
     """
     names = dict(DEFAULT_RUNNERS)
     names.update(runners or {})
@@ -102,7 +110,7 @@ def make_tasks(
     out = Path(out_dir)
     tasks = []
     for run in runs:
-        params = _run_parameters(run, config, figures, figure_format)
+        params = _run_parameters(run, config, figures, figure_format, flow)
         tasks.append(
             {
                 "run": asdict(run),
@@ -111,6 +119,7 @@ def make_tasks(
                 "config": dict(config),
                 "figures": bool(figures),
                 "figure_format": tuple(figure_format),
+                "flow": bool(flow),
                 "params": params,
                 "params_hash": params_hash(params),
                 "threads": threads,

@@ -145,6 +145,11 @@ class _Progress:
     "(default: the config's model.mu_k).",
 )
 @click.option("--no-figures", is_flag=True, help="Skip all figures (tables and report only).")
+@click.option(
+    "--no-flow",
+    is_flag=True,
+    help="Laser runs: grains only, without linking them into the medium's flow (runs/*/flow).",
+)
 @figure_format_option()
 def command(
     source: Path,
@@ -158,6 +163,7 @@ def command(
     verbose: bool,
     mu_k: str | None,
     no_figures: bool,
+    no_flow: bool,
     figure_format: tuple[str, ...],
 ) -> None:
     config = load_config(config_path)
@@ -211,6 +217,7 @@ def command(
             force=force,
             figures=not no_figures,
             figure_format=figure_format or ("png",),
+            flow=not no_flow,
             progress=progress,
             log=log,
             manifest=source,
