@@ -31,4 +31,9 @@ def _extensions() -> list[Extension]:
     return exts
 
 
-setup(ext_modules=cythonize(_extensions(), compiler_directives={"language_level": 3}))
+# include_path: the kernels cimport shared inline helpers (``.pxd``) of their package
+setup(
+    ext_modules=cythonize(
+        _extensions(), include_path=[str(_SRC)], compiler_directives={"language_level": 3}
+    )
+)
