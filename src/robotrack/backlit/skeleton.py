@@ -21,8 +21,9 @@ points equidistant in arc length:
    ``end_fraction`` of the length. The robot's head (magnet and thickened neck) is the
    wider, darker end.
 
-Steps 1-5 are compiled with numba (``_*_nb`` kernels below): as numpy calls, their few
-hundred small operations a frame cost ~1.4 ms in call overhead alone.
+Steps 1-5 are compiled kernels (Cython, ``_*_nb`` in ``_kernels``, built when the package is
+installed): as numpy calls, their few hundred small operations a frame cost ~1.4 ms in call
+overhead alone.
 """
 
 from __future__ import annotations

@@ -116,22 +116,6 @@ class TrackResult:
         return np.isfinite(self.points_px[:, 0, 0])
 
 
-def _load_kernels() -> None:
-    """Load the per-frame compiled kernels from numba's disk cache by calling them on tiny
-    inputs (in a fresh process their first calls cost ~0.4 s together: numba's own set-up,
-    then one load per kernel; it holds the GIL, so a thread doing it while the background
-    is estimated gained nothing). The worker processes' fork server does it once for all.
-    """
-    frame = np.zeros((9, 31), np.uint8)
-    inv = np.ones((9, 31), np.float32)
-    _bg.frame_gain(frame, inv)
-    dark = _bg.darkness(frame, inv, reciprocal=True)
-    mask = np.zeros((9, 31), bool)
-    mask[3:6, 2:29] = True
-    _sk.extract_centerline(mask, dark + mask, offset=(0, 0), n_points=12)
-    _mean_distances(np.zeros((3, 2)), np.zeros((3, 2)))
-
-
 def _blur_sigma(d_px: float) -> float:
     return float(np.clip(0.08 * d_px, 0.7, 2.0))
 
@@ -548,9 +532,9 @@ class _PoolStarter(threading.Thread):
 
         try:
             # "forkserver": forking this process (OpenCV and reader threads may be running)
-            # can deadlock; a fork server that has imported the tracker and loaded its
-            # kernels forks workers cheaply (each spawned process would import numpy,
-            # OpenCV and numba and load the kernels anew, ~0.7 s)
+            # can deadlock; a fork server that has imported the tracker (and SciPy's
+            # BLAS/LAPACK for its kernels) forks workers cheaply (each spawned process would
+            # import numpy, OpenCV, SciPy and the tracker anew)
             if "forkserver" in mp.get_all_start_methods():
                 ctx = mp.get_context("forkserver")
                 ctx.set_forkserver_preload(["robotrack._preload"])
