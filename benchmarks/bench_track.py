@@ -9,8 +9,9 @@ in body diameters (mean and worst frame), head/tail flips and failed frames.
 Speed: a 1024x512, 1500-frame render written as MJPG .avi, uncompressed TIFF and Phantom
 .cine; ``track`` + ``save`` time / decode-only time for the .avi (goal <= 1.5), frames/s on the
 TIFF and .cine (goal >= 1000 on 2 cores); one stream, two threads, two processes; each timing the best
-of ``--repeat`` runs (the machine is shared); then the first run in a fresh process (numba's
-set-up and kernel loading and the fork server's imports are paid once per process). The
+of ``--repeat`` runs (the machine is shared); then the first run in a fresh process (the imports,
+SciPy's BLAS/LAPACK look-up of the compiled kernels and the fork server's imports are paid
+once per process). The
 timings are of a first analysis (the input's SHA-256 computed), and, for TIFF and cine, of a
 re-run (the checksum from the cache).
 
@@ -278,8 +279,8 @@ def speed(n_frames: int, *, repeat: int = 3, folder: str | None = None) -> None:
                     streams += ", checksum cached"
                 rows.append((path.suffix, t_dec, t_cv, streams, t_trk, cpu, t_bg, t_pass,
                              row["n_tracked"]))  # fmt: skip
-        # the first run in a fresh process: numba's set-up and kernel loading (and, with
-        # processes, the fork server's imports) are paid once per process
+        # the first run in a fresh process: the imports (and, with processes, the fork
+        # server's imports) are paid once per process
         cold = {}
         code = (
             "import sys, time\n"

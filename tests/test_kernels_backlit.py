@@ -279,8 +279,8 @@ def test_bilinear_samples_and_chord(rng):
 
 def test_march_stops_at_the_half_darkness_edge():
     dark = _bar_dark()  # half darkness at columns 6 and 33
-    pts, ok = K._march_nb(dark, 20.0, 11.0, 1.0, 0.0, 30.0, 0.1)
-    assert ok and pts[-1, 0] == pytest.approx(33.0, abs=0.05) and pts[-1, 1] == 11.0
+    pts, ok = K._march_nb(dark, 20.1, 11.0, 1.0, 0.0, 30.0, 0.1)  # crossing between samples
+    assert ok and pts[-1, 0] == pytest.approx(33.0, abs=0.01) and pts[-1, 1] == 11.0
     np.testing.assert_allclose(np.diff(pts[:-1, 0]), 0.25)
     pts, ok = K._march_nb(dark, 2.0, 11.0, 1.0, 0.0, 30.0, 0.1)  # starts outside
     assert not ok and pts.shape == (0, 2)
@@ -319,6 +319,9 @@ def test_centerline_of_a_bar():
     assert sorted([out[0, 0], out[-1, 0]]) == pytest.approx([6.0, 33.0], abs=0.05)
     np.testing.assert_allclose(out[:, 1], 11.0, atol=0.1)
     assert length == pytest.approx(np.hypot(*np.diff(out, axis=0).T).sum(), rel=FLOAT_TOL)
+    # the radius: the distance transform (padded box) at the points
+    ref = _sample(dt, out[:, 0] + 1 - c0, out[:, 1] + 1 - r0)
+    np.testing.assert_allclose(radius, ref, rtol=0, atol=SAMPLE_TOL)
     assert s0 == pytest.approx(s1, rel=0.05)  # both ends alike
     short = K._centerline_nb(path[:2], junction[:2], dt, dark, r0, c0, 20, True, 0.15)
     assert short[-1] is False and short[0].shape == (20, 2)
