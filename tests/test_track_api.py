@@ -19,7 +19,6 @@ import robotrack
 from robotrack import RobotrackError
 from robotrack.backlit import SUMMARY_COLUMNS, TrackResult, stage, track, tracking
 from robotrack.cli import main
-from robotrack.cli.track_cmd import run_track
 from robotrack.synth import render_robot, write_synth
 
 TABLES = ("summary.csv", "frames.csv", "centerlines.csv")
@@ -50,11 +49,9 @@ def test_api_and_cli_write_identical_tables(tiny, tmp_path):
         main(["track", str(path), "--out", str(tmp_path / "cli"), "--px-per-mm", "6",
               "--f-nominal", "8", "--no-figures", "-j", "1"])  # fmt: skip
     assert exc.value.code == 0
-    run_track(path, tmp_path / "shim", px_per_mm=6.0, f_nominal=8.0, figures=False)
     for name in TABLES:
         data = (api / name).read_bytes()
         assert data == (tmp_path / "cli" / name).read_bytes(), name
-        assert data == (tmp_path / "shim" / name).read_bytes(), name
     a, c = (json.loads((d / "run.json").read_text()) for d in (api, tmp_path / "cli"))
     for run in (a, c):
         run["parameters"]["tracking_info"].pop("timing_s")  # (wall-clock seconds)
@@ -284,3 +281,27 @@ def test_the_robot_config_is_not_changed_by_a_run(tiny):
     before = copy.deepcopy(cfg)
     res = track(tiny[0], px_per_mm=6.0, config=cfg, jobs=1)
     assert cfg == before and res.parameters["robot"] == cfg["robot"]
+
+
+def test_cli_figure_formats(tiny, tmp_path):
+    """--figure-format (repeatable) writes every figure in each format; PDFs embed their
+    fonts (TrueType), SVGs draw text as paths; without it only PNGs are written."""
+    from robotrack.backlit.stage import FIGURE_NAMES
+
+    path, _ = tiny
+    args = ["track", str(path), "--px-per-mm", "6", "-j", "1"]
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "v"), "--figure-format", "pdf",
+              "--figure-format", "svg"])  # fmt: skip
+    assert exc.value.code == 0
+    written = sorted(p.name for p in (tmp_path / "v" / "figures").iterdir())
+    assert written == sorted(f"{n}.{ext}" for n in FIGURE_NAMES for ext in ("pdf", "svg"))
+    pdf = (tmp_path / "v" / "figures" / "curtain.pdf").read_bytes()
+    assert b"/FontFile2" in pdf and b"/Type3" not in pdf
+    assert b"<text" not in (tmp_path / "v" / "figures" / "curtain.svg").read_bytes()
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "d")])
+    assert exc.value.code == 0
+    assert sorted(p.suffix for p in (tmp_path / "d" / "figures").iterdir()) == [".png"] * len(
+        FIGURE_NAMES
+    )

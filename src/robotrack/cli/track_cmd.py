@@ -10,37 +10,13 @@ Outputs in ``DIR``: ``summary.csv`` (one row), ``frames.csv`` (one row per frame
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Any
 
 import click
 
-__all__ = ["command", "run_track"]
+from ._options import figure_format_option
 
-
-def run_track(
-    recording: str | os.PathLike,
-    out_dir: str | os.PathLike,
-    *,
-    px_per_mm: float | str | None = None,
-    fps: float | None = None,
-    config: Any = None,
-    background: str | os.PathLike | None = None,
-    figures: bool = True,
-    f_nominal: float | None = None,
-) -> dict[str, Any]:
-    """``track(...).save(out_dir)`` in one streaming pass; the ``summary.csv`` row.
-
-    Kept for the batch runner until it calls :func:`robotrack.backlit.track` itself; new
-    code calls the API.
-    """
-    from ..backlit import track
-
-    res = track(recording, px_per_mm=px_per_mm, fps=fps, config=config, background=background,
-                f_nominal=f_nominal, jobs=1)  # fmt: skip
-    res.save(out_dir, figures=figures)
-    return res.summary.to_dict()
+__all__ = ["command"]
 
 
 @click.command(
@@ -83,9 +59,10 @@ def run_track(
 @click.option("--overlay-video", is_flag=True,
               help="Also write overlay.mp4: every frame with its centerline, head, frame "
               "number and flag drawn.")  # fmt: skip
+@figure_format_option()
 def command(recording, out_dir, px_per_mm, fps, config, background, no_figures, f_nominal,
             n_points, head, max_interpolated_frames, jobs, executor, allow_border,
-            overlay_video) -> None:  # fmt: skip
+            overlay_video, figure_format) -> None:  # fmt: skip
     from ..backlit import track
 
     res = track(
@@ -94,7 +71,8 @@ def command(recording, out_dir, px_per_mm, fps, config, background, no_figures, 
         max_interpolated_frames=max_interpolated_frames, jobs=jobs, executor=executor,
         allow_border=allow_border,
     )  # fmt: skip
-    res.save(out_dir, figures=not no_figures, overlay_video=overlay_video)
+    res.save(out_dir, figures=not no_figures, figure_format=figure_format or ("png",),
+             overlay_video=overlay_video)  # fmt: skip
     for warning in res.warnings:
         click.echo(f"robotrack: warning: {warning}", err=True)
     row = res.summary
