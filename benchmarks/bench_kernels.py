@@ -137,6 +137,44 @@ def _csgraph_path(skel: np.ndarray) -> np.ndarray:
     return np.column_stack([rr[path], cc[path]])
 
 
+def pipeline(old, n_frames: int, rounds: int) -> dict[str, float] | None:
+    """frames/s of ``track`` (one stream: background, frame pass) on a 1024x512 render at
+    8 px/mm, with the Cython kernels and with the numba ones swapped in, alternating."""
+    if old is None:
+        return None
+    from robotrack.backlit import background as bgm
+    from robotrack.backlit import skeleton as sk
+    from robotrack.backlit import tracking as tr
+    from robotrack.synth import render_robot
+
+    res = render_robot(n_frames=n_frames, fps=100.0, px_per_mm=8.0, width=1024, height=512,
+                       f_hz=10.0, amplitude_mm=3.0, speed_mm_s=4.0, noise=3.0, seed=7,
+                       motion_blur=False)  # fmt: skip
+    frames = np.stack(list(res.frames()))
+    names = {sk: ("_mask_path_nb", "_centerline_nb", "_resample_nb", "_longest_path_nb"),
+             bgm: ("_darkness_nb", "_gain_nb"), tr: ("_mean_distances",)}  # fmt: skip
+    new = {(m, n): getattr(m, n) for m, ns in names.items() for n in ns}
+    best = {"cython": math.inf, "numba": math.inf}
+    out = {}
+    for _ in range(max(1, rounds)):
+        for which in ("numba", "cython"):
+            for (m, n), fn in new.items():
+                setattr(m, n, fn if which == "cython" else getattr(old, n))
+            t0 = time.perf_counter()
+            r = tr.track(frames, px_per_mm=8.0)
+            best[which] = min(best[which], time.perf_counter() - t0)
+            out[which] = r.points_px
+    for (m, n), fn in new.items():
+        setattr(m, n, fn)
+    assert np.array_equal(out["cython"], out["numba"], equal_nan=True)
+    fps = {k: n_frames / t for k, t in best.items()}
+    print(f"  track(), {n_frames} frames 1024x512, one stream (best of {rounds}): Cython "
+          f"{fps['cython']:.0f} frames/s, numba {fps['numba']:.0f} frames/s, ratio "
+          f"{fps['cython'] / fps['numba']:.3f} (frames/s; same centerlines)")  # fmt: skip
+    return {"cython_frames_s": fps["cython"], "numba_frames_s": fps["numba"],
+            "ratio_frames_s": fps["cython"] / fps["numba"], "frames": n_frames}  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--numba-backlit", default="/tmp/old_backlit_kernels.py",
@@ -146,6 +184,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30, help="rendered frames per scale")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--pipeline-frames", type=int, default=300,
+                    help="frames of the whole-tracker comparison (0: skip)")  # fmt: skip
     args = ap.parse_args()
     old = _load(args.numba_backlit, "_bench_old_backlit_kernels")
     old_r = _load(args.numba_report, "_bench_old_report_kernels")
@@ -223,12 +263,13 @@ def main() -> None:
     for fw in (False, True):
         row(f"_format_rows_nb (2000x5, fixed_width={fw})", R._format_rows_nb,
             [(vals, places, fw)] * 10, old_r and old_r._format_rows_nb)  # fmt: skip
+    track_row = pipeline(old, args.pipeline_frames, args.repeat) if args.pipeline_frames else None
     load = os.getloadavg()
     print(f"cores available: {len(os.sched_getaffinity(0))}; load average at the end: "
           f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}")  # fmt: skip
     if args.json:
         Path(args.json).write_text(json.dumps(
-            {"kernels": results, "repeat": args.repeat, "frames_per_scale": args.frames,
+            {"kernels": results, "track": track_row, "repeat": args.repeat, "frames_per_scale": args.frames,
              "numba": bool(old), "load_average": load}, indent=1))  # fmt: skip
         print(f"wrote {args.json}")
 
