@@ -39,7 +39,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DIR = REPO / "docs" / "validation"
 
-__all__ = ["Results", "add_json_option"]
+__all__ = ["Results", "add_json_option", "stamped"]
 
 
 def add_json_option(parser: Any, script: str) -> None:
@@ -51,6 +51,17 @@ def add_json_option(parser: Any, script: str) -> None:
         help="write the printed tables as JSON here ('none': do not write); "
         "default docs/validation/%(prog)s.json",
     )
+
+
+def stamped(results: Results, data: dict[str, Any]) -> dict[str, Any]:
+    """A script's own JSON dict with when, where and with what it was measured (the keys of
+    :meth:`Results.as_dict` but ``tables``; ``results`` made when the script started), for
+    the scripts that write their results in a form of their own (``bench_flow``,
+    ``bench_kernels``, ``bench_grain_kernels``): ``docs/_ext/benchtables.py`` makes their
+    tables."""
+    meta = results.as_dict()
+    del meta["tables"]
+    return {**meta, **data}
 
 
 def _cpu_model() -> str:

@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
             "benchmark": "first_run",
             "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
             "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                        "platform": platform.platform()},
+                        "platform": platform.platform(),
+                        "load_average_at_end": list(os.getloadavg())},
             "commands": {"track": TRACK, "grains": GRAINS},
             "results": results,
         }, indent=1))  # fmt: skip

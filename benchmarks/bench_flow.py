@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from _results import Results, stamped
 from robotrack import load_config
 from robotrack.flow import _detect as D
 from robotrack.flow import link_grains, measure_flow
@@ -320,11 +321,12 @@ def main() -> None:
     ap.add_argument("sections", nargs="*", default=["accuracy", "linkers", "speed"])
     ap.add_argument("--json", type=Path, default=None, help="Write the results as JSON.")
     args = ap.parse_args()
+    meta = Results("bench_flow", mode=" ".join(args.sections))
     out = {}
     for name in args.sections:
         out[name] = {"accuracy": accuracy, "linkers": linkers, "speed": speed}[name]()
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=2, default=float) + "\n")
+    if args.json:  # (with when, where and the load: benchmarks/_results.py)
+        args.json.write_text(json.dumps(stamped(meta, out), indent=2, default=float) + "\n")
 
 
 if __name__ == "__main__":

@@ -42,6 +42,7 @@ os.environ.setdefault(
 
 import numpy as np
 
+from _results import Results, stamped
 from robotrack import grains as G
 from robotrack import load_config
 from robotrack.grains import _kernels as CY
@@ -215,6 +216,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=12, help="frames a round (default 12)")
     ap.add_argument("--json", help="write the results to this JSON file")
     args = ap.parse_args()
+    meta = Results("bench_grain_kernels", mode="numba compared" if args.numba else "Cython alone")
     import cv2
 
     from robotrack.grains._parallel import _reuse_freed_memory
@@ -273,7 +275,7 @@ def main() -> None:
         f"process's, all threads; load {out['load_end']:.1f} at the end)"
     )
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps(stamped(meta, out), indent=2) + "\n")
 
 
 if __name__ == "__main__":

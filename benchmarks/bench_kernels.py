@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _results import Results, stamped
 from robotrack.backlit import _kernels as K
 from robotrack.report import _kernels as R
 
@@ -187,6 +188,8 @@ def main() -> None:
     ap.add_argument("--pipeline-frames", type=int, default=300,
                     help="frames of the whole-tracker comparison (0: skip)")  # fmt: skip
     args = ap.parse_args()
+    meta = Results("bench_kernels", mode="numba compared" if Path(args.numba_backlit).is_file()
+                   else "Cython alone")  # fmt: skip
     old = _load(args.numba_backlit, "_bench_old_backlit_kernels")
     old_r = _load(args.numba_report, "_bench_old_report_kernels")
     rng = np.random.default_rng(0)
@@ -268,9 +271,9 @@ def main() -> None:
     print(f"cores available: {len(os.sched_getaffinity(0))}; load average at the end: "
           f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}")  # fmt: skip
     if args.json:
-        Path(args.json).write_text(json.dumps(
+        Path(args.json).write_text(json.dumps(stamped(meta,
             {"kernels": results, "track": track_row, "repeat": args.repeat, "frames_per_scale": args.frames,
-             "numba": bool(old), "load_average": load}, indent=1))  # fmt: skip
+             "numba": bool(old), "load_average": load}), indent=1))  # fmt: skip
         print(f"wrote {args.json}")
 
 
