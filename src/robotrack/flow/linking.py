@@ -18,7 +18,7 @@ yet, and grains whose neighbourhood changed speed.
 ``method="trackpy"`` links with trackpy's linker (:func:`trackpy.linking.link_iter`, its
 ``"recursive"`` subnet solver) fed with the same neighbour prediction, the radius as a third
 coordinate; it is kept for comparison (``benchmarks/bench_flow.py``): as accurate at 3 px
-a frame, 2-4 times slower; see ``docs/notes/flow.md``.
+a frame, 2-4 times slower; see ``docs/stages/flow.rst``.
 """
 
 from __future__ import annotations
