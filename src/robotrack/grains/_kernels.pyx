@@ -12,8 +12,8 @@ float32 images, int64 / float64 per-grain arrays, all C-contiguous (as the stage
 them; the noise estimate's samples and the Otsu histogram's may be strided). The frame's own
 grey levels (box means, the noise estimate) come in the frame's dtype (fused types).
 
-Results are bit for bit those of the numba kernels these replaced (docs/notes/
-grains_kernels.md): the arithmetic is that of the plain Python expressions as numba typed
+Results are bit for bit those of the numba kernels these replaced (docs/stages/
+kernels.rst): the arithmetic is that of the plain Python expressions as numba typed
 them (a float32 pixel times a Python float is float64, ``float32 * float32`` stays float32),
 ``//`` and ``%`` only ever see non-negative operands (C division is then Python's),
 ``int(x)`` truncates, ``math.floor(x)`` is :func:`_floor_i`, ``min`` / ``max`` keep the first
