@@ -41,6 +41,7 @@ exclude_patterns = ["_build", "notes/README*", "**/.ipynb_checkpoints"]
 templates_path = ["_templates"]
 html_static_path = ["_static"]
 default_role = "literal"  # `name` in these pages is code, as in the README
+smartquotes_action = "qe"  # quotes and ellipses only: "--json" in a table stays two hyphens
 nitpicky = False
 
 # -- API reference -------------------------------------------------------------------------

@@ -14,6 +14,13 @@ default: every table, in the file's order). ``:meta:`` adds one line saying when
 machine, with which command and version the numbers were measured. ``:notes:`` prints the
 lines the script printed with each table (goals met or not). A missing file is said in the
 page (a grey note), not a build error: the scripts may not have been run yet.
+
+Most scripts write their tables as printed (``benchmarks/_results.py``). Three write results
+of their own form, stamped with when and where (``_results.stamped``); their tables are made
+here, one function each (:data:`CONVERTERS`): ``bench_flow`` (accuracy, linkers, speed),
+``bench_kernels`` (per-call times against numba and library calls, the whole tracker) and
+``bench_grain_kernels`` (per-kernel and per-frame times against numba). ``bench_first_run``
+writes one table of results per git ref.
 """
 
 from __future__ import annotations
@@ -33,34 +40,237 @@ _BOLD = re.compile(r"\*\*(.+?)\*\*")
 
 
 def load(script: str) -> dict[str, Any] | None:
-    """The JSON a benchmark script wrote, or None when it has not been written."""
+    """The JSON a benchmark script wrote, with its ``tables``, or None when it has not been
+    written."""
     path = VALIDATION / f"{script}.json"
     if not path.exists():
         return None
     data = json.loads(path.read_text())
-    return data if "tables" in data else _from_results(script, data)
+    if "tables" in data:
+        return data
+    if script in CONVERTERS:
+        meta = {k: data.get(k, d) for k, d in _META.items()}
+        return {**meta, "script": script, "tables": CONVERTERS[script](data)}
+    return _from_results(script, data)
+
+
+#: The keys of a stamped file's "when and where", with their defaults.
+_META: dict[str, Any] = {"argv": [], "mode": "", "date": "?", "elapsed_s": 0.0,
+                         "commit": None, "machine": {}, "versions": {}}  # fmt: skip
+
+
+def _table(key: str, title: str, columns: list[str], rows: list[list[Any]],
+           notes: list[str] | None = None) -> dict[str, Any]:  # fmt: skip
+    return {"key": key, "title": title, "columns": columns, "rows": rows, "notes": notes or []}
+
+
+def _pct(x: Any, *, signed: bool = False, digits: int = 0) -> str:
+    if x is None:
+        return "–"
+    return f"{100 * float(x):{'+' if signed else ''}.{digits}f} %"
+
+
+def _mark(text: str, ok: bool) -> str:
+    """A cell's text, bold when it misses its bound."""
+    return text if ok else f"**{text}**"
+
+
+#: bench_flow's bounds (issue 17): links correct, steps recovered, map RMS / top speed, |T err|.
+_FLOW_BOUNDS = {"correct": 0.99, "recovered": 0.95, "map_rms": 0.05, "T": 0.30, "fps": 50.0}
+
+
+def _flow_tables(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """bench_flow.py's sections as tables (a value out of its bound in bold)."""
+    b, out = _FLOW_BOUNDS, []
+    if data.get("accuracy"):
+        rows = []
+        for r in data["accuracy"]:
+            found = r.get("robot_found")
+            flow = r["flow"] + (f" (head found {_pct(found)})" if r["flow"].endswith("--follow")
+                                and found is not None else "")  # fmt: skip
+            rows.append([
+                flow, f"{r['phi']:.2f}",
+                _mark(f"{r['correct']:.4f}", r["correct"] >= b["correct"]),
+                _mark(f"{r['recovered']:.4f}", r["recovered"] >= b["recovered"]),
+                _mark(f"{r['map_rms']:.3f}", r["map_rms"] <= b["map_rms"]), r["cells"],
+                f"{r['T']:.2f}", _mark(_pct(r["T_err"], signed=True), abs(r["T_err"]) <= b["T"]),
+                _pct(r["T_naive_err"], signed=True), f"{r['loc_px']:.2f}",
+                f"{r['noise_px']:.2f}", _pct(r["T_outliers"], digits=1),
+            ])  # fmt: skip
+        truth = data["accuracy"][0].get("T_truth")
+        out.append(_table(
+            "accuracy", "Accuracy on renders of known flows (10 px/mm, 50 fps, grains "
+            "0.8-1.6 mm, up to 3 px a frame, 40 frames)",
+            ["flow", "φ", "links correct", "steps recovered", "map RMS / top speed", "cells",
+             f"T (truth {truth:g}) mm²/s²" if truth else "T mm²/s²", "T error",
+             "naive T error", "localisation px RMS", "white noise px", "pairs left out of T"],
+            rows,
+            [f"Bounds (issue #17): links correct ≥ {b['correct']:.0%}, steps recovered ≥ "
+             f"{b['recovered']:.0%}, map RMS ≤ {b['map_rms']:.0%} of the top speed, T within "
+             f"±{b['T']:.0%}; misses in bold."],
+        ))  # fmt: skip
+    if data.get("linkers"):
+        rows = [[r["flow"], f"{r['phi']:.2f}", r["px_per_frame"], r["linker"],
+                 f"{r['correct']:.4f}", f"{r['recovered']:.4f}", f"{r['cpu_ms_per_frame']:.1f}"]
+                for r in data["linkers"]]  # fmt: skip
+        out.append(_table(
+            "linkers", "Linkers on the same detections (384 x 256, 25 frames)",
+            ["flow", "φ", "px / frame", "linker", "links correct", "steps recovered",
+             "CPU ms / frame"], rows,
+        ))  # fmt: skip
+    sp = data.get("speed")
+    if sp:
+        n, fps = sp["frames"], sp["frames_per_s"]
+        rows = [
+            ["whole process (wall)", f"{sp['wall_s']:.1f} s",
+             _mark(f"{fps:.1f} frames/s", fps >= b["fps"])],
+            ["start-up (robotrack --version)", f"{sp['startup_s']:.2f} s", ""],
+            ["measure_flow", f"{sp['measure_flow_s']:.2f} s",
+             f"{n / sp['measure_flow_s']:.1f} frames/s"],
+            ["  detection, linking, spooling", f"{sp['pass1_s']:.2f} s", ""],
+            ["  the map's passes", f"{sp['map_passes_s']:.2f} s", ""],
+            ["tables (save)", f"{sp['save_tables_s']:.2f} s", ""],
+            ["the three figures", f"{sp['figures_s']:.2f} s", ""],
+            ["reading, one thread", f"{sp['read_ms']:.1f} ms CPU a frame", ""],
+            ["detection, one thread", f"{sp['detect_ms']:.1f} ms CPU a frame", ""],
+            ["linking and spooling", f"{sp['link_spool_ms']:.1f} ms CPU a frame", ""],
+            ["peak memory, 100 frames (--no-figures)", f"{sp['peak_rss_100_frames_mb']:.0f} MB",
+             ""],
+            ["peak memory, 400 frames (--no-figures)", f"{sp['peak_rss_400_frames_mb']:.0f} MB",
+             ""],
+        ]  # fmt: skip
+        out.append(_table(
+            "speed", f"Speed: robotrack flow at its defaults (-j {sp['cores']}, figures) on "
+            f"{n} frames of 768 x 384 (.cine), {sp['grains_per_frame']:.0f} grains a frame; "
+            f"load average {sp['load_average_1min']:.1f} when it ran",
+            ["part", "measured", "rate"], rows,
+            [f"Bound (issue #17): ≥ {b['fps']:g} frames/s for the whole process on 2 cores; "
+             "in bold when missed."],
+        ))  # fmt: skip
+    return out
+
+
+def _kernel_tables(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """bench_kernels.py: per call, Cython against numba (when compared) or a library."""
+    rows = []
+    for name, r in data.get("kernels", {}).items():
+        other = next((k[: -len("_us")] for k in r if k.endswith("_us") and k != "cython_us"),
+                     None)  # fmt: skip
+        same = r.get("identical_frames")
+        rows.append([
+            name.strip(), f"{r['cython_us']:.1f}",
+            other.replace("_", " ") if other else "–",
+            f"{r[other + '_us']:.1f}" if other else "–",
+            f"{r['ratio_to_' + other]:.2f}" if other else "–",
+            f"{same[0]} of {same[1]}" if same else ("equal (checked)" if other == "numba" else "–"),
+        ])  # fmt: skip
+    out = [_table(
+        "kernels", "Per call (best of the rounds; ratio = Cython time / other time, below 1: "
+        "Cython faster)",
+        ["kernel (inputs)", "Cython µs", "other", "other µs", "ratio", "same result"], rows,
+    )]  # fmt: skip
+    tr = data.get("track")
+    if tr:
+        out.append(_table(
+            "track", f"The whole tracker (track(), one stream, {tr['frames']} frames of "
+            "1024 x 512 at 8 px/mm), kernels swapped alternately in one process",
+            ["Cython frames/s", "numba frames/s", "Cython / numba"],
+            [[f"{tr['cython_frames_s']:.0f}", f"{tr['numba_frames_s']:.0f}",
+              f"{tr['ratio_frames_s']:.2f}"]],
+        ))  # fmt: skip
+    return out
+
+
+def _grain_kernel_tables(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """bench_grain_kernels.py: each kernel's CPU time a frame, and segment_grains a frame."""
+    out = []
+    if data.get("kernels"):
+        rows = [[r["kernel"], r["calls_per_frame"], f"{r['numba_ms']:.3f}",
+                 f"{r['cython_ms']:.3f}", f"{r['ratio']:.2f}"] for r in data["kernels"]]  # fmt: skip
+        t = data.get("kernels_total")
+        if t:
+            rows.append(["**all kernels**", data.get("kernel_calls_per_frame", ""),
+                         f"{t['numba_ms']:.2f}", f"{t['cython_ms']:.2f}", f"{t['ratio']:.2f}"])  # fmt: skip
+        out.append(_table(
+            "kernels", f"Each kernel on its captured calls ({data.get('frame', '')}, "
+            f"{data.get('grains', '?')} grains): this thread's CPU ms a frame",
+            ["kernel", "calls a frame", "numba ms", "Cython ms", "numba / Cython"], rows,
+        ))  # fmt: skip
+    rows = []
+    for r in data.get("segment_grains", []):
+        nb = "ratio_cpu" in r
+        rows.append([
+            f"{r['threads']} thread{'s' if r['threads'] > 1 else ''}",
+            f"{r['cython_wall_ms']:.1f}", f"{r['cython_cpu_ms']:.1f}",
+            f"{r['numba_wall_ms']:.1f}" if nb else "–", f"{r['numba_cpu_ms']:.1f}" if nb else "–",
+            f"{r['ratio_wall']:.3f}" if nb else "–", f"{r['ratio_cpu']:.3f}" if nb else "–",
+        ])  # fmt: skip
+    if rows:
+        out.append(_table(
+            "segment_grains", "segment_grains a frame (median of alternating rounds; CPU = "
+            "the process's, all threads)",
+            ["threads", "Cython wall ms", "Cython CPU ms", "numba wall ms", "numba CPU ms",
+             "numba / Cython (wall)", "numba / Cython (CPU)"], rows,
+        ))  # fmt: skip
+    return out
+
+
+#: Scripts whose JSON is of their own form -> the function making its tables.
+CONVERTERS = {
+    "bench_flow": _flow_tables,
+    "bench_kernels": _kernel_tables,
+    "bench_grain_kernels": _grain_kernel_tables,
+}
+
+
+#: bench_first_run's columns (seconds, wall clock) and issue #15's goal for a first run.
+_FIRST_RUN = {"install_s": "install", "track_first_s": "first track",
+              "track_second_s": "second track", "grains_first_s": "first grains",
+              "grains_second_s": "second grains"}  # fmt: skip
+_FIRST_RUN_GOAL_S = 10.0
+
+
+def _first_run_rows(results: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
+    """bench_first_run's results: a row per git ref, seconds to 0.1 (first runs over the
+    goal in bold)."""
+    rows = []
+    for ref, r in results.items():
+        row: list[Any] = [ref]
+        for key in _FIRST_RUN:
+            v = r.get(key)
+            text = "–" if v is None else f"{v:.1f}"
+            row.append(_mark(text, v is None or "first" not in key or v <= _FIRST_RUN_GOAL_S))
+        rows.append(row)
+    return ["git ref", *(f"{c} (s)" for c in _FIRST_RUN.values())], rows
 
 
 def _from_results(script: str, data: dict[str, Any]) -> dict[str, Any]:
     """A file of the form ``{"results": {row: {column: value}}, "date", "machine"}`` (as
     ``bench_first_run.py`` writes) as one table, a row per key of ``results``."""
     results = data.get("results", {})
-    columns: list[str] = []
-    for row in results.values():
-        columns += [c for c in row if c not in columns]
-    rows = [[name] + [row.get(c) for c in columns] for name, row in results.items()]
+    rows_label = ""
+    if script == "bench_first_run":
+        columns, rows = _first_run_rows(results)
+        rows_label, columns = columns[0], columns[1:]
+    else:
+        columns = []
+        for row in results.values():
+            columns += [c for c in row if c not in columns]
+        rows = [[name] + [row.get(c) for c in columns] for name, row in results.items()]
     machine = data.get("machine", {})
     date = str(data.get("date", "?")).split("+")[0]
+    load = machine.get("load_average_at_end")
     return {
         "script": script,
-        "argv": [],
+        "argv": [a for ref in results for a in ("--ref", ref)] if script == "bench_first_run" else [],
         "mode": "",
         "date": date if date.endswith("Z") else date + "Z",
         "elapsed_s": 0.0,
         "commit": None,
-        "machine": {"cpu": machine.get("platform", "?"), "cpu_count": machine.get("cpus")},
+        "machine": {"cpu": machine.get("platform", "?"), "cpu_count": machine.get("cpus"),
+                    "load_average_at_end": load},
         "versions": {"python": machine.get("python")},
-        "tables": [{"key": "results", "title": "", "columns": ["", *columns], "rows": rows,
+        "tables": [{"key": "results", "title": "", "columns": [rows_label, *columns], "rows": rows,
                     "notes": []}],
     }  # fmt: skip
 
@@ -126,8 +336,12 @@ def meta_text(data: dict[str, Any]) -> str:
     parts = [
         f"Measured {data['date'].replace('T', ' ').replace('Z', ' UTC')}",
         f"with `{cmd}`" + (f" ({data['elapsed_s']:.0f} s)" if data.get("elapsed_s") else ""),
-        f"on {m.get('cpu', '?')}, {m.get('cores_available', '?')} of "
-        f"{m.get('cpu_count', '?')} cores available",
+        f"on {m.get('cpu', '?')}, "
+        + (
+            f"{m['cores_available']} of {m.get('cpu_count', '?')} cores available"
+            if m.get("cores_available")
+            else f"{m.get('cpu_count', '?')} cores"
+        ),
     ]
     if m.get("memory_gb"):
         parts[-1] += f", {m['memory_gb']:g} GB"
