@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import os
 import re
@@ -24,7 +25,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
 GUIDE = DOCS / "guide"
-BENCH_SCRIPTS = ("bench_track", "bench_grains", "bench_crosscheck", "bench_readers", "bench_batch")
+BENCH_SCRIPTS = ("bench_track", "bench_grains", "bench_crosscheck", "bench_readers", "bench_batch",
+                 "bench_flow", "bench_kernels", "bench_grain_kernels")  # fmt: skip
 
 
 def _has_api(*names: str) -> list[str]:
@@ -85,6 +87,17 @@ EXAMPLES = {
     "fit_campaign.py": (
         ("fit",),
         {"speeds.png": None, "fit/fit.csv": "fit", "fit/mu_k.csv": "fit", "fit/forces.csv": "fit"},
+    ),
+    "flow_around_the_robot.py": (
+        ("open", "locate_grains", "link_grains", "measure_flow"),
+        {
+            "flow_mean.png": None,
+            "flow/tracks.csv": "flow",
+            "flow/velocities.csv": "flow",
+            "flow/flow_map.csv": "flow",
+            "flow/summary.csv": "flow",
+            "flow/run.json": None,
+        },
     ),
     "batch_campaign.py": (
         ("run_batch",),
@@ -151,7 +164,8 @@ def test_every_option_of_every_command_is_on_its_page():
 
     missing = []
     commands = _commands()
-    assert {p[0] for p, _ in commands} >= {"info", "synth", "track", "grains", "fit", "batch"}
+    assert {p[0] for p, _ in commands} >= {"info", "synth", "track", "grains", "fit", "batch",
+                                           "flow"}  # fmt: skip
     for path, cmd in commands:
         text = _page(path[0])
         for param in cmd.params:
@@ -173,6 +187,10 @@ DECLARED = [
     ("grains", ("robotrack.grains",), "GRAINS_COLUMNS"),
     ("grains", ("robotrack.grains",), "MAP_COLUMNS"),
     ("grains", ("robotrack.grains",), "SUMMARY_COLUMNS"),
+    ("flow", ("robotrack.flow",), "TRACK_COLUMNS"),
+    ("flow", ("robotrack.flow",), "VELOCITY_COLUMNS"),
+    ("flow", ("robotrack.flow",), "MAP_COLUMNS"),
+    ("flow", ("robotrack.flow",), "SUMMARY_COLUMNS"),
     ("fit", ("robotrack.fitting", "robotrack.model"), "FIT_COLUMNS"),
     ("fit", ("robotrack.fitting", "robotrack.model"), "FORCE_COLUMNS"),
     ("fit", ("robotrack.fitting", "robotrack.model"), "MU_K_COLUMNS"),
@@ -197,9 +215,21 @@ def test_declared_columns_are_on_the_page(page, modules, attr):
 
 
 # -- validation tables ---------------------------------------------------------------------------
+def _bench_json(script: str) -> dict:
+    """A benchmark's JSON with its tables, as the docs' extension reads it (some scripts
+    write results of their own form, whose tables the extension makes)."""
+    spec = importlib.util.spec_from_file_location("_benchtables", DOCS / "_ext" / "benchtables.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    data = mod.load(script)
+    assert data is not None, f"docs/validation/{script}.json is missing"
+    return data
+
+
 @pytest.mark.parametrize("script", BENCH_SCRIPTS)
 def test_validation_json_says_what_when_and_where(script):
-    data = json.loads((DOCS / "validation" / f"{script}.json").read_text())
+    assert json.loads((DOCS / "validation" / f"{script}.json").read_text())["script"] == script
+    data = _bench_json(script)
     assert data["script"] == script
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", data["date"])
     assert data["machine"]["cpu_count"] and data["versions"]["robotrack"]
@@ -224,7 +254,7 @@ def test_docs_build_without_warnings(tmp_path):
     html = tmp_path / "html"
     for page in ("index", "getting_started", "validation", "tried", "changelog", "api/index"):
         assert (html / f"{page}.html").exists(), page
-    for command in ("info", "synth", "track", "grains", "fit", "batch"):
+    for command in ("info", "synth", "track", "grains", "fit", "batch", "flow"):
         assert (html / "guide" / f"{command}.html").exists(), command
     validation = (html / "validation.html").read_text()
     assert validation.count('class="bench-table') >= 10  # generated from the JSON files
