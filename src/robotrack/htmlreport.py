@@ -88,6 +88,16 @@ def _figure(rel: str) -> str:
     if caption is None:
         if stem.startswith("shapes_hb"):
             caption = "Shapes over one cycle in the co-moving frame (one trial per condition)."
+        elif stem.startswith("kymograph_hb"):
+            caption = (
+                f"{stem}: curvature against arc length (head → tail) and time, one trial of the "
+                "condition; dashed: the travelling wave's phase lines at the measured v_phi."
+            )
+        elif stem.startswith("flow_hb"):
+            caption = (
+                f"{stem}: the medium's mean flow around the robot (grains linked between "
+                "laser-sheet frames; robot's frame when it is in the sheet), one trial."
+            )
         else:
             caption = f"{stem} (from the force-model fit)"
     src = html.escape(Path(rel).as_posix(), quote=True)
