@@ -10,7 +10,9 @@ and the second run of
 * ``robotrack track`` on the bundled 67-frame clip ``hb0cm_f6Hz_B4mT_t1.avi``, and
 * ``robotrack grains`` on the bundled 50-frame laser clip with its box and reference
 
-are timed (wall clock, whole process, default options: figures drawn). The refs are measured interleaved (installs, then the
+are timed (wall clock, whole process, default options: figures drawn), and a third run with
+``--no-figures`` (the stage's own speed, without the figures, which differ between versions).
+The refs are measured interleaved (installs, then the
 first runs, then the second runs) so that a change of the machine's load affects them alike.
 Nothing the first run could reuse exists before it: a clone has no ``__pycache__`` and no
 compiled-kernel cache. Prints a table and writes JSON.
@@ -72,21 +74,22 @@ def main(argv: list[str] | None = None) -> int:
         for ref in refs:
             trees[ref], wall = _install(ref, root)
             results[ref] = {"install_s": wall}
-        for label in ("first", "second"):
+        for label, extra in (("first", []), ("second", []), ("nofig", ["--no-figures"])):
             for ref in refs:
                 exe = str(trees[ref] / ".venv/bin/robotrack")
                 for name, cmd in (("track", TRACK), ("grains", GRAINS)):
                     out = root / f"out_{name}_{label}_{ref.replace('/', '_')}"
                     results[ref][f"{name}_{label}_s"] = _run(
-                        [exe, *cmd, "--out", str(out)], trees[ref], env
+                        [exe, *cmd, "--out", str(out), *extra], trees[ref], env
                     )
         shutil.rmtree(root, ignore_errors=True)
-    print(f"{'ref':<12} {'install':>8} {'track 1st':>10} {'track 2nd':>10} "
-          f"{'grains 1st':>11} {'grains 2nd':>11}  (s, wall)")  # fmt: skip
+    print(f"{'ref':<12} {'install':>8} {'track 1st':>10} {'track 2nd':>10} {'no fig':>7} "
+          f"{'grains 1st':>11} {'grains 2nd':>11} {'no fig':>7}  (s, wall)")  # fmt: skip
     for ref, r in results.items():
         print(f"{ref:<12} {r['install_s']:8.1f} {r['track_first_s']:10.1f} "
-              f"{r['track_second_s']:10.1f} {r['grains_first_s']:11.1f} "
-              f"{r['grains_second_s']:11.1f}")  # fmt: skip
+              f"{r['track_second_s']:10.1f} {r['track_nofig_s']:7.1f} "
+              f"{r['grains_first_s']:11.1f} {r['grains_second_s']:11.1f} "
+              f"{r['grains_nofig_s']:7.1f}")  # fmt: skip
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
