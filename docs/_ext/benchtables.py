@@ -225,23 +225,25 @@ CONVERTERS = {
 
 #: bench_first_run's columns (seconds, wall clock) and issue #15's goal for a first run.
 _FIRST_RUN = {"install_s": "install", "track_first_s": "first track",
-              "track_second_s": "second track", "grains_first_s": "first grains",
-              "grains_second_s": "second grains"}  # fmt: skip
+              "track_second_s": "second track", "track_nofig_s": "track, no figures",
+              "grains_first_s": "first grains", "grains_second_s": "second grains",
+              "grains_nofig_s": "grains, no figures"}  # fmt: skip
 _FIRST_RUN_GOAL_S = 10.0
 
 
 def _first_run_rows(results: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
     """bench_first_run's results: a row per git ref, seconds to 0.1 (first runs over the
     goal in bold)."""
+    keys = [k for k in _FIRST_RUN if any(k in r for r in results.values())]
     rows = []
     for ref, r in results.items():
         row: list[Any] = [ref]
-        for key in _FIRST_RUN:
+        for key in keys:
             v = r.get(key)
             text = "–" if v is None else f"{v:.1f}"
             row.append(_mark(text, v is None or "first" not in key or v <= _FIRST_RUN_GOAL_S))
         rows.append(row)
-    return ["git ref", *(f"{c} (s)" for c in _FIRST_RUN.values())], rows
+    return ["git ref", *(f"{_FIRST_RUN[k]} (s)" for k in keys)], rows
 
 
 def _from_results(script: str, data: dict[str, Any]) -> dict[str, Any]:
